@@ -1,0 +1,76 @@
+//! Health flags carried in [`crate::Header::flags`] and in per-reading masks.
+//!
+//! A flag set by a stage travels downstream: a stage ORs the flags of its
+//! inputs into its output, so the winch side sees the health of the whole
+//! chain that produced its command.
+
+/// Bit set of health flags.
+pub type Flags = u32;
+
+/// A sensor reading was not finite.
+pub const FLAG_NON_FINITE: Flags = 1 << 0;
+/// A sensor reading was outside its physical range.
+pub const FLAG_OUT_OF_RANGE: Flags = 1 << 1;
+/// A noisy sensor repeated exactly the same value for too long.
+pub const FLAG_STUCK: Flags = 1 << 2;
+/// Forward kinematics did not converge (or its residual was too large).
+pub const FLAG_FK_POOR: Flags = 1 << 3;
+/// The estimator ran on prediction only this cycle (no usable measurement).
+pub const FLAG_EST_PREDICT_ONLY: Flags = 1 << 4;
+/// The estimator is not yet initialised (first cycles after a (re)start).
+pub const FLAG_EST_INIT: Flags = 1 << 5;
+/// The tension distribution was infeasible: the tensions were saturated.
+pub const FLAG_TENSION_SATURATED: Flags = 1 << 6;
+/// The controller's output was limited.
+pub const FLAG_TORQUE_LIMITED: Flags = 1 << 7;
+/// A stage received no valid input and degraded (held or zeroed its output).
+pub const FLAG_DEGRADED: Flags = 1 << 8;
+/// The winch drives are braked (holding cable lengths).
+pub const FLAG_BRAKED: Flags = 1 << 9;
+/// The input was stale (older than allowed) when it was used.
+pub const FLAG_STALE_INPUT: Flags = 1 << 10;
+/// The stage restarted recently and runs its bumpless start.
+pub const FLAG_RESTARTED: Flags = 1 << 11;
+
+/// Flags that make a sample unusable for control: a command carrying any of
+/// these must never reach the winches.
+pub const FLAGS_FATAL: Flags = FLAG_NON_FINITE | FLAG_DEGRADED;
+
+/// Human names of the flag bits, for logs and reports.
+pub const FLAG_NAMES: [(Flags, &str); 12] = [
+    (FLAG_NON_FINITE, "non-finite"),
+    (FLAG_OUT_OF_RANGE, "out-of-range"),
+    (FLAG_STUCK, "stuck"),
+    (FLAG_FK_POOR, "fk-poor"),
+    (FLAG_EST_PREDICT_ONLY, "est-predict-only"),
+    (FLAG_EST_INIT, "est-init"),
+    (FLAG_TENSION_SATURATED, "tension-saturated"),
+    (FLAG_TORQUE_LIMITED, "torque-limited"),
+    (FLAG_DEGRADED, "degraded"),
+    (FLAG_BRAKED, "braked"),
+    (FLAG_STALE_INPUT, "stale-input"),
+    (FLAG_RESTARTED, "restarted"),
+];
+
+/// Per-channel validity bits of a [`crate::SenseSample`] (`valid` field).
+pub const CH_GYRO_P: u32 = 1 << 0;
+/// Platform accelerometer.
+pub const CH_ACCEL_P: u32 = 1 << 1;
+/// Carrier gyro.
+pub const CH_GYRO_O: u32 = 1 << 2;
+/// Carrier accelerometer.
+pub const CH_ACCEL_O: u32 = 1 << 3;
+/// Winch encoder `i` is bit `4 + i`.
+pub const CH_ENCODER_0: u32 = 1 << 4;
+/// All channels valid.
+pub const CH_ALL: u32 = 0xFF;
+
+/// Names of the set bits of `flags`, joined with `,` (for logs; allocates).
+pub fn flag_names(flags: Flags) -> String {
+    let names: Vec<&str> = FLAG_NAMES
+        .iter()
+        .filter(|(bit, _)| flags & bit != 0)
+        .map(|(_, n)| *n)
+        .collect();
+    names.join(",")
+}

@@ -1,0 +1,22 @@
+//! The wire contract of stillwater.
+//!
+//! Every sample that crosses a process boundary is one of the fixed-size,
+//! `#[repr(C)]`, `Copy` types of this crate. Each begins with the common
+//! [`Header`]. The lockstep simulator passes the very same types between the
+//! very same stage structs, so the two paths cannot drift apart.
+//!
+//! Units are SI and radians throughout. Vectors carry the frame they are
+//! expressed in in their name: `_p` for the platform frame {P}, `_o` for the
+//! catamaran frame {O}, `_s` for the inertial frame {S}.
+
+pub mod flags;
+pub mod samples;
+pub mod services;
+pub mod validate;
+
+pub use flags::*;
+pub use samples::*;
+pub use validate::*;
+
+/// The control period of the whole stack: one sample per service per cycle.
+pub const PERIOD_NS: u64 = 1_000_000;

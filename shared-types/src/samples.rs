@@ -1,0 +1,221 @@
+//! One fixed-size sample type per service. All are `#[repr(C)]`, `Copy`,
+//! contain no pointers and derive `ZeroCopySend`, so they can live in
+//! iceoryx2 shared memory as they are.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::flags::Flags;
+
+/// The common header of every sample.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct Header {
+    /// The publisher's own sequence number: +1 per published sample, restarts
+    /// at 0 with a new `epoch`.
+    pub seq: u64,
+    /// The hardware cycle this sample descends from (the sim-hardware tick
+    /// index; scenario time is `cycle * PERIOD_NS`).
+    pub cycle: u64,
+    /// When the raw sensor reading this sample descends from was taken
+    /// (CLOCK_MONOTONIC ns; simulated ns in the lockstep simulator).
+    pub origin_ns: u64,
+    /// When this sample was published (same clock as `origin_ns`).
+    pub stamp_ns: u64,
+    /// The publisher's epoch: a new value after every (re)start.
+    pub epoch: u32,
+    /// Health flags (see [`crate::flags`]), ORed along the chain.
+    pub flags: Flags,
+}
+
+impl Header {
+    /// A header for the output derived from `input`, with this stage's own
+    /// sequence, epoch and stamp. The origin, the cycle and the flags travel.
+    pub fn derived(input: &Header, seq: u64, epoch: u32, stamp_ns: u64, own_flags: Flags) -> Self {
+        Header {
+            seq,
+            cycle: input.cycle,
+            origin_ns: input.origin_ns,
+            stamp_ns,
+            epoch,
+            flags: input.flags | own_flags,
+        }
+    }
+}
+
+/// `hw/raw`: what the hardware reports every cycle, in sensor units before
+/// calibration (SI, but with each sensor's scale error and offset).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct RawHw {
+    pub header: Header,
+    /// Platform IMU gyro: absolute angular rate of {P}, in {P} (rad/s).
+    pub gyro_p: [f64; 3],
+    /// Platform IMU accelerometer: specific force at the joint centre, in {P} (m/s²).
+    pub accel_p: [f64; 3],
+    /// Carrier IMU gyro: angular rate of {O} relative to {S}, in {O} (rad/s).
+    pub gyro_o: [f64; 3],
+    /// Carrier IMU accelerometer: specific force at O, in {O} (m/s²).
+    pub accel_o: [f64; 3],
+    /// Winch encoders: the four cable lengths (m).
+    pub cable_len: [f64; 4],
+    /// Winch load cells: the tension each drive applies (N).
+    pub tension_meas: [f64; 4],
+}
+
+/// `hw/truth`: the simulated plant's true state, for the recorder and the
+/// tests only. No control stage subscribes to it.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct Truth {
+    pub header: Header,
+    /// Attitude of {P} relative to {O}, Z-Y-X Euler angles [α, β, γ] (rad).
+    pub theta: [f64; 3],
+    /// Body rate of {P} relative to {O}, in {P} (rad/s).
+    pub omega_p: [f64; 3],
+    /// Attitude of the camera ({P}) in {S}, Z-Y-X Euler angles (rad).
+    pub theta_cam_s: [f64; 3],
+    /// Attitude of the catamaran {O} in {S}, Z-Y-X Euler angles (rad).
+    pub theta_o: [f64; 3],
+    /// Angular rate of {O} in {S}, in {O} (rad/s).
+    pub omega_o: [f64; 3],
+    /// Wave torque on the end-effector, in {P} (N·m).
+    pub wave_torque_p: [f64; 3],
+    /// Tensions the drives apply (N).
+    pub tension: [f64; 4],
+    /// Non-zero while the drives are braked.
+    pub braked: u32,
+    pub _pad: u32,
+}
+
+/// `sense/sample`: calibrated, validated sensor readings in SI units.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct SenseSample {
+    pub header: Header,
+    /// Absolute angular rate of {P}, in {P} (rad/s).
+    pub gyro_p: [f64; 3],
+    /// Specific force at the joint centre, in {P} (m/s²).
+    pub accel_p: [f64; 3],
+    /// Angular rate of {O} in {S}, in {O} (rad/s).
+    pub gyro_o: [f64; 3],
+    /// Specific force at O, in {O} (m/s²).
+    pub accel_o: [f64; 3],
+    /// Cable lengths (m).
+    pub cable_len: [f64; 4],
+    /// Per-channel validity (`CH_*` bits): a cleared bit means "do not use".
+    pub valid: u32,
+    pub _pad: u32,
+}
+
+/// `est/state`: the estimated state the controller acts on.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct EstState {
+    pub header: Header,
+    /// Attitude of {P} relative to {O}, Z-Y-X Euler angles (rad).
+    pub theta: [f64; 3],
+    /// Body rate of {P} relative to {O}, in {P} (rad/s).
+    pub omega_p: [f64; 3],
+    /// Estimated platform gyro bias, in {P} (rad/s).
+    pub gyro_bias_p: [f64; 3],
+    /// Variance of the attitude estimate per axis (rad²).
+    pub theta_var: [f64; 3],
+    /// Attitude of {O} in {S}, Z-Y-X Euler angles (rad).
+    pub theta_o: [f64; 3],
+    /// Angular rate of {O} in {S}, in {O} (rad/s).
+    pub omega_o: [f64; 3],
+    /// Angular acceleration of {O} in {S}, in {O} (rad/s²).
+    pub alpha_o: [f64; 3],
+    /// Specific force at O, in {O} (m/s²): acceleration of O minus gravity.
+    pub specific_force_o: [f64; 3],
+    /// RMS residual of the forward kinematics of this cycle (m).
+    pub fk_residual_m: f64,
+    /// Gauss-Newton iterations forward kinematics used this cycle.
+    pub fk_iterations: u32,
+    pub _pad: u32,
+}
+
+/// `ctrl/torque`: the torque the controller wants on the end-effector.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct TorqueCmd {
+    pub header: Header,
+    /// Desired cable torque about P, in {P} (N·m).
+    pub torque_p: [f64; 3],
+    /// The attitude estimate the torque was computed at (rad): the allocator
+    /// builds its Jacobian there.
+    pub theta: [f64; 3],
+    /// The reference attitude of this cycle (rad).
+    pub theta_d: [f64; 3],
+    /// The rate command of this cycle, in {P} (rad/s).
+    pub omega_d: [f64; 3],
+    /// Which controller produced it (`ControllerId as u32`).
+    pub controller: u32,
+    pub _pad: u32,
+}
+
+/// `hw/winch-cmd`: the four tension set-points for the winch drives.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct WinchCmd {
+    pub header: Header,
+    /// Tension set-points (N).
+    pub tension: [f64; 4],
+    /// The torque these tensions produce, in {P} (N·m), at the allocator's attitude.
+    pub torque_p: [f64; 3],
+    /// The tension distribution's null-space coefficient λ (N).
+    pub lambda: f64,
+}
+
+/// `ctrl/setpoint`: an operator's attitude set-point (optional input).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct Setpoint {
+    pub header: Header,
+    /// Desired attitude (rad); its frame is given by `world_frame`.
+    pub theta_d: [f64; 3],
+    /// 0: relative to {O}; 1: in {S} (world hold).
+    pub world_frame: u32,
+    pub _pad: u32,
+}
+
+/// Controller identifiers on the wire.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum ControllerId {
+    Digftsmc = 1,
+    Gftsmc = 2,
+    Smc = 3,
+}
+
+/// Every sample type has a header.
+pub trait HasHeader {
+    fn header(&self) -> &Header;
+    fn header_mut(&mut self) -> &mut Header;
+}
+
+macro_rules! impl_has_header {
+    ($($t:ty),*) => {$(
+        impl HasHeader for $t {
+            fn header(&self) -> &Header { &self.header }
+            fn header_mut(&mut self) -> &mut Header { &mut self.header }
+        }
+    )*};
+}
+impl_has_header!(RawHw, Truth, SenseSample, EstState, TorqueCmd, WinchCmd, Setpoint);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn samples_are_fixed_size_and_aligned() {
+        // The sizes are part of the wire contract: a change here is a
+        // protocol change and must be deliberate.
+        assert_eq!(core::mem::size_of::<Header>(), 40);
+        assert_eq!(core::mem::size_of::<RawHw>(), 40 + 20 * 8);
+        assert_eq!(core::mem::size_of::<SenseSample>(), 40 + 16 * 8 + 8);
+        assert_eq!(core::mem::size_of::<WinchCmd>(), 40 + 8 * 8);
+        assert_eq!(core::mem::align_of::<EstState>(), 8);
+    }
+}

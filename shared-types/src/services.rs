@@ -1,0 +1,42 @@
+//! Service names, buffer depths and overflow behaviour: the topology of the
+//! data path, chosen once, here.
+//!
+//! Overflow: every control-path publisher is created with *safe overflow*
+//! (the oldest unread sample is overwritten) and every subscriber reads the
+//! newest sample and counts the gap in sequence numbers as lost. A slow
+//! subscriber (the recorder) therefore can never block or stall a publisher
+//! on the control path; what it misses it counts.
+
+/// Raw hardware readings, published by `sim-hardware` (or the real drivers).
+pub const HW_RAW: &str = "stillwater/hw/raw";
+/// Simulated ground truth (recorder and tests only).
+pub const HW_TRUTH: &str = "stillwater/hw/truth";
+/// Calibrated, validated sensor samples, published by `sensor`.
+pub const SENSE_SAMPLE: &str = "stillwater/sense/sample";
+/// Estimated state, published by `estimator`.
+pub const EST_STATE: &str = "stillwater/est/state";
+/// Desired torque, published by `controller`.
+pub const CTRL_TORQUE: &str = "stillwater/ctrl/torque";
+/// Operator set-point (optional), subscribed by `controller`.
+pub const CTRL_SETPOINT: &str = "stillwater/ctrl/setpoint";
+/// Winch tension commands, published by `allocator`.
+pub const HW_WINCH_CMD: &str = "stillwater/hw/winch-cmd";
+/// Per-process statistics at 10 Hz.
+pub const DIAG_STATS: &str = "stillwater/diag/stats";
+
+/// History kept for late joiners: none on the control path (a stage that
+/// starts acts on the next fresh sample, never on an old one).
+pub const HISTORY_SIZE: usize = 0;
+/// Subscriber buffer on the control path. Depth 4 absorbs one host stall of
+/// a few periods; older samples are overwritten and counted as lost.
+pub const CONTROL_SUBSCRIBER_BUFFER: usize = 4;
+/// Subscriber buffer of the recorder: deep enough to ride out a disk stall
+/// of a quarter second at 1 kHz without loss.
+pub const RECORDER_SUBSCRIBER_BUFFER: usize = 256;
+/// Maximum subscribers per service (five stages, recorder, monitor, tests).
+pub const MAX_SUBSCRIBERS: usize = 8;
+/// Maximum publishers per service (one owner, plus a replacement that starts
+/// while the dead one's resources are being cleaned, plus a test injector).
+pub const MAX_PUBLISHERS: usize = 3;
+/// Samples a publisher may hold loaned at once.
+pub const MAX_LOANS: usize = 2;

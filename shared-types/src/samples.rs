@@ -219,3 +219,33 @@ mod tests {
         assert_eq!(core::mem::align_of::<EstState>(), 8);
     }
 }
+
+/// `diag/stats`: per-process statistics, published at 10 Hz by every
+/// process (see `runtime::stats`). Latencies are cumulative since start.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct Stats {
+    pub header: Header,
+    /// Which process: 1 sim-hardware, 2 sensor, 3 estimator, 4 controller, 5 allocator.
+    pub process: u32,
+    /// The operating-system process id.
+    pub pid: u32,
+    /// Cycles computed since start.
+    pub cycles: u64,
+    /// Input samples rejected by validation since start.
+    pub rejected: u64,
+    /// Input samples lost (overwritten or skipped) since start.
+    pub lost: u64,
+    /// Deadline misses since start.
+    pub deadline_misses: u64,
+    /// 99th percentile of the input age on receipt (ns).
+    pub input_age_p99_ns: u64,
+    /// 99th percentile of the compute time (ns).
+    pub compute_p99_ns: u64,
+    /// Largest compute time (ns).
+    pub compute_max_ns: u64,
+    /// +1 per published stats sample: a frozen value means a hung process.
+    pub heartbeat: u64,
+}
+
+impl_has_header!(Stats);

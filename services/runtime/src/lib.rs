@@ -1,1 +1,33 @@
-//! Shared process runtime.
+//! Shared process runtime of stillwater.
+//!
+//! Everything a process main needs around its pure stage struct, and nothing
+//! of control theory:
+//!
+//! - [`rt`]: real-time setup (SCHED_FIFO priority, CPU affinity, mlockall,
+//!   stack pre-faulting) with a report of what actually took effect;
+//! - [`ipc`]: an iceoryx2 node with a per-run prefix, and typed
+//!   [`ipc::Output`] / [`ipc::Input`] ports (publish-subscribe plus event);
+//! - [`cycle`]: the WaitSet loop that wakes on inputs, flags silent inputs
+//!   and ticks housekeeping;
+//! - [`timing`]: HdrHistogram stage timers and their `.hgrm` / JSON output;
+//! - [`stats`]: the 10 Hz `diag/stats` publisher;
+//! - [`shutdown`]: SIGINT / SIGTERM handling;
+//! - [`clock`]: CLOCK_MONOTONIC nanoseconds, the clock of every header.
+//!
+//! A typical main: [`rt::apply`], [`ipc::IpcNode::new`], create ports, then
+//! [`cycle::run_loop`] with a closure that drains inputs, steps the stage,
+//! publishes and records timing; at the end [`timing::StageTimers::write_histograms`].
+
+pub mod clock;
+pub mod cycle;
+pub mod ipc;
+pub mod rt;
+pub mod shutdown;
+pub mod stats;
+pub mod timing;
+
+pub use cycle::{run_loop, Control, LoopExit, LoopSettings, WakeReason};
+pub use ipc::{Input, InputCounters, IpcError, IpcNode, Output};
+pub use rt::{RtReport, RtSettings};
+pub use stats::{Counters, ProcessKind, StatsPublisher};
+pub use timing::{HistId, StageTimers, Summary};

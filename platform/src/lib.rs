@@ -14,6 +14,7 @@ pub mod geometry;
 pub mod kinematics;
 pub mod params;
 pub mod rotation;
+pub mod sensors;
 pub mod waves;
 
 pub use nalgebra::{Matrix3, Matrix4x3, Vector3, Vector4};

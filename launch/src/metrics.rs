@@ -449,7 +449,7 @@ mod tests {
         let wn = 10.0;
         let rows = step_run(zeta, wn, 6.0);
         let m = compute(&rows, "step", "pid", &MetricsOpts::default());
-        let st = m.step.expect("step scenario has step metrics");
+        let st = m.step.clone().expect("step scenario has step metrics");
         let os_theory = 100.0 * (-zeta * std::f64::consts::PI / (1.0 - zeta * zeta).sqrt()).exp();
         for a in 0..3 {
             assert!((st.overshoot_pct[a] - os_theory).abs() < 0.05, "{}", st.overshoot_pct[a]);

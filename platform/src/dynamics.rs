@@ -140,6 +140,8 @@ mod tests {
     use crate::rotation::{euler_from_rotation, jp, rotation};
     use approx::assert_relative_eq;
 
+    type TorqueFn<'a> = &'a dyn Fn(&Matrix3<f64>, &Vector3<f64>) -> Vector3<f64>;
+
     /// One RK4 step of (θ, ω_p) under `torque(t, θ, ω)` and carrier motion.
     fn rk4(
         body: &Body,
@@ -148,7 +150,7 @@ mod tests {
         h: f64,
         th: Vector3<f64>,
         w: Vector3<f64>,
-        torque: &dyn Fn(&Matrix3<f64>, &Vector3<f64>) -> Vector3<f64>,
+        torque: TorqueFn,
     ) -> (Vector3<f64>, Vector3<f64>) {
         let f = |t: f64, th: &Vector3<f64>, w: &Vector3<f64>| {
             let r = rotation(th);

@@ -105,7 +105,7 @@ pub fn null_vector(j: &Matrix4x3<f64>) -> Vector4<f64> {
         n[k] = sign * m.determinant();
     }
     let norm = n.norm();
-    if !(norm > 1e-15) {
+    if norm.is_nan() || norm <= 1e-15 {
         return Vector4::zeros();
     }
     n /= norm;

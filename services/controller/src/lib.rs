@@ -1,1 +1,189 @@
-//! The controller stage.
+//! The controller stage: the estimated state and the reference in, the
+//! desired cable torque in {P} out.
+//!
+//! Three laws behind one trait ([`laws::ControlLaw`]): the paper's DIGFTSMC
+//! (default), GFTSMC and SMC, with the gains of the launch file (Table 2 as
+//! defaults) and the reference of [`reference`].
+
+pub mod config;
+pub mod laws;
+pub mod reference;
+
+pub use config::{ControllerConfig, Kind, SurfaceInit, Switching};
+pub use reference::{CarrierAttitude, Ref, Reference, ReferenceConfig, Scenario, Shaping};
+
+use laws::{ControlLaw, Digftsmc, Gftsmc, Plant, Smc};
+use nalgebra::Vector3;
+use platform::dynamics::{Body, CarrierState};
+use platform::params::{ParamError, PlatformParams};
+use platform::rotation::rotation;
+use platform::{a3, v3};
+use shared_types::*;
+
+/// The controller stage.
+pub struct ControllerStage {
+    cfg: ControllerConfig,
+    reference: Reference,
+    law: Box<dyn ControlLaw>,
+    body: Body,
+    inertia: Vector3<f64>,
+    ranges: Ranges,
+    epoch: u32,
+    seq: u64,
+    last_cycle: Option<u64>,
+    last_good: [f64; 3],
+    rejected: u64,
+}
+
+impl ControllerStage {
+    /// A controller for `cfg` following `reference` on the platform `p`.
+    pub fn new(
+        cfg: &ControllerConfig,
+        reference: &ReferenceConfig,
+        p: &PlatformParams,
+        epoch: u32,
+    ) -> Result<Self, ParamError> {
+        cfg.validate()?;
+        reference.validate()?;
+        p.validate()?;
+        let dt = PERIOD_NS as f64 * 1e-9;
+        let inertia = v3(p.inertia_p_kgm2);
+        let scale = cfg.boundary_layer_scale;
+        let law: Box<dyn ControlLaw> = match cfg.kind {
+            Kind::Digftsmc => Box::new(Digftsmc::new(
+                &cfg.digftsmc,
+                cfg.switching,
+                scale,
+                dt,
+                &inertia,
+            )),
+            Kind::Gftsmc => Box::new(Gftsmc::new(&cfg.gftsmc, cfg.switching, scale, dt)),
+            Kind::Smc => Box::new(Smc::new(&cfg.smc, cfg.switching, scale, dt)),
+        };
+        Ok(ControllerStage {
+            cfg: cfg.clone(),
+            reference: Reference::new(reference),
+            law,
+            body: Body::new(p),
+            inertia,
+            ranges: Ranges::default(),
+            epoch,
+            seq: 0,
+            last_cycle: None,
+            last_good: [0.0; 3],
+            rejected: 0,
+        })
+    }
+
+    /// Inputs refused so far.
+    pub fn rejected(&self) -> u64 {
+        self.rejected
+    }
+
+    /// The law's sliding variables of the last step.
+    pub fn surfaces(&self) -> [Vector3<f64>; 2] {
+        self.law.surfaces()
+    }
+
+    /// The reference at scenario time `t` for the carrier estimate `ca`.
+    pub fn reference(&self, t: f64, ca: &CarrierAttitude) -> Ref {
+        self.reference.at(t, ca)
+    }
+
+    fn degraded(&mut self, est: &EstState, now_ns: u64) -> TorqueCmd {
+        self.rejected += 1;
+        let header = Header::derived(&est.header, self.seq, self.epoch, now_ns, FLAG_DEGRADED);
+        self.seq += 1;
+        TorqueCmd {
+            header,
+            torque_p: self.last_good,
+            theta: [0.0; 3],
+            theta_d: [0.0; 3],
+            omega_d: [0.0; 3],
+            controller: controller_id(self.cfg.kind),
+            _pad: 0,
+        }
+    }
+
+    /// One control step on the estimate `est`, at `now_ns`.
+    pub fn step(&mut self, est: &EstState, now_ns: u64) -> TorqueCmd {
+        if est.validate(&self.ranges).is_err() || est.header.flags & FLAGS_FATAL != 0 {
+            return self.degraded(est, now_ns);
+        }
+        let cycle = est.header.cycle;
+        let period = PERIOD_NS as f64 * 1e-9;
+        let dt = match self.last_cycle {
+            Some(c) if cycle > c => ((cycle - c) as f64 * period).min(10.0 * period),
+            Some(_) => return self.degraded(est, now_ns), // not newer than the last
+            None => {
+                // The paper's ∫₀ᵗ at t = 0; a start mid-run (a restart) is bumpless.
+                if cycle > 0 || self.cfg.surface_init == SurfaceInit::ZeroSurface {
+                    self.law.start_at_zero_surface();
+                }
+                period
+            }
+        };
+        self.last_cycle = Some(cycle);
+        let t = cycle as f64 * period;
+        let theta = v3(est.theta);
+        let omega_p = v3(est.omega_p);
+        let carrier = CarrierState {
+            omega_o: v3(est.omega_o),
+            alpha_o: v3(est.alpha_o),
+            specific_force_o: v3(est.specific_force_o),
+        };
+        let ca = CarrierAttitude {
+            theta_o: v3(est.theta_o),
+            omega_o: carrier.omega_o,
+            alpha_o: carrier.alpha_o,
+        };
+        let r = self.reference.at(t, &ca);
+        let rot = rotation(&theta);
+        let plant = Plant {
+            theta,
+            omega_p,
+            inertia: self.inertia,
+            gyroscopic: self.body.gyroscopic(&omega_p),
+            m_g: self.body.gravity_torque_p(&rot),
+            m_ca: -self.body.carrier_torque_p(&rot, &omega_p, &carrier),
+        };
+        let out = self.law.step(&plant, &r, dt);
+        if !out
+            .torque_p
+            .iter()
+            .chain(out.omega_d.iter())
+            .all(|x| x.is_finite())
+        {
+            return self.degraded(est, now_ns);
+        }
+        let lim = self.cfg.torque_limit_nm;
+        let mut flags = 0;
+        let torque = out.torque_p.map(|m| {
+            if m.abs() > lim {
+                flags |= FLAG_TORQUE_LIMITED;
+            }
+            m.clamp(-lim, lim)
+        });
+        self.last_good = a3(&torque);
+        let header = Header::derived(&est.header, self.seq, self.epoch, now_ns, flags);
+        self.seq += 1;
+        TorqueCmd {
+            header,
+            torque_p: self.last_good,
+            theta: est.theta,
+            theta_d: a3(&r.theta_d),
+            omega_d: a3(&out.omega_d),
+            controller: controller_id(self.cfg.kind),
+            _pad: 0,
+        }
+    }
+}
+
+/// The wire identifier of a law.
+pub fn controller_id(k: Kind) -> u32 {
+    match k {
+        Kind::Digftsmc => ControllerId::Digftsmc as u32,
+        Kind::Gftsmc => ControllerId::Gftsmc as u32,
+        Kind::Smc => ControllerId::Smc as u32,
+    }
+}

@@ -61,6 +61,11 @@ pub(crate) fn interrupted_by_termination() -> bool {
     }
 }
 
+/// The latch alone, without looking at (and consuming) iceoryx2's signal record.
+pub(crate) fn shutdown_requested_no_consume() -> bool {
+    SHUTDOWN.load(Ordering::Relaxed)
+}
+
 /// Latches a termination request that the WaitSet itself detected.
 pub(crate) fn latch() {
     SHUTDOWN.store(true, Ordering::SeqCst);

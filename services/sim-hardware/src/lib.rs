@@ -1,1 +1,181 @@
-//! The simulated hardware stage.
+//! The simulated hardware of stillwater, as a pure stage library: the rigid
+//! end-effector on its spherical joint, four cables and winch drives, random
+//! P-M waves, the catamaran's motion, the platform IMU, the carrier IMU and
+//! the winch encoders.
+//!
+//! [`SimHardware`] is the clock and the physics. Its process main (and the
+//! lockstep simulator) drives it with three calls:
+//! - [`SimHardware::sample`] at each tick: the raw readings of this instant;
+//! - [`SimHardware::apply`] when a winch command arrives: the drives take it
+//!   at once (zero-order hold);
+//! - [`SimHardware::advance_to`] in between: RK4 sub-steps of the plant.
+
+pub mod config;
+pub mod plant;
+pub mod sensors;
+pub mod winch;
+
+pub use config::{HardwareConfig, InitialState, SimConfig, WinchConfig};
+pub use plant::{Plant, PlantState};
+pub use winch::WinchDrives;
+
+use platform::catamaran::CatamaranParams;
+use platform::params::{ParamError, PlatformParams};
+use platform::sensors::SensorSpecs;
+use platform::waves::WaveParams;
+use shared_types::*;
+
+/// Everything the hardware stage is built from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HardwareSetup {
+    pub platform: PlatformParams,
+    pub waves: WaveParams,
+    pub catamaran: CatamaranParams,
+    pub sensors: SensorSpecs,
+    pub hardware: HardwareConfig,
+    /// Seed of the waves and the sensor errors.
+    pub seed: u64,
+}
+
+impl HardwareSetup {
+    /// Refuse a set-up that makes no sense, naming the key.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        self.platform.validate()?;
+        self.waves.validate()?;
+        self.catamaran.validate()?;
+        self.sensors.validate()?;
+        self.hardware.validate()
+    }
+}
+
+/// Counters of the hardware stage.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct HardwareCounters {
+    /// Winch commands applied.
+    pub commands_applied: u64,
+    /// Winch commands refused (invalid, non-finite, degraded, out of order).
+    pub commands_rejected: u64,
+    /// Raw samples published.
+    pub samples: u64,
+}
+
+/// The simulated hardware stage.
+pub struct SimHardware {
+    plant: Plant,
+    winches: WinchDrives,
+    imus: sensors::SensorModel,
+    period_ns: u64,
+    epoch: u32,
+    seq: u64,
+    last_cmd: SeqTracker,
+    ranges: Ranges,
+    counters: HardwareCounters,
+}
+
+impl SimHardware {
+    /// A plant at its initial state at t = 0, with the drives at pre-tension.
+    pub fn new(setup: &HardwareSetup, epoch: u32) -> Result<Self, ParamError> {
+        setup.validate()?;
+        let plant = Plant::new(setup);
+        let winches = WinchDrives::new(&setup.platform, &setup.hardware.winch);
+        let imus = sensors::SensorModel::new(&setup.sensors.effective(), setup.seed);
+        let ranges = Ranges {
+            tension_max: setup.platform.tension_max_n,
+            ..Ranges::default()
+        };
+        Ok(SimHardware {
+            plant,
+            winches,
+            imus,
+            period_ns: PERIOD_NS,
+            epoch,
+            seq: 0,
+            last_cmd: SeqTracker::default(),
+            ranges,
+            counters: HardwareCounters::default(),
+        })
+    }
+
+    /// Simulated time of the plant (ns since the start of the scenario).
+    pub fn time_ns(&self) -> u64 {
+        self.plant.time_ns()
+    }
+
+    /// The cycle index of the present instant.
+    pub fn cycle(&self) -> u64 {
+        self.plant.time_ns() / self.period_ns
+    }
+
+    /// Integrate the plant up to `t_ns` (simulated time), holding the drives'
+    /// set-points. A time in the past is ignored.
+    pub fn advance_to(&mut self, t_ns: u64) {
+        self.plant.advance_to(t_ns, &mut self.winches);
+    }
+
+    /// Take a winch command now. Refused (and counted) when invalid, flagged
+    /// fatal, or out of order; the drives then keep their previous set-points.
+    /// Returns whether it was applied.
+    pub fn apply(&mut self, cmd: &WinchCmd, now_ns: u64) -> bool {
+        let ok = cmd.validate(&self.ranges).is_ok()
+            && cmd.header.flags & FLAGS_FATAL == 0
+            && self.last_cmd.check(&cmd.header, now_ns, 0).is_ok();
+        if ok {
+            self.winches.set(&cmd.tension);
+            self.counters.commands_applied += 1;
+        } else {
+            self.counters.commands_rejected += 1;
+        }
+        ok
+    }
+
+    /// The raw readings and the truth at the present instant; `now_ns` is the
+    /// time stamp they carry (CLOCK_MONOTONIC in the process, simulated time
+    /// in the lockstep simulator).
+    pub fn sample(&mut self, now_ns: u64) -> (RawHw, Truth) {
+        let header = Header {
+            seq: self.seq,
+            cycle: self.cycle(),
+            origin_ns: now_ns,
+            stamp_ns: now_ns,
+            epoch: self.epoch,
+            flags: if self.winches.braked() {
+                FLAG_BRAKED
+            } else {
+                0
+            },
+        };
+        self.seq += 1;
+        self.counters.samples += 1;
+        let dt = self.period_ns as f64 * 1e-9;
+        let raw = self.imus.read(&self.plant, &self.winches, header, dt);
+        let truth = self.plant.truth(header, &self.winches);
+        (raw, truth)
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// The winch drives.
+    pub fn winches(&self) -> &WinchDrives {
+        &self.winches
+    }
+
+    /// Counters.
+    pub fn counters(&self) -> HardwareCounters {
+        self.counters
+    }
+
+    /// The plant's state, to keep where it survives a restart of the process.
+    pub fn snapshot(&self) -> PlantState {
+        self.plant.state(&self.winches)
+    }
+
+    /// Resume from a snapshot (the real platform does not reset when its
+    /// driver restarts).
+    pub fn restore(&mut self, s: &PlantState) {
+        self.plant.restore(s);
+        self.winches.restore(s);
+    }
+}

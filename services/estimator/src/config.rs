@@ -1,0 +1,212 @@
+//! Launch-file section `[estimator]` and the stage's construction errors.
+
+use platform::params::ParamError;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Why an [`crate::EstimatorStage`] could not be built.
+#[derive(Debug, Error, PartialEq)]
+pub enum ConfigError {
+    /// A parameter (of `[estimator]`, `[platform]` or `[sensors]`) makes no
+    /// sense; the error names its dotted key.
+    #[error(transparent)]
+    Param(#[from] ParamError),
+}
+
+/// Launch-file section `[estimator]`. Every field has a default; unknown
+/// keys are refused.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimatorConfig {
+    /// Duration of one hardware cycle (s). The step length is the number of
+    /// cycles between consecutive inputs (`header.cycle`) times this; the
+    /// default is `shared_types::PERIOD_NS`.
+    pub dt_s: f64,
+    /// Largest cycle gap taken at face value: a longer gap (a stalled
+    /// upstream) is clamped to this many cycles, and a gap of zero or a
+    /// backwards jump (a restarted upstream) counts as one cycle.
+    pub max_gap_cycles: u64,
+    /// Cycles without a forward-kinematics update (or without a valid
+    /// platform / carrier gyro) after which the output is flagged
+    /// `FLAG_DEGRADED`.
+    pub max_predict_cycles: u32,
+    /// Time constant of the first-order low-pass on the carrier angular
+    /// acceleration `alpha_o` (s); 0 = none. Not applied when the carrier
+    /// gyro is ideal.
+    pub carrier_accel_tau_s: f64,
+    /// Time constant of the first-order low-pass on the carrier specific
+    /// force (s); 0 = none. Not applied when the carrier accelerometer is
+    /// ideal.
+    pub carrier_accel_lp_tau_s: f64,
+    /// Time constant of the carrier roll/pitch complementary filter (s):
+    /// below it the gyro is trusted, above it the accelerometer tilt. An
+    /// ideal accelerometer is trusted fully.
+    pub carrier_tilt_tau_s: f64,
+    /// Gauss-Newton iterations of forward kinematics per cycle (a cold start
+    /// gets four times as many).
+    pub fk_max_iterations: u32,
+    /// A forward-kinematics solution whose RMS length residual exceeds this
+    /// is not used (m).
+    pub fk_residual_tol_m: f64,
+    /// While the platform gyro is invalid the last rate is held; this is the
+    /// 1-σ uncertainty (rad/s) the filter gives the held rate.
+    pub hold_rate_sigma_rad_s: f64,
+    /// The gyro-bias estimate is clamped to ±this per axis (rad/s).
+    pub bias_limit_rad_s: f64,
+    /// An innovation (FK attitude minus prediction) larger than this on any
+    /// axis (rad) is no motion of one step: the filter re-initialises from
+    /// the FK attitude instead of updating.
+    pub reinit_innovation_rad: f64,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        EstimatorConfig {
+            dt_s: shared_types::PERIOD_NS as f64 * 1e-9,
+            max_gap_cycles: 100,
+            max_predict_cycles: 50,
+            carrier_accel_tau_s: 0.01,
+            carrier_accel_lp_tau_s: 0.005,
+            carrier_tilt_tau_s: 1.0,
+            fk_max_iterations: 12,
+            fk_residual_tol_m: 1e-4,
+            hold_rate_sigma_rad_s: 0.5,
+            bias_limit_rad_s: 0.1,
+            reinit_innovation_rad: 0.05,
+        }
+    }
+}
+
+fn in_range(key: &str, v: f64, lo: f64, hi: f64, what: &str) -> Result<(), ParamError> {
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err(ParamError::new(key, what))
+    }
+}
+
+impl EstimatorConfig {
+    /// Refuse values that make no sense, naming the dotted key.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        if !(self.dt_s.is_finite() && self.dt_s > 0.0 && self.dt_s <= 0.1) {
+            return Err(ParamError::new("estimator.dt_s", "must be in (0, 0.1] s"));
+        }
+        if !(1..=100_000).contains(&self.max_gap_cycles) {
+            return Err(ParamError::new(
+                "estimator.max_gap_cycles",
+                "must be in [1, 100000]",
+            ));
+        }
+        if self.max_predict_cycles == 0 {
+            return Err(ParamError::new(
+                "estimator.max_predict_cycles",
+                "must be >= 1",
+            ));
+        }
+        let tau = "must be in [0, 100] s";
+        in_range(
+            "estimator.carrier_accel_tau_s",
+            self.carrier_accel_tau_s,
+            0.0,
+            100.0,
+            tau,
+        )?;
+        in_range(
+            "estimator.carrier_accel_lp_tau_s",
+            self.carrier_accel_lp_tau_s,
+            0.0,
+            100.0,
+            tau,
+        )?;
+        in_range(
+            "estimator.carrier_tilt_tau_s",
+            self.carrier_tilt_tau_s,
+            0.0,
+            1000.0,
+            "must be in [0, 1000] s",
+        )?;
+        if !(1..=100).contains(&self.fk_max_iterations) {
+            return Err(ParamError::new(
+                "estimator.fk_max_iterations",
+                "must be in [1, 100]",
+            ));
+        }
+        if !(self.fk_residual_tol_m.is_finite()
+            && self.fk_residual_tol_m > 0.0
+            && self.fk_residual_tol_m <= 0.01)
+        {
+            return Err(ParamError::new(
+                "estimator.fk_residual_tol_m",
+                "must be in (0, 0.01] m",
+            ));
+        }
+        if !(self.hold_rate_sigma_rad_s.is_finite()
+            && self.hold_rate_sigma_rad_s > 0.0
+            && self.hold_rate_sigma_rad_s <= 100.0)
+        {
+            return Err(ParamError::new(
+                "estimator.hold_rate_sigma_rad_s",
+                "must be in (0, 100] rad/s",
+            ));
+        }
+        if !(self.bias_limit_rad_s.is_finite()
+            && self.bias_limit_rad_s > 0.0
+            && self.bias_limit_rad_s <= 10.0)
+        {
+            return Err(ParamError::new(
+                "estimator.bias_limit_rad_s",
+                "must be in (0, 10] rad/s",
+            ));
+        }
+        if !(self.reinit_innovation_rad.is_finite()
+            && self.reinit_innovation_rad > 0.0
+            && self.reinit_innovation_rad <= 1.0)
+        {
+            return Err(ParamError::new(
+                "estimator.reinit_innovation_rad",
+                "must be in (0, 1] rad",
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_round_trip_through_toml() {
+        let c = EstimatorConfig::default();
+        c.validate().unwrap();
+        let s = toml::to_string(&c).unwrap();
+        let back: EstimatorConfig = toml::from_str(&s).unwrap();
+        assert_eq!(back, c);
+        // an empty section is the default
+        let empty: EstimatorConfig = toml::from_str("").unwrap();
+        assert_eq!(empty, c);
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_are_refused_by_name() {
+        assert!(toml::from_str::<EstimatorConfig>("dt = 0.001").is_err());
+        let mut c = EstimatorConfig::default();
+        c.carrier_tilt_tau_s = f64::NAN;
+        assert_eq!(
+            c.validate().unwrap_err().key,
+            "estimator.carrier_tilt_tau_s"
+        );
+        let mut c = EstimatorConfig::default();
+        c.dt_s = 0.0;
+        assert_eq!(c.validate().unwrap_err().key, "estimator.dt_s");
+        let mut c = EstimatorConfig::default();
+        c.max_predict_cycles = 0;
+        assert_eq!(
+            c.validate().unwrap_err().key,
+            "estimator.max_predict_cycles"
+        );
+        let mut c = EstimatorConfig::default();
+        c.fk_residual_tol_m = -1.0;
+        assert_eq!(c.validate().unwrap_err().key, "estimator.fk_residual_tol_m");
+    }
+}

@@ -1,0 +1,202 @@
+//! The WaitSet loop every downstream stage runs.
+//!
+//! [`run_loop`] blocks in one iceoryx2 WaitSet on the listeners of its
+//! inputs, each attached with a deadline (a silent input wakes the loop with
+//! [`WakeReason::Deadline`]), plus an optional interval for housekeeping
+//! ([`WakeReason::Tick`], e.g. 10 Hz stats). It never busy-waits: before the
+//! callback runs for an input, the loop consumes that input's listener
+//! events, so the WaitSet cannot wake again for the same notification
+//! (leaving them unconsumed is what makes a WaitSet spin, cf. iceoryx2 issue
+//! #1680). It returns on SIGINT / SIGTERM, on [`Control::Stop`], or when
+//! [`crate::shutdown::request_shutdown`] was called.
+
+use std::time::Duration;
+
+use iceoryx2::prelude::{ipc, CallbackProgression, WaitSetAttachmentId, WaitSetBuilder};
+use iceoryx2::waitset::{WaitSetGuard, WaitSetRunResult};
+
+use crate::ipc::{IpcError, Wakeable};
+
+/// Why the loop woke up. Indices are positions in the `inputs` slice given
+/// to [`run_loop`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WakeReason {
+    /// Input `i` was notified (its listener events are already consumed;
+    /// call its `drain_latest`).
+    Input(usize),
+    /// Input `i` has been silent for the loop's deadline (repeats every
+    /// deadline while it stays silent).
+    Deadline(usize),
+    /// The housekeeping interval elapsed.
+    Tick,
+}
+
+/// What the callback wants next.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Control {
+    /// Keep looping.
+    Continue,
+    /// Leave the loop ([`LoopExit::Stopped`]).
+    Stop,
+}
+
+/// Why [`run_loop`] returned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LoopExit {
+    /// The callback returned [`Control::Stop`].
+    Stopped,
+    /// SIGINT or SIGTERM was received, or shutdown was requested.
+    Shutdown,
+}
+
+/// Timing of the loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LoopSettings {
+    /// An input silent for this long wakes the loop with
+    /// [`WakeReason::Deadline`].
+    pub deadline: Duration,
+    /// Interval of [`WakeReason::Tick`]; `None` for no housekeeping ticks.
+    pub housekeeping: Option<Duration>,
+}
+
+impl LoopSettings {
+    /// `deadline` per input and a 10 Hz housekeeping tick.
+    pub fn new(deadline: Duration) -> Self {
+        LoopSettings { deadline, housekeeping: Some(Duration::from_millis(100)) }
+    }
+}
+
+/// Errors of the loop.
+#[derive(Debug, thiserror::Error)]
+pub enum CycleError {
+    /// The WaitSet could not be created.
+    #[error("cannot create the WaitSet: {0}")]
+    Create(String),
+    /// An input or the interval could not be attached.
+    #[error("cannot attach {what} to the WaitSet: {reason}")]
+    Attach {
+        /// The service name or "housekeeping interval".
+        what: &'static str,
+        /// iceoryx2's reason.
+        reason: String,
+    },
+    /// Nothing to wait on: no inputs and no housekeeping interval.
+    #[error("run_loop needs at least one input or a housekeeping interval")]
+    NothingToWaitOn,
+    /// The wait itself failed.
+    #[error("WaitSet wait failed: {0}")]
+    Wait(String),
+    /// Consuming an input's events failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+}
+
+/// Runs the WaitSet loop until shutdown or [`Control::Stop`].
+///
+/// `on_wake` is called once per wake reason; it drains the input named by
+/// [`WakeReason::Input`], computes, publishes and records. Several reasons
+/// can arrive in one wake-up (e.g. a tick and an input).
+///
+/// Set-up (WaitSet creation and attachments) allocates; the loop itself
+/// does not, except inside iceoryx2 0.10's `wait_and_process_once`, which
+/// collects the triggered file descriptors into a small `Vec` per wake-up.
+pub fn run_loop<F>(
+    inputs: &[&dyn Wakeable],
+    settings: LoopSettings,
+    mut on_wake: F,
+) -> Result<LoopExit, CycleError>
+where
+    F: FnMut(WakeReason) -> Control,
+{
+    if inputs.is_empty() && settings.housekeeping.is_none() {
+        return Err(CycleError::NothingToWaitOn);
+    }
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| CycleError::Create(format!("{e:?}")))?;
+
+    let mut guards: Vec<WaitSetGuard<'_, '_, ipc::Service>> = Vec::with_capacity(inputs.len());
+    for input in inputs {
+        let guard = waitset
+            .attach_deadline(input.wake_listener(), settings.deadline)
+            .map_err(|e| CycleError::Attach { what: input.wake_service(), reason: format!("{e:?}") })?;
+        guards.push(guard);
+    }
+    let tick = match settings.housekeeping {
+        Some(period) => Some(waitset.attach_interval(period).map_err(|e| CycleError::Attach {
+            what: "housekeeping interval",
+            reason: format!("{e:?}"),
+        })?),
+        None => None,
+    };
+
+    let mut stop = false;
+    let mut failure: Option<IpcError> = None;
+    loop {
+        if crate::shutdown::shutdown_requested_no_consume() {
+            return Ok(LoopExit::Shutdown);
+        }
+        let mut dispatch = |id: WaitSetAttachmentId<ipc::Service>| -> CallbackProgression {
+            let reason = classify(&id, &guards, tick.as_ref());
+            let Some(reason) = reason else {
+                return CallbackProgression::Continue;
+            };
+            if let WakeReason::Input(i) = reason {
+                if let Err(e) = inputs[i].consume_wake_events() {
+                    failure = Some(e);
+                    return CallbackProgression::Stop;
+                }
+            }
+            match on_wake(reason) {
+                Control::Continue => CallbackProgression::Continue,
+                Control::Stop => {
+                    stop = true;
+                    CallbackProgression::Stop
+                }
+            }
+        };
+        let result = waitset.wait_and_process_once(&mut dispatch);
+        if let Some(e) = failure.take() {
+            return Err(CycleError::Ipc(e));
+        }
+        if stop {
+            return Ok(LoopExit::Stopped);
+        }
+        match result {
+            Ok(WaitSetRunResult::AllEventsHandled) | Ok(WaitSetRunResult::StopRequest) => {}
+            Ok(WaitSetRunResult::TerminationRequest) => {
+                crate::shutdown::latch();
+                return Ok(LoopExit::Shutdown);
+            }
+            Ok(WaitSetRunResult::Interrupt) => {
+                // Any EINTR lands here, e.g. SIGCONT after a SIGSTOP: only a
+                // termination signal ends the loop.
+                if crate::shutdown::interrupted_by_termination() {
+                    return Ok(LoopExit::Shutdown);
+                }
+            }
+            Err(e) => return Err(CycleError::Wait(format!("{e:?}"))),
+        }
+    }
+}
+
+fn classify(
+    id: &WaitSetAttachmentId<ipc::Service>,
+    guards: &[WaitSetGuard<'_, '_, ipc::Service>],
+    tick: Option<&WaitSetGuard<'_, '_, ipc::Service>>,
+) -> Option<WakeReason> {
+    if let Some(t) = tick {
+        if id.has_event_from(t) {
+            return Some(WakeReason::Tick);
+        }
+    }
+    for (i, g) in guards.iter().enumerate() {
+        if id.has_event_from(g) {
+            return Some(WakeReason::Input(i));
+        }
+        if id.has_missed_deadline(g) {
+            return Some(WakeReason::Deadline(i));
+        }
+    }
+    None
+}

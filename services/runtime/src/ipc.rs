@@ -1,0 +1,653 @@
+//! iceoryx2 plumbing: a node with a per-run prefix, and typed ports.
+//!
+//! - [`IpcNode`]: an `ipc::Service` node whose every shared-memory file and
+//!   socket is named with a per-run prefix (from `STILLWATER_IOX_PREFIX` or an
+//!   explicit argument), so runs and tests never see each other.
+//! - [`Output<T>`]: publisher + notifier on the service of the same name.
+//! - [`Input<T>`]: subscriber + listener; [`Input::drain_latest`] returns the
+//!   newest sample and counts what the consumer did not act on.
+//!
+//! Every service is created with the constants of
+//! [`shared_types::services`]: history 0, safe overflow, the publisher and
+//! subscriber limits, and a *service* maximum subscriber buffer of
+//! [`RECORDER_SUBSCRIBER_BUFFER`] so that the recorder can open any service;
+//! each [`Input`] then asks for its own buffer depth (the control path uses
+//! [`CONTROL_SUBSCRIBER_BUFFER`]).
+//!
+//! The ports of an `ipc::Service` node are single-threaded (`!Send`): create
+//! them in the thread that uses them.
+
+use std::cell::Cell;
+use std::fmt::Debug;
+
+use iceoryx2::node::{Node, NodeBuilder, NodeState};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::{
+    ipc, set_log_level_from_env_or, CallbackProgression, Config, FileName, LogLevel, NodeName, SemanticString,
+    ServiceName, ZeroCopySend,
+};
+use shared_types::services::{
+    CONTROL_SUBSCRIBER_BUFFER, HISTORY_SIZE, MAX_LOANS, MAX_PUBLISHERS, MAX_SUBSCRIBERS,
+    RECORDER_SUBSCRIBER_BUFFER,
+};
+use shared_types::HasHeader;
+
+/// The environment variable holding the per-run iceoryx2 prefix.
+pub const PREFIX_ENV: &str = "STILLWATER_IOX_PREFIX";
+/// The prefix used when neither an argument nor [`PREFIX_ENV`] gives one.
+pub const DEFAULT_PREFIX: &str = "stillwater_";
+
+/// What can go wrong with iceoryx2. Each variant names the service or port
+/// concerned and carries iceoryx2's own error (its `Debug` form: iceoryx2's
+/// error enums are plain and `Copy`).
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// A prefix, node name or service name is not acceptable to iceoryx2.
+    #[error("invalid {what} {value:?}: {reason}")]
+    InvalidName {
+        /// "prefix", "node name" or "service name".
+        what: &'static str,
+        /// The offending value.
+        value: String,
+        /// iceoryx2's reason.
+        reason: String,
+    },
+    /// The node could not be created.
+    #[error("cannot create iceoryx2 node {node:?}: {reason}")]
+    Node {
+        /// The node name.
+        node: String,
+        /// iceoryx2's reason.
+        reason: String,
+    },
+    /// A service could not be opened or created (often: it exists with
+    /// incompatible settings or payload type).
+    #[error("cannot open or create service {service:?}: {reason}")]
+    Service {
+        /// The service name.
+        service: String,
+        /// iceoryx2's reason.
+        reason: String,
+    },
+    /// A port (publisher, subscriber, notifier, listener) could not be created.
+    #[error("cannot create {port} on {service:?}: {reason}")]
+    Port {
+        /// "publisher", "subscriber", "notifier" or "listener".
+        port: &'static str,
+        /// The service name.
+        service: &'static str,
+        /// iceoryx2's reason.
+        reason: String,
+    },
+    /// Loaning a sample failed (all loans in use, or out of memory).
+    #[error("loan on {service:?} failed: {source:?}")]
+    Loan {
+        /// The service name.
+        service: &'static str,
+        /// iceoryx2's error.
+        #[source]
+        source: iceoryx2::port::LoanError,
+    },
+    /// Sending a sample failed.
+    #[error("send on {service:?} failed: {source:?}")]
+    Send {
+        /// The service name.
+        service: &'static str,
+        /// iceoryx2's error.
+        #[source]
+        source: iceoryx2::port::SendError,
+    },
+    /// The sample was sent, but the notification that wakes its subscribers failed.
+    #[error("notify on {service:?} failed (the sample was sent): {source:?}")]
+    Notify {
+        /// The service name.
+        service: &'static str,
+        /// iceoryx2's error.
+        #[source]
+        source: iceoryx2::port::notifier::NotifierNotifyError,
+    },
+    /// Receiving failed.
+    #[error("receive on {service:?} failed: {source:?}")]
+    Receive {
+        /// The service name.
+        service: &'static str,
+        /// iceoryx2's error.
+        #[source]
+        source: iceoryx2::port::ReceiveError,
+    },
+    /// [`remove_run_leftovers`] found live nodes on the prefix.
+    #[error("prefix {prefix:?} is still in use by {alive} live node(s)")]
+    PrefixInUse {
+        /// The prefix.
+        prefix: String,
+        /// Live nodes found.
+        alive: usize,
+    },
+    /// Listing the nodes of a prefix or removing a leftover failed.
+    #[error("cleanup of prefix {prefix:?} failed: {reason}")]
+    Cleanup {
+        /// The prefix.
+        prefix: String,
+        /// What failed.
+        reason: String,
+    },
+    /// Draining the listener failed.
+    #[error("listener wait on {service:?} failed: {reason}")]
+    Listen {
+        /// The service name.
+        service: &'static str,
+        /// iceoryx2's reason.
+        reason: String,
+    },
+}
+
+/// Sets iceoryx2's own log level to `Warn`, or to the level in the
+/// environment variable `IOX2_LOG_LEVEL` if set. Called by
+/// [`IpcNode::new`]; idempotent.
+///
+/// Combined with the explicit [`Config`] that [`IpcNode`] passes (no config
+/// file is searched), iceoryx2 prints nothing at start.
+pub fn quiet_iceoryx2_logging() {
+    set_log_level_from_env_or(LogLevel::Warn);
+}
+
+/// The prefix to use: `explicit` if given, else `$STILLWATER_IOX_PREFIX`,
+/// else [`DEFAULT_PREFIX`].
+pub fn resolve_prefix(explicit: Option<&str>) -> String {
+    match explicit {
+        Some(p) => p.to_string(),
+        None => std::env::var(PREFIX_ENV).unwrap_or_else(|_| DEFAULT_PREFIX.to_string()),
+    }
+}
+
+/// An iceoryx2 configuration with the default values and `prefix`.
+pub fn config_with_prefix(prefix: &str) -> Result<Config, IpcError> {
+    let mut config = Config::default();
+    config.global.prefix =
+        FileName::new(prefix.as_bytes()).map_err(|e| IpcError::InvalidName {
+            what: "prefix",
+            value: prefix.to_string(),
+            reason: format!("{e:?}"),
+        })?;
+    Ok(config)
+}
+
+/// A fresh publisher epoch: different after every restart (CLOCK_REALTIME
+/// microseconds mixed with the pid), never 0.
+pub fn new_epoch() -> u32 {
+    let micros = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_micros() as u64)
+        .unwrap_or(0);
+    let mixed = (micros ^ (micros >> 32) ^ u64::from(std::process::id()).rotate_left(16)) as u32;
+    mixed.max(1)
+}
+
+/// What [`remove_run_leftovers`] removed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Leftovers {
+    /// Dead nodes whose stale resources were removed.
+    pub dead_nodes: usize,
+    /// Files of the prefix removed from `/dev/shm` (the global management
+    /// segment).
+    pub files: usize,
+}
+
+/// Removes what a finished run leaves behind on `prefix`: the stale
+/// resources of dead nodes, and iceoryx2's per-prefix *global management
+/// segment* (`/dev/shm/<prefix>…node.<version>.global_mgmt`, a node counter
+/// that iceoryx2 0.10 creates persistent and never removes by itself).
+///
+/// Refuses with [`IpcError::PrefixInUse`] while any node of the prefix is
+/// alive: only the supervisor at the end of a run, or a test after dropping
+/// its nodes, should call this.
+pub fn remove_run_leftovers(prefix: &str) -> Result<Leftovers, IpcError> {
+    let config = config_with_prefix(prefix)?;
+    let mut alive = 0usize;
+    let mut dead = Vec::new();
+    Node::<ipc::Service>::list(&config, |state| {
+        match state {
+            NodeState::Alive(_) | NodeState::Inaccessible(_) | NodeState::Undefined(_) => alive += 1,
+            NodeState::Dead(view) => dead.push(view),
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::Cleanup { prefix: prefix.to_string(), reason: format!("{e:?}") })?;
+    if alive > 0 {
+        return Err(IpcError::PrefixInUse { prefix: prefix.to_string(), alive });
+    }
+    let mut out = Leftovers::default();
+    for view in dead {
+        view.try_remove_stale_resources()
+            .map_err(|e| IpcError::Cleanup { prefix: prefix.to_string(), reason: format!("{e:?}") })?;
+        out.dead_nodes += 1;
+    }
+    let rd = match std::fs::read_dir("/dev/shm") {
+        Ok(rd) => rd,
+        Err(_) => return Ok(out),
+    };
+    for entry in rd.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if name.starts_with(prefix) && name.ends_with(".global_mgmt") {
+            std::fs::remove_file(entry.path())
+                .map_err(|e| IpcError::Cleanup { prefix: prefix.to_string(), reason: format!("{}: {e}", name) })?;
+            out.files += 1;
+        }
+    }
+    Ok(out)
+}
+
+/// An iceoryx2 node of this process.
+pub struct IpcNode {
+    node: Node<ipc::Service>,
+    prefix: String,
+}
+
+impl Debug for IpcNode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("IpcNode")
+            .field("name", &self.node.name().as_str())
+            .field("prefix", &self.prefix)
+            .finish()
+    }
+}
+
+impl IpcNode {
+    /// Creates node `name` with the prefix from [`resolve_prefix`] (`prefix`,
+    /// else `$STILLWATER_IOX_PREFIX`, else [`DEFAULT_PREFIX`]). Quietens
+    /// iceoryx2's logging and installs the SIGINT/SIGTERM capture.
+    ///
+    /// Creating a node also removes the resources of dead nodes of the same
+    /// prefix (iceoryx2's `cleanup_dead_nodes_on_creation`).
+    pub fn new(name: &str, prefix: Option<&str>) -> Result<Self, IpcError> {
+        quiet_iceoryx2_logging();
+        crate::shutdown::install();
+        let prefix = resolve_prefix(prefix);
+        let config = config_with_prefix(&prefix)?;
+        let node_name = NodeName::new(name).map_err(|e| IpcError::InvalidName {
+            what: "node name",
+            value: name.to_string(),
+            reason: format!("{e:?}"),
+        })?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&config)
+            .create::<ipc::Service>()
+            .map_err(|e| IpcError::Node { node: name.to_string(), reason: format!("{e:?}") })?;
+        Ok(IpcNode { node, prefix })
+    }
+
+    /// The iceoryx2 node, for anything the wrappers do not cover.
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+
+    /// The prefix in use.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    /// Creates an [`Output`] on `service` (a `shared_types::services` name).
+    pub fn output<T>(&self, service: &'static str) -> Result<Output<T>, IpcError>
+    where
+        T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+    {
+        let name = service_name(service)?;
+        let pubsub = self
+            .node
+            .service_builder(&name)
+            .publish_subscribe::<T>()
+            .history_size(HISTORY_SIZE)
+            .subscriber_max_buffer_size(RECORDER_SUBSCRIBER_BUFFER)
+            .enable_safe_overflow(true)
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .open_or_create()
+            .map_err(|e| service_err(service, e))?;
+        let publisher = pubsub
+            .publisher_builder()
+            .max_loaned_samples(MAX_LOANS)
+            .create()
+            .map_err(|e| port_err("publisher", service, e))?;
+        let event = self.event_service(service, &name)?;
+        let notifier = event.notifier_builder().create().map_err(|e| port_err("notifier", service, e))?;
+        Ok(Output { service, publisher, notifier, epoch: new_epoch(), next_seq: 0, sent: 0, notify_failures: 0 })
+    }
+
+    /// Creates an [`Input`] on `service` with the control-path buffer depth
+    /// ([`CONTROL_SUBSCRIBER_BUFFER`]).
+    pub fn input<T>(&self, service: &'static str) -> Result<Input<T>, IpcError>
+    where
+        T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+    {
+        self.input_with_buffer(service, CONTROL_SUBSCRIBER_BUFFER)
+    }
+
+    /// Creates an [`Input`] on `service` keeping up to `buffer` unread
+    /// samples (at most [`RECORDER_SUBSCRIBER_BUFFER`]); older ones are
+    /// overwritten and counted as lost.
+    pub fn input_with_buffer<T>(&self, service: &'static str, buffer: usize) -> Result<Input<T>, IpcError>
+    where
+        T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+    {
+        let name = service_name(service)?;
+        let pubsub = self
+            .node
+            .service_builder(&name)
+            .publish_subscribe::<T>()
+            .history_size(HISTORY_SIZE)
+            .subscriber_max_buffer_size(RECORDER_SUBSCRIBER_BUFFER)
+            .enable_safe_overflow(true)
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .open_or_create()
+            .map_err(|e| service_err(service, e))?;
+        let buffer = buffer.clamp(1, RECORDER_SUBSCRIBER_BUFFER);
+        let subscriber = pubsub
+            .subscriber_builder()
+            .buffer_size(buffer)
+            .create()
+            .map_err(|e| port_err("subscriber", service, e))?;
+        let event = self.event_service(service, &name)?;
+        let listener = event.listener_builder().create().map_err(|e| port_err("listener", service, e))?;
+        Ok(Input {
+            service,
+            subscriber,
+            listener,
+            max_per_drain: 4 * buffer,
+            last: Cell::new(None),
+            counters: Cell::new(InputCounters::default()),
+        })
+    }
+
+    fn event_service(
+        &self,
+        service: &'static str,
+        name: &ServiceName,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
+        self.node
+            .service_builder(name)
+            .event()
+            .max_notifiers(MAX_PUBLISHERS)
+            .max_listeners(MAX_SUBSCRIBERS)
+            .open_or_create()
+            .map_err(|e| service_err(service, e))
+    }
+}
+
+fn service_name(service: &str) -> Result<ServiceName, IpcError> {
+    ServiceName::new(service).map_err(|e| IpcError::InvalidName {
+        what: "service name",
+        value: service.to_string(),
+        reason: format!("{e:?}"),
+    })
+}
+
+fn service_err(service: &str, e: impl Debug) -> IpcError {
+    IpcError::Service { service: service.to_string(), reason: format!("{e:?}") }
+}
+
+fn port_err(port: &'static str, service: &'static str, e: impl Debug) -> IpcError {
+    IpcError::Port { port, service, reason: format!("{e:?}") }
+}
+
+/// The sending side of a service: publisher plus notifier.
+pub struct Output<T>
+where
+    T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+{
+    service: &'static str,
+    publisher: Publisher<ipc::Service, T, ()>,
+    notifier: Notifier<ipc::Service>,
+    epoch: u32,
+    next_seq: u64,
+    sent: u64,
+    notify_failures: u64,
+}
+
+impl<T> Debug for Output<T>
+where
+    T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+{
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Output")
+            .field("service", &self.service)
+            .field("epoch", &self.epoch)
+            .field("sent", &self.sent)
+            .field("notify_failures", &self.notify_failures)
+            .finish()
+    }
+}
+
+impl<T> Output<T>
+where
+    T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+{
+    /// Publishes `value` as it is (loan, write, send), then notifies the
+    /// listeners. Never blocks (safe overflow), never allocates.
+    ///
+    /// On [`IpcError::Notify`] the sample *was* delivered; subscribers
+    /// waiting in a WaitSet wake at the next notification or deadline.
+    pub fn publish(&mut self, value: T) -> Result<(), IpcError> {
+        let service = self.service;
+        let sample = self.publisher.loan_uninit().map_err(|source| IpcError::Loan { service, source })?;
+        sample.write_payload(value).send().map_err(|source| IpcError::Send { service, source })?;
+        self.sent += 1;
+        self.next_seq = value.header().seq.wrapping_add(1).max(self.next_seq);
+        match self.notifier.notify() {
+            Ok(_) => Ok(()),
+            Err(source) => {
+                self.notify_failures += 1;
+                Err(IpcError::Notify { service, source })
+            }
+        }
+    }
+
+    /// Sets the header's `seq` (this output's own counter), `epoch` (this
+    /// output's, new at every start) and `stamp_ns`, then [`Self::publish`]es.
+    /// `origin_ns`, `cycle` and `flags` are left as the stage set them.
+    pub fn publish_stamped(&mut self, mut value: T, stamp_ns: u64) -> Result<(), IpcError> {
+        let h = value.header_mut();
+        h.seq = self.next_seq;
+        h.epoch = self.epoch;
+        h.stamp_ns = stamp_ns;
+        self.publish(value)
+    }
+
+    /// The epoch [`Self::publish_stamped`] writes.
+    pub fn epoch(&self) -> u32 {
+        self.epoch
+    }
+
+    /// The sequence number the next [`Self::publish_stamped`] writes.
+    pub fn next_seq(&self) -> u64 {
+        self.next_seq
+    }
+
+    /// Samples sent so far.
+    pub fn sent(&self) -> u64 {
+        self.sent
+    }
+
+    /// Notifications that failed so far (their samples were sent).
+    pub fn notify_failures(&self) -> u64 {
+        self.notify_failures
+    }
+
+    /// The service name.
+    pub fn service(&self) -> &'static str {
+        self.service
+    }
+}
+
+/// What an [`Input`] has seen so far.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct InputCounters {
+    /// Samples received from the subscriber buffer.
+    pub received: u64,
+    /// Samples received but superseded by a newer one in the same drain: the
+    /// consumer was slower than the publisher.
+    pub skipped: u64,
+    /// Samples never received: gaps in `header.seq` within one epoch (the
+    /// buffer overflowed and the oldest were overwritten).
+    pub overwritten: u64,
+    /// Samples whose `seq` did not increase within the epoch.
+    pub out_of_order: u64,
+    /// Changes of the publisher epoch (publisher restarts).
+    pub epoch_changes: u64,
+    /// Calls of [`Input::drain_latest`] that found nothing.
+    pub empty_drains: u64,
+}
+
+impl InputCounters {
+    /// Samples published that the consumer did not act on: skipped plus
+    /// overwritten.
+    pub fn lost(&self) -> u64 {
+        self.skipped + self.overwritten
+    }
+}
+
+/// The receiving side of a service: subscriber plus listener.
+///
+/// All methods take `&self` (the counters are in `Cell`s) so that an `Input`
+/// can be attached to a WaitSet and drained from its callback at once.
+pub struct Input<T>
+where
+    T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+{
+    service: &'static str,
+    subscriber: Subscriber<ipc::Service, T, ()>,
+    listener: Listener<ipc::Service>,
+    max_per_drain: usize,
+    last: Cell<Option<(u32, u64)>>,
+    counters: Cell<InputCounters>,
+}
+
+impl<T> Debug for Input<T>
+where
+    T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+{
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Input")
+            .field("service", &self.service)
+            .field("counters", &self.counters.get())
+            .finish()
+    }
+}
+
+impl<T> Input<T>
+where
+    T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+{
+    /// Drains the listener's pending events and receives every queued
+    /// sample; returns the newest (`None` if there was none). Samples
+    /// superseded within this drain are counted as skipped, gaps in the
+    /// sequence numbers as overwritten. Never blocks, never allocates.
+    ///
+    /// At most four buffer depths of samples are taken per call, so a
+    /// publisher flooding the service cannot hold the consumer here; what is
+    /// left is taken at the next call.
+    pub fn drain_latest(&self) -> Result<Option<T>, IpcError> {
+        self.consume_events()?;
+        let mut c = self.counters.get();
+        let mut newest: Option<T> = None;
+        let mut taken = 0usize;
+        while taken < self.max_per_drain {
+            let sample = match self.subscriber.receive() {
+                Ok(Some(s)) => s,
+                Ok(None) => break,
+                Err(source) => {
+                    self.counters.set(c);
+                    return Err(IpcError::Receive { service: self.service, source });
+                }
+            };
+            let value = *sample.payload();
+            drop(sample);
+            taken += 1;
+            c.received += 1;
+            self.account(&mut c, value.header().epoch, value.header().seq);
+            newest = Some(value);
+        }
+        if taken > 1 {
+            c.skipped += (taken - 1) as u64;
+        } else if taken == 0 {
+            c.empty_drains += 1;
+        }
+        self.counters.set(c);
+        Ok(newest)
+    }
+
+    fn account(&self, c: &mut InputCounters, epoch: u32, seq: u64) {
+        match self.last.get() {
+            Some((e, s)) if e == epoch => {
+                if seq > s {
+                    c.overwritten += seq - s - 1;
+                    self.last.set(Some((epoch, seq)));
+                } else {
+                    c.out_of_order += 1;
+                }
+            }
+            Some(_) => {
+                c.epoch_changes += 1;
+                self.last.set(Some((epoch, seq)));
+            }
+            None => self.last.set(Some((epoch, seq))),
+        }
+    }
+
+    /// Consumes the listener's pending events without receiving samples.
+    /// A WaitSet wakes again at once for a listener whose events are left
+    /// unconsumed (a busy loop), so [`crate::cycle::run_loop`] calls this on
+    /// every wake of this input before calling back.
+    pub fn consume_events(&self) -> Result<(), IpcError> {
+        self.listener
+            .try_wait(|_| {})
+            .map(|_| ())
+            .map_err(|e| IpcError::Listen { service: self.service, reason: format!("{e:?}") })
+    }
+
+    /// The counters so far.
+    pub fn counters(&self) -> InputCounters {
+        self.counters.get()
+    }
+
+    /// The service name.
+    pub fn service(&self) -> &'static str {
+        self.service
+    }
+
+    /// The listener, to attach to a WaitSet of one's own.
+    pub fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+}
+
+/// Anything [`crate::cycle::run_loop`] can wait on: an [`Input`] of any
+/// payload type.
+pub trait Wakeable {
+    /// The listener to attach.
+    fn wake_listener(&self) -> &Listener<ipc::Service>;
+    /// Consume the pending events of that listener.
+    fn consume_wake_events(&self) -> Result<(), IpcError>;
+    /// The service name, for messages.
+    fn wake_service(&self) -> &'static str;
+}
+
+impl<T> Wakeable for Input<T>
+where
+    T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+{
+    fn wake_listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+    fn consume_wake_events(&self) -> Result<(), IpcError> {
+        self.consume_events()
+    }
+    fn wake_service(&self) -> &'static str {
+        self.service
+    }
+}

@@ -1,0 +1,122 @@
+//! Launch-file sections of the hardware: `[sim]`, `[winch]`, `[initial]`.
+
+use platform::params::ParamError;
+use serde::{Deserialize, Serialize};
+
+/// `[sim]`: the integration of the plant.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    /// RK4 sub-step inside each 1 ms period (µs).
+    pub substep_us: u32,
+    /// Lockstep simulator only: the command computed from sample k reaches
+    /// the drives this long after the sample (µs), as in the process stack.
+    pub command_delay_us: u32,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            substep_us: 100,
+            command_delay_us: 0,
+        }
+    }
+}
+
+/// `[winch]`: the winch drives.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WinchConfig {
+    /// Time constant of the tension loop (s): set-point → applied tension
+    /// is a first-order lag; 0 = ideal (applied at once).
+    pub tau_s: f64,
+    /// With no fresh, valid command for this long the drives brake (ms).
+    pub command_timeout_ms: f64,
+}
+
+impl Default for WinchConfig {
+    fn default() -> Self {
+        WinchConfig {
+            tau_s: 0.0,
+            command_timeout_ms: 20.0,
+        }
+    }
+}
+
+/// `[initial]`: the plant's initial state (degrees at this edge).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InitialState {
+    /// Initial attitude θ(0) of {P} relative to {O} (deg).
+    pub theta_deg: [f64; 3],
+    /// Initial body rate ω_p(0) (deg/s).
+    pub omega_dps: [f64; 3],
+}
+
+impl Default for InitialState {
+    fn default() -> Self {
+        InitialState {
+            theta_deg: [0.0; 3],
+            omega_dps: [0.0; 3],
+        }
+    }
+}
+
+/// All the hardware's own sections.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct HardwareConfig {
+    pub sim: SimConfig,
+    pub winch: WinchConfig,
+    pub initial: InitialState,
+}
+
+impl HardwareConfig {
+    /// Refuse values that make no sense, naming the key.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        if !(1..=1000).contains(&self.sim.substep_us) || 1000 % self.sim.substep_us != 0 {
+            return Err(ParamError::new(
+                "sim.substep_us",
+                "must divide the 1000 µs period (1..=1000)",
+            ));
+        }
+        if self.sim.command_delay_us >= 1000 {
+            return Err(ParamError::new(
+                "sim.command_delay_us",
+                "must be < 1000 µs (one period)",
+            ));
+        }
+        if !(self.winch.tau_s.is_finite() && (0.0..=1.0).contains(&self.winch.tau_s)) {
+            return Err(ParamError::new("winch.tau_s", "must be in [0, 1] s"));
+        }
+        let t = self.winch.command_timeout_ms;
+        if !(t.is_finite() && (2.0..=1000.0).contains(&t)) {
+            return Err(ParamError::new(
+                "winch.command_timeout_ms",
+                "must be in [2, 1000] ms",
+            ));
+        }
+        if self
+            .initial
+            .theta_deg
+            .iter()
+            .any(|a| !(a.is_finite() && a.abs() <= 30.0))
+        {
+            return Err(ParamError::new(
+                "initial.theta_deg",
+                "each angle must be in [-30, 30] deg",
+            ));
+        }
+        if self
+            .initial
+            .omega_dps
+            .iter()
+            .any(|w| !(w.is_finite() && w.abs() <= 500.0))
+        {
+            return Err(ParamError::new(
+                "initial.omega_dps",
+                "each rate must be in [-500, 500] deg/s",
+            ));
+        }
+        Ok(())
+    }
+}

@@ -1,7 +1,12 @@
-//! The stillwater command library.
+//! The `stillwater` command as a library: launch files, the lockstep
+//! simulator, traces, metrics, plots and the command-line front end.
 
+pub mod cli;
+pub mod config;
 pub mod metrics;
 pub mod overlay;
 pub mod plots;
 pub mod progress;
+pub mod record;
+pub mod sim;
 pub mod trace;

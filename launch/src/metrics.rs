@@ -175,7 +175,11 @@ impl Acc {
 }
 
 fn diff(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [wrap_deg(a[0] - b[0]), wrap_deg(a[1] - b[1]), wrap_deg(a[2] - b[2])]
+    [
+        wrap_deg(a[0] - b[0]),
+        wrap_deg(a[1] - b[1]),
+        wrap_deg(a[2] - b[2]),
+    ]
 }
 
 /// Whether `scenario` is a step scenario (its name contains "step").
@@ -261,7 +265,9 @@ pub fn step_metrics(rows: &[TraceRow], opts: &MetricsOpts) -> StepMetrics {
         m.overshoot_pct[axis] = peak.max(0.0);
         // Settling: the sample after the last one outside the band.
         let band = opts.settling_band * span.abs();
-        let outside = |r: &TraceRow| !((y(r) - y1).abs() <= band);
+        // NaN counts as outside the band.
+        let inside = |r: &TraceRow| (y(r) - y1).abs() <= band;
+        let outside = |r: &TraceRow| !inside(r);
         m.settling_2pct_s[axis] = match after.iter().rposition(|r| outside(r)) {
             None => after[0].t_s - opts.step_time_s,
             Some(i) if i + 1 < after.len() => after[i + 1].t_s - opts.step_time_s,
@@ -305,17 +311,47 @@ pub fn summary_table(m: &Metrics) -> String {
     let row = |s: &mut String, name: &str, v: [f64; 3], prec: usize| {
         let _ = writeln!(s, "{name:<32}{}", fmt3(v, prec));
     };
-    row(&mut s, "tracking error max [deg] t>=3s", m.error_deg.max_abs_after_3s, 4);
-    row(&mut s, "tracking error rms [deg] t>=3s", m.error_deg.rms_after_3s, 4);
+    row(
+        &mut s,
+        "tracking error max [deg] t>=3s",
+        m.error_deg.max_abs_after_3s,
+        4,
+    );
+    row(
+        &mut s,
+        "tracking error rms [deg] t>=3s",
+        m.error_deg.rms_after_3s,
+        4,
+    );
     if let Some(st) = &m.step {
         row(&mut s, "step overshoot [%]", st.overshoot_pct, 2);
         row(&mut s, "step settling 2% [s]", st.settling_2pct_s, 3);
         row(&mut s, "step rise 10-90% [s]", st.rise_10_90_s, 3);
     }
-    row(&mut s, "estimate error rms [deg]", m.estimate_error_deg.rms, 4);
-    row(&mut s, "estimate error max [deg]", m.estimate_error_deg.max_abs, 4);
-    row(&mut s, "world error rms [deg] t>=3s", m.world_error_deg.rms_after_3s, 4);
-    row(&mut s, "world error max [deg] t>=3s", m.world_error_deg.max_abs_after_3s, 4);
+    row(
+        &mut s,
+        "estimate error rms [deg]",
+        m.estimate_error_deg.rms,
+        4,
+    );
+    row(
+        &mut s,
+        "estimate error max [deg]",
+        m.estimate_error_deg.max_abs,
+        4,
+    );
+    row(
+        &mut s,
+        "world error rms [deg] t>=3s",
+        m.world_error_deg.rms_after_3s,
+        4,
+    );
+    row(
+        &mut s,
+        "world error max [deg] t>=3s",
+        m.world_error_deg.max_abs_after_3s,
+        4,
+    );
     let _ = writeln!(
         s,
         "tensions [N]: min {:.2}  max {:.2}  saturated cycles {}",
@@ -358,22 +394,58 @@ pub fn compare_table(runs: &[Metrics]) -> String {
         "controller",
         runs.iter().map(|m| m.controller.clone()).collect(),
     );
-    let metric = |s: &mut String, name: &str, f: &dyn Fn(&Metrics) -> Option<[f64; 3]>, p: usize| {
-        let cells: Vec<String> = runs
-            .iter()
-            .map(|m| f(m).map(|v| cell3(v, p)).unwrap_or_else(|| "-".into()))
-            .collect();
-        line(s, name, cells);
-    };
-    metric(&mut s, "err max a/b/g [deg] t>=3s", &|m| Some(m.error_deg.max_abs_after_3s), 3);
-    metric(&mut s, "err rms a/b/g [deg] t>=3s", &|m| Some(m.error_deg.rms_after_3s), 3);
+    let metric =
+        |s: &mut String, name: &str, f: &dyn Fn(&Metrics) -> Option<[f64; 3]>, p: usize| {
+            let cells: Vec<String> = runs
+                .iter()
+                .map(|m| f(m).map(|v| cell3(v, p)).unwrap_or_else(|| "-".into()))
+                .collect();
+            line(s, name, cells);
+        };
+    metric(
+        &mut s,
+        "err max a/b/g [deg] t>=3s",
+        &|m| Some(m.error_deg.max_abs_after_3s),
+        3,
+    );
+    metric(
+        &mut s,
+        "err rms a/b/g [deg] t>=3s",
+        &|m| Some(m.error_deg.rms_after_3s),
+        3,
+    );
     if runs.iter().any(|m| m.step.is_some()) {
-        metric(&mut s, "overshoot a/b/g [%]", &|m| m.step.as_ref().map(|x| x.overshoot_pct), 1);
-        metric(&mut s, "settling 2% a/b/g [s]", &|m| m.step.as_ref().map(|x| x.settling_2pct_s), 3);
-        metric(&mut s, "rise 10-90 a/b/g [s]", &|m| m.step.as_ref().map(|x| x.rise_10_90_s), 3);
+        metric(
+            &mut s,
+            "overshoot a/b/g [%]",
+            &|m| m.step.as_ref().map(|x| x.overshoot_pct),
+            1,
+        );
+        metric(
+            &mut s,
+            "settling 2% a/b/g [s]",
+            &|m| m.step.as_ref().map(|x| x.settling_2pct_s),
+            3,
+        );
+        metric(
+            &mut s,
+            "rise 10-90 a/b/g [s]",
+            &|m| m.step.as_ref().map(|x| x.rise_10_90_s),
+            3,
+        );
     }
-    metric(&mut s, "world err rms a/b/g [deg]", &|m| Some(m.world_error_deg.rms_after_3s), 3);
-    metric(&mut s, "est err rms a/b/g [deg]", &|m| Some(m.estimate_error_deg.rms), 4);
+    metric(
+        &mut s,
+        "world err rms a/b/g [deg]",
+        &|m| Some(m.world_error_deg.rms_after_3s),
+        3,
+    );
+    metric(
+        &mut s,
+        "est err rms a/b/g [deg]",
+        &|m| Some(m.estimate_error_deg.rms),
+        4,
+    );
     line(
         &mut s,
         "tension min..max [N]",
@@ -384,7 +456,9 @@ pub fn compare_table(runs: &[Metrics]) -> String {
     line(
         &mut s,
         "saturated cycles",
-        runs.iter().map(|m| m.tension_n.saturated_cycles.to_string()).collect(),
+        runs.iter()
+            .map(|m| m.tension_n.saturated_cycles.to_string())
+            .collect(),
     );
     s
 }
@@ -419,7 +493,10 @@ mod tests {
                     let wd = wn * (1.0 - zeta * zeta).sqrt();
                     let phi = (zeta / (1.0 - zeta * zeta).sqrt()).atan();
                     let env = (-zeta * wn * tau).exp() / (1.0 - zeta * zeta).sqrt();
-                    (5.0, 5.0 * (1.0 - env * (wd * tau + std::f64::consts::FRAC_PI_2 - phi).sin()))
+                    (
+                        5.0,
+                        5.0 * (1.0 - env * (wd * tau + std::f64::consts::FRAC_PI_2 - phi).sin()),
+                    )
                 };
                 TraceRow {
                     t_s: t,
@@ -452,12 +529,24 @@ mod tests {
         let st = m.step.clone().expect("step scenario has step metrics");
         let os_theory = 100.0 * (-zeta * std::f64::consts::PI / (1.0 - zeta * zeta).sqrt()).exp();
         for a in 0..3 {
-            assert!((st.overshoot_pct[a] - os_theory).abs() < 0.05, "{}", st.overshoot_pct[a]);
+            assert!(
+                (st.overshoot_pct[a] - os_theory).abs() < 0.05,
+                "{}",
+                st.overshoot_pct[a]
+            );
             // 2 % settling of an underdamped 2nd-order system ≈ 4/(ζ ωn) = 0.8 s;
             // the envelope bound is an approximation, allow a wide band.
-            assert!(st.settling_2pct_s[a] > 0.5 && st.settling_2pct_s[a] < 0.9, "{}", st.settling_2pct_s[a]);
+            assert!(
+                st.settling_2pct_s[a] > 0.5 && st.settling_2pct_s[a] < 0.9,
+                "{}",
+                st.settling_2pct_s[a]
+            );
             // Rise 10-90 for ζ=0.5, ωn=10: ≈ 0.164 s.
-            assert!((st.rise_10_90_s[a] - 0.164).abs() < 0.01, "{}", st.rise_10_90_s[a]);
+            assert!(
+                (st.rise_10_90_s[a] - 0.164).abs() < 0.01,
+                "{}",
+                st.rise_10_90_s[a]
+            );
         }
         // Tension and flags.
         assert_eq!(m.tension_n.max, 20.0);
@@ -492,7 +581,11 @@ mod tests {
             .collect();
         let st = step_metrics(&rows, &MetricsOpts::default());
         for a in 0..3 {
-            assert!((st.settling_2pct_s[a] - 0.98).abs() < 1.5e-3, "{}", st.settling_2pct_s[a]);
+            assert!(
+                (st.settling_2pct_s[a] - 0.98).abs() < 1.5e-3,
+                "{}",
+                st.settling_2pct_s[a]
+            );
             assert!((st.rise_10_90_s[a] - 0.8).abs() < 1.5e-3);
             assert_eq!(st.overshoot_pct[a], 0.0);
         }

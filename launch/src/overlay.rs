@@ -97,10 +97,7 @@ impl fmt::Display for OverlayError {
                 expected,
                 got,
                 source,
-            } => write!(
-                f,
-                "{source}: key `{key}` expects a {expected}, got a {got}"
-            ),
+            } => write!(f, "{source}: key `{key}` expects a {expected}, got a {got}"),
             OverlayError::BadSet { arg } => write!(
                 f,
                 "--set `{arg}`: expected KEY=VALUE with KEY a dotted path (e.g. run.scenario=step)"
@@ -378,8 +375,8 @@ kp = [10.0, 10.0, 5.0]
     #[test]
     fn unknown_key_in_user_file_is_named() {
         let user = "[waves]\ngian = 2.0\n";
-        let e = load_layers(DEFAULT, Some((Path::new("launch.toml"), user)), &[], OPEN)
-            .unwrap_err();
+        let e =
+            load_layers(DEFAULT, Some((Path::new("launch.toml"), user)), &[], OPEN).unwrap_err();
         assert_eq!(
             e,
             OverlayError::UnknownKey {
@@ -419,8 +416,7 @@ kind = "imu-stuck"
         let v = load_layers(&def, Some((Path::new("launch.toml"), user)), &[], OPEN).unwrap();
         assert_eq!(v["faults"].as_array().unwrap().len(), 2);
         // But not when the path is not declared open.
-        let e = load_layers(DEFAULT, Some((Path::new("launch.toml"), user)), &[], &[])
-            .unwrap_err();
+        let e = load_layers(DEFAULT, Some((Path::new("launch.toml"), user)), &[], &[]).unwrap_err();
         assert_eq!(e.key(), Some("faults"));
     }
 
@@ -495,7 +491,11 @@ kind = "imu-stuck"
                     got: g,
                     ..
                 } => {
-                    assert_eq!((k.as_str(), ex.as_str(), g.as_str()), (key, expected, got), "{arg}")
+                    assert_eq!(
+                        (k.as_str(), ex.as_str(), g.as_str()),
+                        (key, expected, got),
+                        "{arg}"
+                    )
                 }
                 other => panic!("{arg}: unexpected {other:?}"),
             }
@@ -521,8 +521,8 @@ kind = "imu-stuck"
     #[test]
     fn parse_errors_carry_line_info() {
         let user = "[waves]\ngain = 1.0\nhs_m = = 2\n";
-        let e = load_layers(DEFAULT, Some((Path::new("launch.toml"), user)), &[], OPEN)
-            .unwrap_err();
+        let e =
+            load_layers(DEFAULT, Some((Path::new("launch.toml"), user)), &[], OPEN).unwrap_err();
         match &e {
             OverlayError::Parse { source, message } => {
                 assert_eq!(source, "launch.toml");

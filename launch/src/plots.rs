@@ -119,7 +119,9 @@ pub fn decimate(pts: &[(f64, f64)], max: usize) -> Vec<(f64, f64)> {
 fn finite_range(it: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
     let (lo, hi) = it
         .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
     (lo <= hi).then_some((lo, hi))
 }
 
@@ -201,7 +203,11 @@ fn draw_panel(area: &DrawingArea<SVGBackend, Shift>, p: &Panel, path: &Path) -> 
 
 /// Draw stacked panels into one SVG file.
 fn draw_panels(path: &Path, title: &str, panels: &[Panel]) -> Result<PathBuf> {
-    if panels.is_empty() || panels.iter().all(|p| p.series.iter().all(|s| s.points.is_empty())) {
+    if panels.is_empty()
+        || panels
+            .iter()
+            .all(|p| p.series.iter().all(|s| s.points.is_empty()))
+    {
         return Err(PlotError::Empty {
             path: path.to_path_buf(),
         });
@@ -210,9 +216,7 @@ fn draw_panels(path: &Path, title: &str, panels: &[Panel]) -> Result<PathBuf> {
     let h = 40 + PANEL_H * panels.len() as u32;
     let root = SVGBackend::new(path, (W, h)).into_drawing_area();
     root.fill(&WHITE).map_err(&err)?;
-    let root = root
-        .titled(title, ("sans-serif", 22))
-        .map_err(&err)?;
+    let root = root.titled(title, ("sans-serif", 22)).map_err(&err)?;
     let areas = root.split_evenly((panels.len(), 1));
     for (area, p) in areas.iter().zip(panels) {
         draw_panel(area, p, path)?;
@@ -261,9 +265,13 @@ pub fn plot_run(rows: &[TraceRow], dir: &Path, title: &str) -> Result<Vec<PathBu
     ensure_dir(dir)?;
     let mut out = Vec::new();
 
-    let p = axis_panels(rows, "wave disturbance torque", "N·m", ["Mex", "Mey", "Mez"], |r| {
-        r.disturbance()
-    });
+    let p = axis_panels(
+        rows,
+        "wave disturbance torque",
+        "N·m",
+        ["Mex", "Mey", "Mez"],
+        |r| r.disturbance(),
+    );
     out.push(draw_panels(
         &dir.join("disturbance.svg"),
         &format!("{title}: wave disturbance torque"),
@@ -277,7 +285,9 @@ pub fn plot_run(rows: &[TraceRow], dir: &Path, title: &str) -> Result<Vec<PathBu
             series: vec![
                 series(rows, "desired", Style::Dashed(DESIRED), |r| r.desired()[i]),
                 series(rows, "actual", Style::Solid(COLORS[i]), |r| r.actual()[i]),
-                series(rows, "estimate", Style::Solid(COLORS[4]), |r| r.estimate()[i]),
+                series(rows, "estimate", Style::Solid(COLORS[4]), |r| {
+                    r.estimate()[i]
+                }),
             ],
         })
         .collect();
@@ -314,14 +324,18 @@ pub fn plot_run(rows: &[TraceRow], dir: &Path, title: &str) -> Result<Vec<PathBu
         &p,
     )?);
 
-    let p = axis_panels(rows, "control torque", "N·m", ["Mx", "My", "Mz"], |r| r.torque());
+    let p = axis_panels(rows, "control torque", "N·m", ["Mx", "My", "Mz"], |r| {
+        r.torque()
+    });
     out.push(draw_panels(
         &dir.join("torques.svg"),
         &format!("{title}: control torque in {{P}}"),
         &p,
     )?);
 
-    let p = axis_panels(rows, "angular rate", "deg/s", ["ωx", "ωy", "ωz"], |r| r.rate());
+    let p = axis_panels(rows, "angular rate", "deg/s", ["ωx", "ωy", "ωz"], |r| {
+        r.rate()
+    });
     out.push(draw_panels(
         &dir.join("rates.svg"),
         &format!("{title}: angular rates"),
@@ -340,12 +354,17 @@ pub fn plot_compare(runs: &[(&str, &[TraceRow])], dir: &Path) -> Result<Vec<Path
         .map(|i| {
             let mut s: Vec<Series> = Vec::new();
             if let Some((_, rows)) = runs.first() {
-                s.push(series(rows, "desired", Style::Dashed(DESIRED), |r| r.desired()[i]));
+                s.push(series(rows, "desired", Style::Dashed(DESIRED), |r| {
+                    r.desired()[i]
+                }));
             }
             for (k, (name, rows)) in runs.iter().enumerate() {
-                s.push(series(rows, name, Style::Solid(COLORS[k % COLORS.len()]), |r| {
-                    r.actual()[i]
-                }));
+                s.push(series(
+                    rows,
+                    name,
+                    Style::Solid(COLORS[k % COLORS.len()]),
+                    |r| r.actual()[i],
+                ));
             }
             Panel {
                 caption: format!("attitude {}", AXES[i]),
@@ -434,6 +453,7 @@ pub fn plot_percentiles(
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
         .margin(12)
+        .margin_right(48)
         .x_label_area_size(40)
         .y_label_area_size(70)
         .build_cartesian_2d((1.0..xmax).log_scale(), 0.0..ymax)
@@ -450,7 +470,10 @@ pub fn plot_percentiles(
     for (k, ((name, _), pts)) in series.iter().zip(all).enumerate() {
         let c = COLORS[k % COLORS.len()];
         chart
-            .draw_series(LineSeries::new(decimate(&pts, MAX_POINTS), c.stroke_width(2)))
+            .draw_series(LineSeries::new(
+                decimate(&pts, MAX_POINTS),
+                c.stroke_width(2),
+            ))
             .map_err(&err)?
             .label(*name)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
@@ -511,14 +534,20 @@ pub fn plot_histogram(values_us: &[(f64, u64)], path: &Path, title: &str) -> Res
         .configure_mesh()
         .x_desc("latency [µs]")
         .y_desc("count")
+        .y_label_formatter(&|y| format!("{y:.0}"))
         .light_line_style(RGBColor(235, 235, 235))
         .label_style(("sans-serif", 13))
         .draw()
         .map_err(&err)?;
     chart
-        .draw_series(b.iter().zip(&widths).filter(|(x, _)| x.1 > 0).map(|(&(x, n), &w)| {
-            Rectangle::new([(x, 0.5), (x + w, n as f64)], COLORS[0].mix(0.8).filled())
-        }))
+        .draw_series(
+            b.iter()
+                .zip(&widths)
+                .filter(|(x, _)| x.1 > 0)
+                .map(|(&(x, n), &w)| {
+                    Rectangle::new([(x, 0.5), (x + w, n as f64)], COLORS[0].mix(0.8).filled())
+                }),
+        )
         .map_err(&err)?;
     root.present().map_err(&err)?;
     Ok(path.to_path_buf())
@@ -529,7 +558,8 @@ mod tests {
     use super::*;
 
     fn tmpdir(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("stillwater-plots-{}-{name}", std::process::id()));
+        let d =
+            std::env::temp_dir().join(format!("stillwater-plots-{}-{name}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
         d
     }
@@ -542,7 +572,11 @@ mod tests {
                 TraceRow {
                     t_s: t,
                     alpha_d_deg: if t > 2.0 { 5.0 } else { 0.0 },
-                    alpha_deg: if t > 2.0 { 5.0 - (-(t - 2.0) * 4.0).exp() * 5.0 } else { 0.0 },
+                    alpha_deg: if t > 2.0 {
+                        5.0 - (-(t - 2.0) * 4.0).exp() * 5.0
+                    } else {
+                        0.0
+                    },
                     beta_deg: 0.3 * s,
                     gamma_deg: 0.1 * s,
                     alpha_est_deg: 0.01,
@@ -563,7 +597,16 @@ mod tests {
     #[test]
     fn decimate_bounds_points_and_keeps_extremes() {
         let pts: Vec<(f64, f64)> = (0..100_000)
-            .map(|i| (i as f64, if i == 54_321 { 99.0 } else { (i as f64 * 0.01).sin() }))
+            .map(|i| {
+                (
+                    i as f64,
+                    if i == 54_321 {
+                        99.0
+                    } else {
+                        (i as f64 * 0.01).sin()
+                    },
+                )
+            })
             .collect();
         let d = decimate(&pts, MAX_POINTS);
         assert!(d.len() <= MAX_POINTS + 1, "{}", d.len());
@@ -583,7 +626,14 @@ mod tests {
             .collect();
         assert_eq!(
             names,
-            ["disturbance.svg", "attitude.svg", "errors.svg", "tensions.svg", "torques.svg", "rates.svg"]
+            [
+                "disturbance.svg",
+                "attitude.svg",
+                "errors.svg",
+                "tensions.svg",
+                "torques.svg",
+                "rates.svg"
+            ]
         );
         for f in &files {
             let svg = std::fs::read_to_string(f).unwrap();
@@ -591,7 +641,12 @@ mod tests {
             assert!(svg.contains("<text"), "{}", f.display());
             assert!(svg.contains("t [s]"));
             // Decimation keeps the file size bounded (20k samples/series).
-            assert!(svg.len() < 2_000_000, "{} is {} bytes", f.display(), svg.len());
+            assert!(
+                svg.len() < 2_000_000,
+                "{} is {} bytes",
+                f.display(),
+                svg.len()
+            );
         }
         let att = std::fs::read_to_string(dir.join("attitude.svg")).unwrap();
         assert!(att.contains("desired") && att.contains("actual"));
@@ -617,7 +672,10 @@ mod tests {
     #[test]
     fn empty_input_is_an_error_not_a_panic() {
         let dir = tmpdir("empty");
-        assert!(matches!(plot_run(&[], &dir, "x"), Err(PlotError::Empty { .. })));
+        assert!(matches!(
+            plot_run(&[], &dir, "x"),
+            Err(PlotError::Empty { .. })
+        ));
         assert!(matches!(
             plot_percentiles(&[("a", vec![])], &dir.join("p.svg"), "x"),
             Err(PlotError::Empty { .. })
@@ -649,14 +707,22 @@ mod tests {
             .map(|(i, &p)| (p, 20.0 + 10.0 * i as f64))
             .collect();
         let p = plot_percentiles(
-            &[("sensor", pcts.clone()), ("controller", pcts.iter().map(|&(p, v)| (p, v * 1.5)).collect())],
+            &[
+                ("sensor", pcts.clone()),
+                (
+                    "controller",
+                    pcts.iter().map(|&(p, v)| (p, v * 1.5)).collect(),
+                ),
+            ],
             &dir.join("pct.svg"),
             "latency percentiles",
         )
         .unwrap();
         let svg = std::fs::read_to_string(p).unwrap();
         assert!(svg.contains("99.9%") && svg.contains("sensor") && svg.contains("controller"));
-        let h: Vec<(f64, u64)> = (0..50).map(|i| (i as f64 * 2.0, if i == 10 { 100_000 } else { i % 3 })).collect();
+        let h: Vec<(f64, u64)> = (0..50)
+            .map(|i| (i as f64 * 2.0, if i == 10 { 100_000 } else { i % 3 }))
+            .collect();
         let p = plot_histogram(&h, &dir.join("hist.svg"), "jitter").unwrap();
         let svg = std::fs::read_to_string(p).unwrap();
         assert!(svg.contains("<rect") && svg.contains("jitter"));

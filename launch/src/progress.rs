@@ -33,7 +33,8 @@ impl Progress {
     /// A bar that is drawn iff `on`, regardless of the environment.
     pub fn with_enabled(total_cycles: u64, on: bool) -> Self {
         let bar = if on {
-            let bar = ProgressBar::with_draw_target(Some(total_cycles), ProgressDrawTarget::stderr());
+            let bar =
+                ProgressBar::with_draw_target(Some(total_cycles), ProgressDrawTarget::stderr());
             // The template is a constant; fall back to the default style if
             // indicatif ever rejects it.
             if let Ok(style) = ProgressStyle::with_template(

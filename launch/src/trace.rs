@@ -186,7 +186,11 @@ impl TraceRow {
     }
     /// Camera attitude in the world frame {S}, deg.
     pub fn camera_world(&self) -> [f64; 3] {
-        [self.cam_alpha_s_deg, self.cam_beta_s_deg, self.cam_gamma_s_deg]
+        [
+            self.cam_alpha_s_deg,
+            self.cam_beta_s_deg,
+            self.cam_gamma_s_deg,
+        ]
     }
     /// The CSV header line (without newline).
     pub fn header_line() -> String {
@@ -221,10 +225,11 @@ impl TraceWriter {
 
     /// Append one row.
     pub fn push(&mut self, row: &TraceRow) -> Result<(), TraceError> {
-        row.write_csv(&mut self.out).map_err(|source| TraceError::Io {
-            path: self.path.clone(),
-            source,
-        })?;
+        row.write_csv(&mut self.out)
+            .map_err(|source| TraceError::Io {
+                path: self.path.clone(),
+                source,
+            })?;
         self.rows += 1;
         Ok(())
     }

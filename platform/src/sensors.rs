@@ -31,7 +31,11 @@ impl ImuAxisSpec {
     pub fn gyro() -> Self {
         ImuAxisSpec {
             noise_density: 0.005f64.to_radians(),
-            bias: [0.05f64.to_radians(), -0.03f64.to_radians(), 0.02f64.to_radians()],
+            bias: [
+                0.05f64.to_radians(),
+                -0.03f64.to_radians(),
+                0.02f64.to_radians(),
+            ],
             bias_walk: 0.0005f64.to_radians(),
             resolution: 1e-5,
             full_scale: 2000f64.to_radians(),
@@ -60,7 +64,10 @@ impl ImuAxisSpec {
     fn validate(&self, key: &str) -> Result<(), ParamError> {
         let nn = |x: f64| x.is_finite() && x >= 0.0;
         if !nn(self.noise_density) {
-            return Err(ParamError::new(format!("{key}.noise_density"), "must be >= 0"));
+            return Err(ParamError::new(
+                format!("{key}.noise_density"),
+                "must be >= 0",
+            ));
         }
         if !self.bias.iter().all(|b| b.is_finite()) {
             return Err(ParamError::new(format!("{key}.bias"), "must be finite"));
@@ -96,7 +103,10 @@ pub struct EncoderSpec {
 
 impl Default for EncoderSpec {
     fn default() -> Self {
-        EncoderSpec { resolution_m: 1e-6, noise_m: 0.0 }
+        EncoderSpec {
+            resolution_m: 1e-6,
+            noise_m: 0.0,
+        }
     }
 }
 
@@ -143,7 +153,10 @@ impl SensorSpecs {
             platform_accel: self.platform_accel.ideal(),
             carrier_gyro: self.carrier_gyro.ideal(),
             carrier_accel: self.carrier_accel.ideal(),
-            encoder: EncoderSpec { resolution_m: 0.0, noise_m: 0.0 },
+            encoder: EncoderSpec {
+                resolution_m: 0.0,
+                noise_m: 0.0,
+            },
         }
     }
 
@@ -155,10 +168,16 @@ impl SensorSpecs {
         self.carrier_accel.validate("sensors.carrier_accel")?;
         let e = &self.encoder;
         if !(e.resolution_m.is_finite() && (0.0..0.01).contains(&e.resolution_m)) {
-            return Err(ParamError::new("sensors.encoder.resolution_m", "must be in [0, 0.01) m"));
+            return Err(ParamError::new(
+                "sensors.encoder.resolution_m",
+                "must be in [0, 0.01) m",
+            ));
         }
         if !(e.noise_m.is_finite() && (0.0..0.01).contains(&e.noise_m)) {
-            return Err(ParamError::new("sensors.encoder.noise_m", "must be in [0, 0.01) m"));
+            return Err(ParamError::new(
+                "sensors.encoder.noise_m",
+                "must be in [0, 0.01) m",
+            ));
         }
         Ok(())
     }

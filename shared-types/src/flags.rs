@@ -33,8 +33,11 @@ pub const FLAG_STALE_INPUT: Flags = 1 << 10;
 pub const FLAG_RESTARTED: Flags = 1 << 11;
 
 /// Flags that make a sample unusable for control: a command carrying any of
-/// these must never reach the winches.
-pub const FLAGS_FATAL: Flags = FLAG_NON_FINITE | FLAG_DEGRADED;
+/// these must never reach the winches. A stage that cannot produce a sound
+/// output says so with `FLAG_DEGRADED`; the channel-level flags (non-finite,
+/// out of range, stuck) are informative only, because the stage that sets
+/// them has already replaced the bad value and cleared its `valid` bit.
+pub const FLAGS_FATAL: Flags = FLAG_DEGRADED;
 
 /// Human names of the flag bits, for logs and reports.
 pub const FLAG_NAMES: [(Flags, &str); 12] = [

@@ -202,7 +202,15 @@ macro_rules! impl_has_header {
         }
     )*};
 }
-impl_has_header!(RawHw, Truth, SenseSample, EstState, TorqueCmd, WinchCmd, Setpoint);
+impl_has_header!(
+    RawHw,
+    Truth,
+    SenseSample,
+    EstState,
+    TorqueCmd,
+    WinchCmd,
+    Setpoint
+);
 
 #[cfg(test)]
 mod tests {

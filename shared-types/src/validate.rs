@@ -62,11 +62,11 @@ pub struct Ranges {
 impl Default for Ranges {
     fn default() -> Self {
         Ranges {
-            gyro_max: 35.0,        // 2000 °/s, a common MEMS full scale
-            accel_max: 160.0,      // 16 g
-            cable_len_max: 2.0,    // the platform's cables are ~0.4 m
-            tension_max: 1000.0,   // well above any drive's T_max
-            torque_max: 200.0,     // Σ T_max × lever arm, with margin
+            gyro_max: 35.0,      // 2000 °/s, a common MEMS full scale
+            accel_max: 160.0,    // 16 g
+            cable_len_max: 2.0,  // the platform's cables are ~0.4 m
+            tension_max: 1000.0, // well above any drive's T_max
+            torque_max: 200.0,   // Σ T_max × lever arm, with margin
             angle_max: 80f64.to_radians(),
         }
     }
@@ -144,7 +144,11 @@ impl Validate for TorqueCmd {
 impl Validate for WinchCmd {
     fn validate(&self, r: &Ranges) -> Result<(), Reject> {
         finite(&self.tension, "tension")?;
-        if self.tension.iter().any(|&t| !(0.0..=r.tension_max).contains(&t)) {
+        if self
+            .tension
+            .iter()
+            .any(|&t| !(0.0..=r.tension_max).contains(&t))
+        {
             return Err(Reject::OutOfRange("tension"));
         }
         finite(&self.torque_p, "torque_p")?;
@@ -214,7 +218,14 @@ mod tests {
     use super::*;
 
     fn h(seq: u64, epoch: u32, origin: u64) -> Header {
-        Header { seq, cycle: seq, origin_ns: origin, stamp_ns: origin + 10, epoch, flags: 0 }
+        Header {
+            seq,
+            cycle: seq,
+            origin_ns: origin,
+            stamp_ns: origin + 10,
+            epoch,
+            flags: 0,
+        }
     }
 
     #[test]
@@ -233,7 +244,10 @@ mod tests {
     #[test]
     fn stale_and_bad_stamps_are_rejected() {
         let mut t = SeqTracker::default();
-        assert_eq!(t.check(&h(0, 1, 100), 10_000_000, 1_000_000), Err(Reject::Stale));
+        assert_eq!(
+            t.check(&h(0, 1, 100), 10_000_000, 1_000_000),
+            Err(Reject::Stale)
+        );
         let mut bad = h(0, 1, 100);
         bad.stamp_ns = 50;
         assert_eq!(t.check(&bad, 200, 0), Err(Reject::BadStamp));
@@ -242,7 +256,10 @@ mod tests {
     #[test]
     fn winch_command_ranges() {
         let r = Ranges::default();
-        let mut c = WinchCmd { tension: [10.0; 4], ..Default::default() };
+        let mut c = WinchCmd {
+            tension: [10.0; 4],
+            ..Default::default()
+        };
         assert!(c.validate(&r).is_ok());
         c.tension[2] = f64::NAN;
         assert_eq!(c.validate(&r), Err(Reject::NonFinite("tension")));

@@ -43,7 +43,8 @@ pub fn wrap_pi(a: f64) -> f64 {
 /// Roll and pitch of a specific-force reading, if it has a usable direction.
 pub fn tilt_of(f: &Vector3<f64>) -> Option<(f64, f64)> {
     let h = (f.y * f.y + f.z * f.z).sqrt();
-    if !(f.norm() > 1e-6) || !h.is_finite() {
+    let n = f.norm();
+    if n.is_nan() || n <= 1e-6 || !h.is_finite() {
         return None;
     }
     Some((f.y.atan2(f.z), (-f.x).atan2(h)))

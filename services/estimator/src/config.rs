@@ -190,23 +190,31 @@ mod tests {
     #[test]
     fn unknown_keys_and_bad_values_are_refused_by_name() {
         assert!(toml::from_str::<EstimatorConfig>("dt = 0.001").is_err());
-        let mut c = EstimatorConfig::default();
-        c.carrier_tilt_tau_s = f64::NAN;
+        let c = EstimatorConfig {
+            carrier_tilt_tau_s: f64::NAN,
+            ..EstimatorConfig::default()
+        };
         assert_eq!(
             c.validate().unwrap_err().key,
             "estimator.carrier_tilt_tau_s"
         );
-        let mut c = EstimatorConfig::default();
-        c.dt_s = 0.0;
+        let c = EstimatorConfig {
+            dt_s: 0.0,
+            ..EstimatorConfig::default()
+        };
         assert_eq!(c.validate().unwrap_err().key, "estimator.dt_s");
-        let mut c = EstimatorConfig::default();
-        c.max_predict_cycles = 0;
+        let c = EstimatorConfig {
+            max_predict_cycles: 0,
+            ..EstimatorConfig::default()
+        };
         assert_eq!(
             c.validate().unwrap_err().key,
             "estimator.max_predict_cycles"
         );
-        let mut c = EstimatorConfig::default();
-        c.fk_residual_tol_m = -1.0;
+        let c = EstimatorConfig {
+            fk_residual_tol_m: -1.0,
+            ..EstimatorConfig::default()
+        };
         assert_eq!(c.validate().unwrap_err().key, "estimator.fk_residual_tol_m");
     }
 }

@@ -62,7 +62,10 @@ pub struct LoopSettings {
 impl LoopSettings {
     /// `deadline` per input and a 10 Hz housekeeping tick.
     pub fn new(deadline: Duration) -> Self {
-        LoopSettings { deadline, housekeeping: Some(Duration::from_millis(100)) }
+        LoopSettings {
+            deadline,
+            housekeeping: Some(Duration::from_millis(100)),
+        }
     }
 }
 
@@ -119,14 +122,21 @@ where
     for input in inputs {
         let guard = waitset
             .attach_deadline(input.wake_listener(), settings.deadline)
-            .map_err(|e| CycleError::Attach { what: input.wake_service(), reason: format!("{e:?}") })?;
+            .map_err(|e| CycleError::Attach {
+                what: input.wake_service(),
+                reason: format!("{e:?}"),
+            })?;
         guards.push(guard);
     }
     let tick = match settings.housekeeping {
-        Some(period) => Some(waitset.attach_interval(period).map_err(|e| CycleError::Attach {
-            what: "housekeeping interval",
-            reason: format!("{e:?}"),
-        })?),
+        Some(period) => Some(
+            waitset
+                .attach_interval(period)
+                .map_err(|e| CycleError::Attach {
+                    what: "housekeeping interval",
+                    reason: format!("{e:?}"),
+                })?,
+        ),
         None => None,
     };
 

@@ -26,8 +26,8 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{
-    ipc, set_log_level_from_env_or, CallbackProgression, Config, FileName, LogLevel, NodeName, SemanticString,
-    ServiceName, ZeroCopySend,
+    ipc, set_log_level_from_env_or, CallbackProgression, Config, FileName, LogLevel, NodeName,
+    SemanticString, ServiceName, ZeroCopySend,
 };
 use shared_types::services::{
     CONTROL_SUBSCRIBER_BUFFER, HISTORY_SIZE, MAX_LOANS, MAX_PUBLISHERS, MAX_SUBSCRIBERS,
@@ -166,12 +166,11 @@ pub fn resolve_prefix(explicit: Option<&str>) -> String {
 /// An iceoryx2 configuration with the default values and `prefix`.
 pub fn config_with_prefix(prefix: &str) -> Result<Config, IpcError> {
     let mut config = Config::default();
-    config.global.prefix =
-        FileName::new(prefix.as_bytes()).map_err(|e| IpcError::InvalidName {
-            what: "prefix",
-            value: prefix.to_string(),
-            reason: format!("{e:?}"),
-        })?;
+    config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| IpcError::InvalidName {
+        what: "prefix",
+        value: prefix.to_string(),
+        reason: format!("{e:?}"),
+    })?;
     Ok(config)
 }
 
@@ -210,19 +209,30 @@ pub fn remove_run_leftovers(prefix: &str) -> Result<Leftovers, IpcError> {
     let mut dead = Vec::new();
     Node::<ipc::Service>::list(&config, |state| {
         match state {
-            NodeState::Alive(_) | NodeState::Inaccessible(_) | NodeState::Undefined(_) => alive += 1,
+            NodeState::Alive(_) | NodeState::Inaccessible(_) | NodeState::Undefined(_) => {
+                alive += 1
+            }
             NodeState::Dead(view) => dead.push(view),
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| IpcError::Cleanup { prefix: prefix.to_string(), reason: format!("{e:?}") })?;
+    .map_err(|e| IpcError::Cleanup {
+        prefix: prefix.to_string(),
+        reason: format!("{e:?}"),
+    })?;
     if alive > 0 {
-        return Err(IpcError::PrefixInUse { prefix: prefix.to_string(), alive });
+        return Err(IpcError::PrefixInUse {
+            prefix: prefix.to_string(),
+            alive,
+        });
     }
     let mut out = Leftovers::default();
     for view in dead {
         view.try_remove_stale_resources()
-            .map_err(|e| IpcError::Cleanup { prefix: prefix.to_string(), reason: format!("{e:?}") })?;
+            .map_err(|e| IpcError::Cleanup {
+                prefix: prefix.to_string(),
+                reason: format!("{e:?}"),
+            })?;
         out.dead_nodes += 1;
     }
     let rd = match std::fs::read_dir("/dev/shm") {
@@ -233,8 +243,10 @@ pub fn remove_run_leftovers(prefix: &str) -> Result<Leftovers, IpcError> {
         let name = entry.file_name();
         let name = name.to_string_lossy();
         if name.starts_with(prefix) && name.ends_with(".global_mgmt") {
-            std::fs::remove_file(entry.path())
-                .map_err(|e| IpcError::Cleanup { prefix: prefix.to_string(), reason: format!("{}: {e}", name) })?;
+            std::fs::remove_file(entry.path()).map_err(|e| IpcError::Cleanup {
+                prefix: prefix.to_string(),
+                reason: format!("{}: {e}", name),
+            })?;
             out.files += 1;
         }
     }
@@ -277,7 +289,10 @@ impl IpcNode {
             .name(&node_name)
             .config(&config)
             .create::<ipc::Service>()
-            .map_err(|e| IpcError::Node { node: name.to_string(), reason: format!("{e:?}") })?;
+            .map_err(|e| IpcError::Node {
+                node: name.to_string(),
+                reason: format!("{e:?}"),
+            })?;
         Ok(IpcNode { node, prefix })
     }
 
@@ -314,8 +329,19 @@ impl IpcNode {
             .create()
             .map_err(|e| port_err("publisher", service, e))?;
         let event = self.event_service(service, &name)?;
-        let notifier = event.notifier_builder().create().map_err(|e| port_err("notifier", service, e))?;
-        Ok(Output { service, publisher, notifier, epoch: new_epoch(), next_seq: 0, sent: 0, notify_failures: 0 })
+        let notifier = event
+            .notifier_builder()
+            .create()
+            .map_err(|e| port_err("notifier", service, e))?;
+        Ok(Output {
+            service,
+            publisher,
+            notifier,
+            epoch: new_epoch(),
+            next_seq: 0,
+            sent: 0,
+            notify_failures: 0,
+        })
     }
 
     /// Creates an [`Input`] on `service` with the control-path buffer depth
@@ -330,7 +356,11 @@ impl IpcNode {
     /// Creates an [`Input`] on `service` keeping up to `buffer` unread
     /// samples (at most [`RECORDER_SUBSCRIBER_BUFFER`]); older ones are
     /// overwritten and counted as lost.
-    pub fn input_with_buffer<T>(&self, service: &'static str, buffer: usize) -> Result<Input<T>, IpcError>
+    pub fn input_with_buffer<T>(
+        &self,
+        service: &'static str,
+        buffer: usize,
+    ) -> Result<Input<T>, IpcError>
     where
         T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
     {
@@ -353,7 +383,10 @@ impl IpcNode {
             .create()
             .map_err(|e| port_err("subscriber", service, e))?;
         let event = self.event_service(service, &name)?;
-        let listener = event.listener_builder().create().map_err(|e| port_err("listener", service, e))?;
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(|e| port_err("listener", service, e))?;
         Ok(Input {
             service,
             subscriber,
@@ -388,11 +421,18 @@ fn service_name(service: &str) -> Result<ServiceName, IpcError> {
 }
 
 fn service_err(service: &str, e: impl Debug) -> IpcError {
-    IpcError::Service { service: service.to_string(), reason: format!("{e:?}") }
+    IpcError::Service {
+        service: service.to_string(),
+        reason: format!("{e:?}"),
+    }
 }
 
 fn port_err(port: &'static str, service: &'static str, e: impl Debug) -> IpcError {
-    IpcError::Port { port, service, reason: format!("{e:?}") }
+    IpcError::Port {
+        port,
+        service,
+        reason: format!("{e:?}"),
+    }
 }
 
 /// The sending side of a service: publisher plus notifier.
@@ -434,8 +474,14 @@ where
     /// waiting in a WaitSet wake at the next notification or deadline.
     pub fn publish(&mut self, value: T) -> Result<(), IpcError> {
         let service = self.service;
-        let sample = self.publisher.loan_uninit().map_err(|source| IpcError::Loan { service, source })?;
-        sample.write_payload(value).send().map_err(|source| IpcError::Send { service, source })?;
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|source| IpcError::Loan { service, source })?;
+        sample
+            .write_payload(value)
+            .send()
+            .map_err(|source| IpcError::Send { service, source })?;
         self.sent += 1;
         self.next_seq = value.header().seq.wrapping_add(1).max(self.next_seq);
         match self.notifier.notify() {
@@ -562,7 +608,10 @@ where
                 Ok(None) => break,
                 Err(source) => {
                     self.counters.set(c);
-                    return Err(IpcError::Receive { service: self.service, source });
+                    return Err(IpcError::Receive {
+                        service: self.service,
+                        source,
+                    });
                 }
             };
             let value = *sample.payload();
@@ -607,7 +656,10 @@ where
         self.listener
             .try_wait(|_| {})
             .map(|_| ())
-            .map_err(|e| IpcError::Listen { service: self.service, reason: format!("{e:?}") })
+            .map_err(|e| IpcError::Listen {
+                service: self.service,
+                reason: format!("{e:?}"),
+            })
     }
 
     /// The counters so far.

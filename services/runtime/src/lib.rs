@@ -18,6 +18,11 @@
 //! [`cycle::run_loop`] with a closure that drains inputs, steps the stage,
 //! publishes and records timing; at the end [`timing::StageTimers::write_histograms`].
 
+#![warn(missing_docs)]
+// `unsafe` is allowed in exactly two functions of `rt` (mlockall, a
+// multi-CPU sched_setaffinity), each with its SAFETY argument.
+#![deny(unsafe_code)]
+
 pub mod clock;
 pub mod cycle;
 pub mod ipc;

@@ -19,7 +19,7 @@
 
 use serde::{Deserialize, Serialize};
 use thread_priority::{
-    RealtimeThreadSchedulePolicy, ThreadPriority, ThreadSchedulePolicy, ThreadPriorityValue,
+    RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
 };
 
 /// What real-time settings a process asks for (from the launch file).
@@ -81,7 +81,10 @@ pub fn apply(settings: &RtSettings) -> RtReport {
     if settings.mlockall {
         match lock_all_memory() {
             Ok(()) => locked = true,
-            Err(e) => warn(&mut warnings, format!("mlockall(MCL_CURRENT|MCL_FUTURE) refused: {e}")),
+            Err(e) => warn(
+                &mut warnings,
+                format!("mlockall(MCL_CURRENT|MCL_FUTURE) refused: {e}"),
+            ),
         }
     }
     if settings.prefault_stack_kib > 0 {
@@ -90,32 +93,50 @@ pub fn apply(settings: &RtSettings) -> RtReport {
 
     if !settings.cpus.is_empty() {
         if let Err(e) = set_affinity(&settings.cpus) {
-            warn(&mut warnings, format!("CPU affinity {:?} refused: {e}", settings.cpus));
+            warn(
+                &mut warnings,
+                format!("CPU affinity {:?} refused: {e}", settings.cpus),
+            );
         }
     }
 
     if let Some(p) = settings.priority {
         if let Err(e) = set_fifo(p) {
-            warn(&mut warnings, format!("SCHED_FIFO priority {p} refused: {e}"));
+            warn(
+                &mut warnings,
+                format!("SCHED_FIFO priority {p} refused: {e}"),
+            );
         }
     }
 
     let (policy, priority) = match read_policy() {
         Ok(v) => v,
         Err(e) => {
-            warn(&mut warnings, format!("cannot read back the scheduling policy: {e}"));
+            warn(
+                &mut warnings,
+                format!("cannot read back the scheduling policy: {e}"),
+            );
             ("unknown".to_string(), 0)
         }
     };
     let cpus = match core_affinity::get_core_ids() {
         Some(ids) => ids.into_iter().map(|c| c.id).collect(),
         None => {
-            warn(&mut warnings, "cannot read back the CPU affinity".to_string());
+            warn(
+                &mut warnings,
+                "cannot read back the CPU affinity".to_string(),
+            );
             Vec::new()
         }
     };
 
-    let report = RtReport { policy, priority, cpus, mlockall: locked, warnings };
+    let report = RtReport {
+        policy,
+        priority,
+        cpus,
+        mlockall: locked,
+        warnings,
+    };
     tracing::info!(
         policy = %report.policy,
         priority = report.priority,
@@ -174,7 +195,10 @@ fn set_affinity(cpus: &[usize]) -> Result<(), String> {
         if core_affinity::set_for_current(core_affinity::CoreId { id: *one }) {
             return Ok(());
         }
-        return Err(format!("sched_setaffinity({one}): {}", std::io::Error::last_os_error()));
+        return Err(format!(
+            "sched_setaffinity({one}): {}",
+            std::io::Error::last_os_error()
+        ));
     }
     set_affinity_mask(cpus)
 }
@@ -198,7 +222,10 @@ fn set_affinity_mask(cpus: &[usize]) -> Result<(), String> {
     if rc == 0 {
         Ok(())
     } else {
-        Err(format!("sched_setaffinity({cpus:?}): {}", std::io::Error::last_os_error()))
+        Err(format!(
+            "sched_setaffinity({cpus:?}): {}",
+            std::io::Error::last_os_error()
+        ))
     }
 }
 
@@ -223,7 +250,11 @@ pub fn prefault_stack(kib: usize) {
         let mut page = [0u8; 4096];
         // black_box keeps the writes (and the frame) from being optimised away.
         std::hint::black_box(&mut page);
-        let below = if frames_left > 1 { touch(frames_left - 1) } else { 0 };
+        let below = if frames_left > 1 {
+            touch(frames_left - 1)
+        } else {
+            0
+        };
         page[frames_left % 4096].wrapping_add(below)
     }
     std::hint::black_box(touch(kib.div_ceil(4)));
@@ -252,7 +283,10 @@ mod tests {
         if report.policy == "SCHED_FIFO" {
             assert_eq!(report.priority, 10);
         } else {
-            assert!(!report.warnings.is_empty(), "refused setting without a warning");
+            assert!(
+                !report.warnings.is_empty(),
+                "refused setting without a warning"
+            );
         }
         if report.cpus != vec![0] {
             assert!(report.warnings.iter().any(|w| w.contains("affinity")));
@@ -265,7 +299,12 @@ mod tests {
         let handle = std::thread::spawn(|| {
             let n = core_affinity::get_core_ids().map(|v| v.len()).unwrap_or(1);
             let cpus: Vec<usize> = (0..n.min(2)).collect();
-            let settings = RtSettings { priority: None, cpus, mlockall: false, prefault_stack_kib: 0 };
+            let settings = RtSettings {
+                priority: None,
+                cpus,
+                mlockall: false,
+                prefault_stack_kib: 0,
+            };
             (settings.clone(), apply(&settings))
         });
         let (settings, report) = handle.join().expect("rt thread");
@@ -277,7 +316,10 @@ mod tests {
     #[test]
     fn bad_priority_is_a_warning_not_a_failure() {
         let report = std::thread::spawn(|| {
-            apply(&RtSettings { priority: Some(0), ..Default::default() })
+            apply(&RtSettings {
+                priority: Some(0),
+                ..Default::default()
+            })
         })
         .join()
         .expect("rt thread");

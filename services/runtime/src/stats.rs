@@ -99,7 +99,10 @@ impl StatsPublisher {
     /// The sample [`Self::publish`] would send now (for tests and logs).
     pub fn sample(&self, counters: &Counters, timers: &StageTimers, now_ns: u64) -> Stats {
         Stats {
-            header: Header { origin_ns: now_ns, ..Header::default() },
+            header: Header {
+                origin_ns: now_ns,
+                ..Header::default()
+            },
             process: self.process.code(),
             pid: self.pid,
             cycles: counters.cycles,
@@ -115,7 +118,12 @@ impl StatsPublisher {
 
     /// Publishes the stats now (header stamped with `now_ns`, own sequence
     /// and epoch), heartbeat +1.
-    pub fn publish(&mut self, counters: &Counters, timers: &StageTimers, now_ns: u64) -> Result<(), IpcError> {
+    pub fn publish(
+        &mut self,
+        counters: &Counters,
+        timers: &StageTimers,
+        now_ns: u64,
+    ) -> Result<(), IpcError> {
         let sample = self.sample(counters, timers, now_ns);
         self.heartbeat += 1;
         self.last_publish_ns = Some(now_ns);
@@ -124,7 +132,12 @@ impl StatsPublisher {
 
     /// Publishes if [`STATS_PERIOD`] has passed since the last publication
     /// (for loops without a housekeeping tick). Returns whether it published.
-    pub fn publish_if_due(&mut self, counters: &Counters, timers: &StageTimers, now_ns: u64) -> Result<bool, IpcError> {
+    pub fn publish_if_due(
+        &mut self,
+        counters: &Counters,
+        timers: &StageTimers,
+        now_ns: u64,
+    ) -> Result<bool, IpcError> {
         let due = match self.last_publish_ns {
             Some(t) => now_ns.saturating_sub(t) >= STATS_PERIOD.as_nanos() as u64,
             None => true,

@@ -96,7 +96,10 @@ impl StageTimers {
     /// The four standard histograms ("input_age", "compute", "output_age",
     /// "period").
     pub fn new() -> Result<Self, TimingError> {
-        let mut t = StageTimers { hists: Vec::with_capacity(8), last_arrival_ns: None };
+        let mut t = StageTimers {
+            hists: Vec::with_capacity(8),
+            last_arrival_ns: None,
+        };
         for name in ["input_age", "compute", "output_age", "period"] {
             t.add(name)?;
         }
@@ -108,8 +111,12 @@ impl StageTimers {
         if self.hists.iter().any(|(n, _)| *n == name) {
             return Err(TimingError::Duplicate(name));
         }
-        let h = Histogram::new_with_bounds(LOWEST_NS, HIGHEST_NS, SIGFIG)
-            .map_err(|e| TimingError::Create { name, reason: format!("{e:?}") })?;
+        let h = Histogram::new_with_bounds(LOWEST_NS, HIGHEST_NS, SIGFIG).map_err(|e| {
+            TimingError::Create {
+                name,
+                reason: format!("{e:?}"),
+            }
+        })?;
         self.hists.push((name, h));
         Ok(HistId(self.hists.len() - 1))
     }
@@ -144,12 +151,22 @@ impl StageTimers {
     /// Percentile `q` (0..=1) of histogram `id` in ns (0 if empty). Scans
     /// the histogram: for housekeeping, not for every cycle.
     pub fn value_at_quantile_ns(&self, id: HistId, q: f64) -> u64 {
-        self.histogram(id).map(|h| if h.is_empty() { 0 } else { h.value_at_quantile(q) }).unwrap_or(0)
+        self.histogram(id)
+            .map(|h| {
+                if h.is_empty() {
+                    0
+                } else {
+                    h.value_at_quantile(q)
+                }
+            })
+            .unwrap_or(0)
     }
 
     /// Maximum of histogram `id` in ns (0 if empty).
     pub fn max_ns(&self, id: HistId) -> u64 {
-        self.histogram(id).map(|h| if h.is_empty() { 0 } else { h.max() }).unwrap_or(0)
+        self.histogram(id)
+            .map(|h| if h.is_empty() { 0 } else { h.max() })
+            .unwrap_or(0)
     }
 
     /// The µs summary of histogram `id`.
@@ -174,20 +191,32 @@ impl StageTimers {
     /// percentile distribution, values in µs) and `DIR/PROCESS.hist.json`
     /// with `{hist: {count, p50, p99, p999, p9999, max, mean}}` in µs.
     /// Creates `dir` if needed. Returns the files written.
-    pub fn write_histograms(&self, dir: &Path, process_name: &str) -> Result<Vec<PathBuf>, TimingError> {
-        std::fs::create_dir_all(dir).map_err(|source| TimingError::Io { path: dir.to_path_buf(), source })?;
+    pub fn write_histograms(
+        &self,
+        dir: &Path,
+        process_name: &str,
+    ) -> Result<Vec<PathBuf>, TimingError> {
+        std::fs::create_dir_all(dir).map_err(|source| TimingError::Io {
+            path: dir.to_path_buf(),
+            source,
+        })?;
         let mut written = Vec::with_capacity(self.hists.len() + 1);
         let mut summary = serde_json::Map::new();
         for (name, h) in &self.hists {
             let path = dir.join(format!("{process_name}.{name}.hgrm"));
-            std::fs::write(&path, percentile_text(h))
-                .map_err(|source| TimingError::Io { path: path.clone(), source })?;
+            std::fs::write(&path, percentile_text(h)).map_err(|source| TimingError::Io {
+                path: path.clone(),
+                source,
+            })?;
             written.push(path);
             summary.insert((*name).to_string(), serde_json::to_value(summarize(h))?);
         }
         let path = dir.join(format!("{process_name}.hist.json"));
         let json = serde_json::to_string_pretty(&serde_json::Value::Object(summary))?;
-        std::fs::write(&path, json).map_err(|source| TimingError::Io { path: path.clone(), source })?;
+        std::fs::write(&path, json).map_err(|source| TimingError::Io {
+            path: path.clone(),
+            source,
+        })?;
         written.push(path);
         Ok(written)
     }
@@ -215,7 +244,11 @@ fn summarize(h: &Histogram<u64>) -> Summary {
 /// plotters.
 pub fn percentile_text(h: &Histogram<u64>) -> String {
     let mut out = String::with_capacity(8 * 1024);
-    let _ = writeln!(out, "{:>12} {:>14} {:>10} {:>14}\n", "Value", "Percentile", "TotalCount", "1/(1-Percentile)");
+    let _ = writeln!(
+        out,
+        "{:>12} {:>14} {:>10} {:>14}\n",
+        "Value", "Percentile", "TotalCount", "1/(1-Percentile)"
+    );
     let mut total: u64 = 0;
     if !h.is_empty() {
         for v in h.iter_quantiles(5) {
@@ -223,7 +256,11 @@ pub fn percentile_text(h: &Histogram<u64>) -> String {
             let value = v.value_iterated_to() as f64 / NS_PER_US;
             let q = v.quantile_iterated_to();
             if q < 1.0 {
-                let _ = writeln!(out, "{value:12.3} {q:2.12} {total:10} {:14.2}", 1.0 / (1.0 - q));
+                let _ = writeln!(
+                    out,
+                    "{value:12.3} {q:2.12} {total:10} {:14.2}",
+                    1.0 / (1.0 - q)
+                );
             } else {
                 let _ = writeln!(out, "{value:12.3} {q:2.12} {total:10}");
             }
@@ -232,12 +269,30 @@ pub fn percentile_text(h: &Histogram<u64>) -> String {
     let (mean, stdev, max) = if h.is_empty() {
         (0.0, 0.0, 0.0)
     } else {
-        (h.mean() / NS_PER_US, h.stdev() / NS_PER_US, h.max() as f64 / NS_PER_US)
+        (
+            h.mean() / NS_PER_US,
+            h.stdev() / NS_PER_US,
+            h.max() as f64 / NS_PER_US,
+        )
     };
-    let sub_buckets = (2.0 * 10f64.powi(i32::from(h.sigfig()))).log2().ceil().exp2() as u64;
-    let _ = writeln!(out, "#[Mean    = {mean:12.3}, StdDeviation   = {stdev:12.3}]");
-    let _ = writeln!(out, "#[Max     = {max:12.3}, Total count    = {:12}]", h.len());
-    let _ = writeln!(out, "#[Buckets = {:12}, SubBuckets     = {sub_buckets:12}]", h.buckets());
+    let sub_buckets = (2.0 * 10f64.powi(i32::from(h.sigfig())))
+        .log2()
+        .ceil()
+        .exp2() as u64;
+    let _ = writeln!(
+        out,
+        "#[Mean    = {mean:12.3}, StdDeviation   = {stdev:12.3}]"
+    );
+    let _ = writeln!(
+        out,
+        "#[Max     = {max:12.3}, Total count    = {:12}]",
+        h.len()
+    );
+    let _ = writeln!(
+        out,
+        "#[Buckets = {:12}, SubBuckets     = {sub_buckets:12}]",
+        h.buckets()
+    );
     out
 }
 

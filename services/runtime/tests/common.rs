@@ -8,13 +8,22 @@ static N: AtomicU32 = AtomicU32::new(0);
 
 /// A prefix no other test (or run) uses.
 pub fn unique_prefix() -> String {
-    format!("swtest_{}_{}_", std::process::id(), N.fetch_add(1, Ordering::SeqCst))
+    format!(
+        "swtest_{}_{}_",
+        std::process::id(),
+        N.fetch_add(1, Ordering::SeqCst)
+    )
 }
 
 /// Entries of /dev/shm and /tmp/iceoryx2 whose name contains `prefix`.
 pub fn leftovers(prefix: &str) -> Vec<String> {
     let mut found = Vec::new();
-    for dir in ["/dev/shm", "/tmp/iceoryx2", "/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"] {
+    for dir in [
+        "/dev/shm",
+        "/tmp/iceoryx2",
+        "/tmp/iceoryx2/nodes",
+        "/tmp/iceoryx2/services",
+    ] {
         if let Ok(rd) = std::fs::read_dir(dir) {
             for e in rd.flatten() {
                 let name = e.file_name().to_string_lossy().to_string();
@@ -28,7 +37,10 @@ pub fn leftovers(prefix: &str) -> Vec<String> {
 }
 
 /// Runs `f` in a thread and fails the test if it does not finish in `limit`.
-pub fn with_timeout<T: Send + 'static>(limit: Duration, f: impl FnOnce() -> T + Send + 'static) -> T {
+pub fn with_timeout<T: Send + 'static>(
+    limit: Duration,
+    f: impl FnOnce() -> T + Send + 'static,
+) -> T {
     let (tx, rx) = std::sync::mpsc::channel();
     let handle = std::thread::spawn(move || {
         let _ = tx.send(f());

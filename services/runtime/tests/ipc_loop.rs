@@ -14,7 +14,12 @@ use shared_types::services::{HW_RAW, SENSE_SAMPLE};
 use shared_types::{HasHeader, RawHw, SenseSample};
 
 /// Publishes `n` RawHw samples at `period` on `prefix`, after `start_delay`.
-fn spawn_publisher(prefix: String, n: u64, period: Duration, start_delay: Duration) -> std::thread::JoinHandle<u64> {
+fn spawn_publisher(
+    prefix: String,
+    n: u64,
+    period: Duration,
+    start_delay: Duration,
+) -> std::thread::JoinHandle<u64> {
     std::thread::spawn(move || {
         let node = IpcNode::new("test_pub", Some(&prefix)).expect("pub node");
         let mut out = node.output::<RawHw>(HW_RAW).expect("output");
@@ -45,7 +50,12 @@ fn five_hundred_samples_at_1khz_through_run_loop() {
         with_timeout(Duration::from_secs(20), move || {
             let node = IpcNode::new("test_sub", Some(&p)).expect("sub node");
             let input = node.input::<RawHw>(HW_RAW).expect("input");
-            let publisher = spawn_publisher(p.clone(), 500, Duration::from_millis(1), Duration::from_millis(100));
+            let publisher = spawn_publisher(
+                p.clone(),
+                500,
+                Duration::from_millis(1),
+                Duration::from_millis(100),
+            );
 
             let mut timers = StageTimers::new().expect("timers");
             let mut received = 0u64;
@@ -55,31 +65,38 @@ fn five_hundred_samples_at_1khz_through_run_loop() {
             let cpu0 = cpu_ticks();
             let thread0 = thread_cpu_ns();
             let t0 = std::time::Instant::now();
-            let exit = run_loop(&[&input], LoopSettings::new(Duration::from_millis(20)), |why| {
-                match why {
-                    WakeReason::Input(0) => {
-                        let now = monotonic_ns();
-                        match input.drain_latest() {
-                            Ok(Some(s)) => {
-                                received += 1;
-                                timers.record_arrival(now);
-                                timers.record(StageTimers::INPUT_AGE, now.saturating_sub(s.header().origin_ns));
-                                last_cycle = Some(s.header.cycle);
+            let exit = run_loop(
+                &[&input],
+                LoopSettings::new(Duration::from_millis(20)),
+                |why| {
+                    match why {
+                        WakeReason::Input(0) => {
+                            let now = monotonic_ns();
+                            match input.drain_latest() {
+                                Ok(Some(s)) => {
+                                    received += 1;
+                                    timers.record_arrival(now);
+                                    timers.record(
+                                        StageTimers::INPUT_AGE,
+                                        now.saturating_sub(s.header().origin_ns),
+                                    );
+                                    last_cycle = Some(s.header.cycle);
+                                }
+                                Ok(None) => {}
+                                Err(e) => panic!("drain: {e}"),
                             }
-                            Ok(None) => {}
-                            Err(e) => panic!("drain: {e}"),
                         }
+                        WakeReason::Deadline(_) => deadlines += 1,
+                        WakeReason::Tick => ticks += 1,
+                        WakeReason::Input(_) => unreachable!(),
                     }
-                    WakeReason::Deadline(_) => deadlines += 1,
-                    WakeReason::Tick => ticks += 1,
-                    WakeReason::Input(_) => unreachable!(),
-                }
-                if last_cycle == Some(499) || t0.elapsed() > Duration::from_secs(10) {
-                    Control::Stop
-                } else {
-                    Control::Continue
-                }
-            })
+                    if last_cycle == Some(499) || t0.elapsed() > Duration::from_secs(10) {
+                        Control::Stop
+                    } else {
+                        Control::Continue
+                    }
+                },
+            )
             .expect("run_loop");
             assert_eq!(exit, LoopExit::Stopped);
             let elapsed = t0.elapsed();
@@ -94,7 +111,15 @@ fn five_hundred_samples_at_1khz_through_run_loop() {
                 (cpu1.0 - cpu0.0) as f64 / tck,
                 (cpu1.1 - cpu0.1) as f64 / tck,
             );
-            (received, last_cycle, input.counters(), ticks, deadlines, cpu, timers.summary(StageTimers::INPUT_AGE))
+            (
+                received,
+                last_cycle,
+                input.counters(),
+                ticks,
+                deadlines,
+                cpu,
+                timers.summary(StageTimers::INPUT_AGE),
+            )
         });
     let (elapsed, loop_cpu_ms, user_s, sys_s) = cpu;
     println!(
@@ -117,7 +142,11 @@ fn five_hundred_samples_at_1khz_through_run_loop() {
     // The publisher starts 100 ms after the loop with a 20 ms deadline.
     assert!(deadlines >= 1, "a silent input was never flagged");
     runtime::ipc::remove_run_leftovers(&prefix).expect("cleanup");
-    assert!(leftovers(&prefix).is_empty(), "left behind: {:?}", leftovers(&prefix));
+    assert!(
+        leftovers(&prefix).is_empty(),
+        "left behind: {:?}",
+        leftovers(&prefix)
+    );
 }
 
 #[test]
@@ -127,7 +156,12 @@ fn slow_consumer_counts_losses() {
     let (got, counters) = with_timeout(Duration::from_secs(20), move || {
         let node = IpcNode::new("test_slow", Some(&p)).expect("node");
         let input = node.input::<RawHw>(HW_RAW).expect("input");
-        let publisher = spawn_publisher(p.clone(), 200, Duration::from_millis(1), Duration::from_millis(100));
+        let publisher = spawn_publisher(
+            p.clone(),
+            200,
+            Duration::from_millis(1),
+            Duration::from_millis(100),
+        );
         let mut got = 0u64;
         let mut last = None;
         let t0 = std::time::Instant::now();
@@ -157,7 +191,11 @@ fn slow_consumer_counts_losses() {
     assert!(counters.overwritten > 0, "{counters:?}");
     assert!(counters.skipped > 0, "{counters:?}");
     runtime::ipc::remove_run_leftovers(&prefix).expect("cleanup");
-    assert!(leftovers(&prefix).is_empty(), "left behind: {:?}", leftovers(&prefix));
+    assert!(
+        leftovers(&prefix).is_empty(),
+        "left behind: {:?}",
+        leftovers(&prefix)
+    );
 }
 
 #[test]
@@ -171,32 +209,46 @@ fn two_inputs_do_not_spin() {
         let raw = node.input::<RawHw>(HW_RAW).expect("raw");
         let sense = node.input::<SenseSample>(SENSE_SAMPLE).expect("sense");
         let mut sense_out = node.output::<SenseSample>(SENSE_SAMPLE).expect("sense out");
-        sense_out.publish_stamped(SenseSample::default(), monotonic_ns()).expect("pub");
+        sense_out
+            .publish_stamped(SenseSample::default(), monotonic_ns())
+            .expect("pub");
         let publisher = spawn_publisher(p.clone(), 1000, Duration::from_millis(1), Duration::ZERO);
         let mut wakes = 0u64;
         let mut done = false;
         let cpu0 = cpu_ticks();
         let t0 = std::time::Instant::now();
-        run_loop(&[&raw, &sense], LoopSettings::new(Duration::from_millis(50)), |why| {
-            wakes += 1;
-            match why {
-                WakeReason::Input(0) => {
-                    if let Ok(Some(s)) = raw.drain_latest() {
-                        done = s.header.cycle == 999;
+        run_loop(
+            &[&raw, &sense],
+            LoopSettings::new(Duration::from_millis(50)),
+            |why| {
+                wakes += 1;
+                match why {
+                    WakeReason::Input(0) => {
+                        if let Ok(Some(s)) = raw.drain_latest() {
+                            done = s.header.cycle == 999;
+                        }
                     }
+                    WakeReason::Input(1) => {
+                        let _ = sense.drain_latest();
+                    }
+                    _ => {}
                 }
-                WakeReason::Input(1) => {
-                    let _ = sense.drain_latest();
+                if done || t0.elapsed() > Duration::from_secs(10) {
+                    Control::Stop
+                } else {
+                    Control::Continue
                 }
-                _ => {}
-            }
-            if done || t0.elapsed() > Duration::from_secs(10) { Control::Stop } else { Control::Continue }
-        })
+            },
+        )
         .expect("run_loop");
         let elapsed = t0.elapsed();
         let cpu1 = cpu_ticks();
         publisher.join().expect("publisher");
-        (wakes, ((cpu1.0 + cpu1.1) - (cpu0.0 + cpu0.1)) as f64 / 100.0, elapsed)
+        (
+            wakes,
+            ((cpu1.0 + cpu1.1) - (cpu0.0 + cpu0.1)) as f64 / 100.0,
+            elapsed,
+        )
     });
     println!(
         "two inputs: {wakes} callbacks in {elapsed:?}, process CPU {cpu_s:.2} s ({:.0} % of one core, incl. the publisher)",
@@ -205,5 +257,9 @@ fn two_inputs_do_not_spin() {
     // A spinning WaitSet would call back millions of times.
     assert!(wakes < 20_000, "{wakes} callbacks: the WaitSet is spinning");
     runtime::ipc::remove_run_leftovers(&prefix).expect("cleanup");
-    assert!(leftovers(&prefix).is_empty(), "left behind: {:?}", leftovers(&prefix));
+    assert!(
+        leftovers(&prefix).is_empty(),
+        "left behind: {:?}",
+        leftovers(&prefix)
+    );
 }

@@ -22,7 +22,10 @@ fn sigterm_ends_the_loop() {
         assert!(!shutdown_requested());
         let pid = std::process::id().to_string();
         let kill = move |sig: &str| {
-            std::process::Command::new("kill").args([sig, &pid]).status().expect("kill");
+            std::process::Command::new("kill")
+                .args([sig, &pid])
+                .status()
+                .expect("kill");
         };
         let k = kill.clone();
         std::thread::spawn(move || {
@@ -34,7 +37,10 @@ fn sigterm_ends_the_loop() {
         let mut ticks = 0u32;
         let t0 = std::time::Instant::now();
         let mut after_cont = false;
-        let settings = LoopSettings { deadline: Duration::from_millis(30), housekeeping: Some(Duration::from_millis(10)) };
+        let settings = LoopSettings {
+            deadline: Duration::from_millis(30),
+            housekeeping: Some(Duration::from_millis(10)),
+        };
         let exit = run_loop(&[&input], settings, |why| {
             if why == WakeReason::Tick {
                 ticks += 1;
@@ -42,7 +48,11 @@ fn sigterm_ends_the_loop() {
             if t0.elapsed() > Duration::from_millis(300) {
                 after_cont = true;
             }
-            if t0.elapsed() > Duration::from_secs(10) { Control::Stop } else { Control::Continue }
+            if t0.elapsed() > Duration::from_secs(10) {
+                Control::Stop
+            } else {
+                Control::Continue
+            }
         })
         .expect("run_loop");
         (exit, ticks, after_cont)
@@ -53,5 +63,9 @@ fn sigterm_ends_the_loop() {
     assert!(shutdown_requested());
     assert!(shutdown_requested(), "the request must stay latched");
     runtime::ipc::remove_run_leftovers(&prefix).expect("cleanup");
-    assert!(leftovers(&prefix).is_empty(), "left behind: {:?}", leftovers(&prefix));
+    assert!(
+        leftovers(&prefix).is_empty(),
+        "left behind: {:?}",
+        leftovers(&prefix)
+    );
 }

@@ -24,23 +24,52 @@ fn stats_sample_reaches_a_subscriber() {
         for us in 1..=100 {
             timers.record(StageTimers::COMPUTE, us * 1000);
         }
-        let counters = Counters { cycles: 100, rejected: 1, lost: 2, deadline_misses: 3 };
+        let counters = Counters {
+            cycles: 100,
+            rejected: 1,
+            lost: 2,
+            deadline_misses: 3,
+        };
         let now = monotonic_ns();
-        assert!(stats.publish_if_due(&counters, &timers, now).expect("publish"));
-        assert!(!stats.publish_if_due(&counters, &timers, now + 1_000).expect("publish"));
-        stats.publish(&counters, &timers, now + 2_000).expect("publish");
+        assert!(stats
+            .publish_if_due(&counters, &timers, now)
+            .expect("publish"));
+        assert!(!stats
+            .publish_if_due(&counters, &timers, now + 1_000)
+            .expect("publish"));
+        stats
+            .publish(&counters, &timers, now + 2_000)
+            .expect("publish");
         input.drain_latest().expect("drain")
     });
     let s = got.expect("a stats sample");
-    assert_eq!(ProcessKind::from_code(s.process), Some(ProcessKind::Controller));
+    assert_eq!(
+        ProcessKind::from_code(s.process),
+        Some(ProcessKind::Controller)
+    );
     assert_eq!(s.pid, std::process::id());
-    assert_eq!((s.cycles, s.rejected, s.lost, s.deadline_misses), (100, 1, 2, 3));
+    assert_eq!(
+        (s.cycles, s.rejected, s.lost, s.deadline_misses),
+        (100, 1, 2, 3)
+    );
     assert_eq!(s.heartbeat, 2);
     assert_eq!(s.header.seq, 1);
-    assert!((99_000..=100_100).contains(&s.compute_p99_ns), "{}", s.compute_p99_ns);
-    assert!((100_000..=100_100).contains(&s.compute_max_ns), "{}", s.compute_max_ns);
+    assert!(
+        (99_000..=100_100).contains(&s.compute_p99_ns),
+        "{}",
+        s.compute_p99_ns
+    );
+    assert!(
+        (100_000..=100_100).contains(&s.compute_max_ns),
+        "{}",
+        s.compute_max_ns
+    );
     runtime::ipc::remove_run_leftovers(&prefix).expect("cleanup");
-    assert!(leftovers(&prefix).is_empty(), "left behind: {:?}", leftovers(&prefix));
+    assert!(
+        leftovers(&prefix).is_empty(),
+        "left behind: {:?}",
+        leftovers(&prefix)
+    );
 }
 
 #[test]
@@ -56,9 +85,10 @@ fn histogram_files_parse() {
     assert_eq!(files.len(), 6);
 
     // JSON summary.
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("controller.hist.json")).expect("read json"))
-            .expect("parse json");
+    let json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("controller.hist.json")).expect("read json"),
+    )
+    .expect("parse json");
     let age = &json["input_age"];
     assert_eq!(age["count"], 10_000);
     for k in ["p50", "p99", "p999", "p9999", "max", "mean"] {
@@ -73,7 +103,10 @@ fn histogram_files_parse() {
     let text = std::fs::read_to_string(dir.join("controller.input_age.hgrm")).expect("read hgrm");
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().expect("header").split_whitespace().collect();
-    assert_eq!(header, ["Value", "Percentile", "TotalCount", "1/(1-Percentile)"]);
+    assert_eq!(
+        header,
+        ["Value", "Percentile", "TotalCount", "1/(1-Percentile)"]
+    );
     let mut rows = 0;
     let (mut last_v, mut last_q, mut last_n) = (0.0f64, 0.0f64, 0u64);
     let mut total = None;
@@ -82,7 +115,10 @@ fn histogram_files_parse() {
             continue;
         }
         if let Some(rest) = line.strip_prefix("#[Max") {
-            total = rest.rsplit('=').next().and_then(|v| v.trim().trim_end_matches(']').trim().parse::<u64>().ok());
+            total = rest
+                .rsplit('=')
+                .next()
+                .and_then(|v| v.trim().trim_end_matches(']').trim().parse::<u64>().ok());
             continue;
         }
         if line.starts_with("#[") {

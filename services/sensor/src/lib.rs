@@ -377,9 +377,9 @@ impl SensorStage {
             }
         }
         let mut cable_len = [0.0; 4];
-        for i in 0..4 {
+        for (i, out) in cable_len.iter_mut().enumerate() {
             let ([l], f) = self.encoders[i].process(&[input.cable_len[i]]);
-            cable_len[i] = l;
+            *out = l;
             if f != 0 {
                 valid &= !(CH_ENCODER_0 << i);
                 flags |= f;

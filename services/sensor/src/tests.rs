@@ -437,9 +437,9 @@ proptest! {
         r.cable_len = [len + enc_off; 4];
         let out = s.step(&r, 0);
         prop_assert_eq!(out.valid, CH_ALL);
-        for i in 0..3 {
-            prop_assert!((out.gyro_o[i] - value[i]).abs() <= 1e-12 * (1.0 + value[i].abs()));
-            prop_assert!((out.accel_p[i] - value[i]).abs() <= 1e-12 * (1.0 + value[i].abs()));
+        for (i, v) in value.iter().enumerate() {
+            prop_assert!((out.gyro_o[i] - v).abs() <= 1e-12 * (1.0 + v.abs()));
+            prop_assert!((out.accel_p[i] - v).abs() <= 1e-12 * (1.0 + v.abs()));
         }
         for l in out.cable_len {
             prop_assert!((l - len).abs() <= 1e-12);

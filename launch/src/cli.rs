@@ -1,0 +1,217 @@
+//! The command line of `stillwater`.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+
+use crate::config::{ConfigError, LaunchConfig, DEFAULT_TOML};
+use crate::metrics::{self, Metrics, MetricsOpts};
+use crate::progress::Progress;
+use crate::trace::{TraceRow, TraceWriter};
+use crate::{plots, sim};
+
+/// stillwater: the real-time control stack of a cable-driven underwater
+/// camera stabilizer.
+#[derive(Debug, Parser)]
+#[command(name = "stillwater", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the five stages in lockstep on a simulated clock, faster than
+    /// real time and bit-for-bit repeatable; write a trace, metrics and plots.
+    Sim(SimArgs),
+    /// Print the embedded default launch file (every key, with its default).
+    DefaultLaunch,
+}
+
+/// Options shared by every command that reads a launch file.
+#[derive(Debug, Clone, Args)]
+pub struct LaunchArgs {
+    /// Launch file (TOML). Without it, the embedded default: the paper's
+    /// Section V set-up with waves and catamaran motion on.
+    pub launch: Option<PathBuf>,
+    /// Override a launch-file key by its dotted path, e.g.
+    /// `--set waves.gain=0 --set sensors.ideal=true`. Repeatable.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Length of the scenario in seconds (sets `run.duration_s`).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Seed of the waves and sensor errors (sets `run.seed`).
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    #[command(flatten)]
+    pub launch: LaunchArgs,
+    /// Reference to follow (sets `reference.scenario`).
+    #[arg(long, value_parser = ["sine", "step", "hold", "world-hold"])]
+    pub scenario: Option<String>,
+    /// Control law (sets `controller.kind`).
+    #[arg(long, value_parser = ["digftsmc", "gftsmc", "smc"])]
+    pub controller: Option<String>,
+    /// Run all three controllers on the same disturbance and print one table.
+    #[arg(long, conflicts_with = "controller")]
+    pub compare: bool,
+    /// Output directory (created if needed).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl LaunchArgs {
+    /// The `--set` list with the dedicated flags appended (they win).
+    pub fn all_sets(&self, extra: &[(&str, Option<String>)]) -> Vec<String> {
+        let mut sets = self.sets.clone();
+        if let Some(d) = self.duration {
+            sets.push(format!("run.duration_s={d:?}"));
+        }
+        if let Some(s) = self.seed {
+            sets.push(format!("run.seed={s}"));
+        }
+        for (k, v) in extra {
+            if let Some(v) = v {
+                sets.push(format!("{k}=\"{v}\""));
+            }
+        }
+        sets
+    }
+
+    /// Load and validate the launch configuration.
+    pub fn load(&self, extra: &[(&str, Option<String>)]) -> Result<LaunchConfig, ConfigError> {
+        let sets = self.all_sets(extra);
+        match &self.launch {
+            None => LaunchConfig::load(None, &sets),
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|e| {
+                    ConfigError::Overlay(crate::overlay::OverlayError::Parse {
+                        source: p.display().to_string(),
+                        message: format!("cannot read: {e}"),
+                    })
+                })?;
+                LaunchConfig::load(Some((p.as_path(), &text)), &sets)
+            }
+        }
+    }
+}
+
+/// The result of one lockstep scenario.
+pub struct SimOutcome {
+    pub rows: Vec<TraceRow>,
+    pub metrics: Metrics,
+    pub counters: sim::SimCounters,
+}
+
+fn metrics_opts(cfg: &LaunchConfig, wall_s: f64, cycles: u64) -> MetricsOpts {
+    MetricsOpts {
+        step_time_s: cfg.reference.step_time_s,
+        step_from_deg: cfg.reference.step_from_deg,
+        step_to_deg: cfg.reference.step_to_deg,
+        world_target_deg: cfg.reference.hold_deg,
+        wall_s,
+        cycles: Some(cycles),
+        ..MetricsOpts::default()
+    }
+}
+
+/// Run one lockstep scenario of `cfg` and write its outputs into `out`.
+pub fn sim_once(cfg: &LaunchConfig, out: &Path, progress: bool) -> anyhow::Result<SimOutcome> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let bar = Progress::new(cfg.cycles(), progress);
+    let t0 = Instant::now();
+    let (rows, counters) = sim::run(cfg, |n| bar.inc(n))?;
+    let wall_s = t0.elapsed().as_secs_f64();
+    bar.finish();
+    let mut w = TraceWriter::create(&out.join("trace.csv"))?;
+    for r in &rows {
+        w.push(r)?;
+    }
+    w.finish()?;
+    let m = metrics::compute(
+        &rows,
+        cfg.reference.scenario.name(),
+        cfg.controller.kind.name(),
+        &metrics_opts(cfg, wall_s, counters.cycles),
+    );
+    let mut json = serde_json::to_value(&m)?;
+    json["counters"] = serde_json::to_value(counters)?;
+    std::fs::write(
+        out.join("metrics.json"),
+        serde_json::to_string_pretty(&json)? + "\n",
+    )?;
+    std::fs::write(out.join("launch.toml"), toml::to_string(cfg)?)?;
+    let title = format!(
+        "{} / {}",
+        cfg.reference.scenario.name(),
+        cfg.controller.kind.name()
+    );
+    plots::plot_run(&rows, out, &title)?;
+    Ok(SimOutcome {
+        rows,
+        metrics: m,
+        counters,
+    })
+}
+
+/// `stillwater sim`.
+pub fn cmd_sim(a: &SimArgs) -> anyhow::Result<i32> {
+    let extra = [
+        ("reference.scenario", a.scenario.clone()),
+        ("controller.kind", a.controller.clone()),
+    ];
+    let cfg = match a.launch.load(&extra) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("stillwater: launch configuration refused: {e}");
+            return Ok(e.exit_code());
+        }
+    };
+    let progress = !a.quiet;
+    if !a.compare {
+        let o = sim_once(&cfg, &a.out, progress)?;
+        print!("{}", metrics::summary_table(&o.metrics));
+        println!("wrote {}", a.out.display());
+        return Ok(0);
+    }
+    let mut outcomes = Vec::new();
+    for kind in controller::Kind::ALL {
+        let mut c = cfg.clone();
+        c.controller.kind = kind;
+        let o = sim_once(&c, &a.out.join(kind.name()), progress)?;
+        outcomes.push((kind.name(), o));
+    }
+    let ms: Vec<Metrics> = outcomes.iter().map(|(_, o)| o.metrics.clone()).collect();
+    std::fs::write(
+        a.out.join("compare.json"),
+        serde_json::to_string_pretty(&ms)? + "\n",
+    )?;
+    let runs: Vec<(&str, &[TraceRow])> = outcomes
+        .iter()
+        .map(|(n, o)| (*n, o.rows.as_slice()))
+        .collect();
+    plots::plot_compare(&runs, &a.out)?;
+    print!("{}", metrics::compare_table(&ms));
+    println!("wrote {}", a.out.display());
+    Ok(0)
+}
+
+/// Run the command line; returns the process exit code.
+pub fn main_with(cli: Cli) -> anyhow::Result<i32> {
+    match cli.command {
+        Command::Sim(a) => cmd_sim(&a),
+        Command::DefaultLaunch => {
+            print!("{DEFAULT_TOML}");
+            Ok(0)
+        }
+    }
+}

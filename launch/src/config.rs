@@ -10,6 +10,7 @@ use platform::catamaran::CatamaranParams;
 use platform::params::{ParamError, PlatformParams};
 use platform::sensors::SensorSpecs;
 use platform::waves::WaveParams;
+use runtime::process::ProcessesConfig;
 use sensor::SensorConfig;
 use serde::{Deserialize, Serialize};
 use sim_hardware::{HardwareConfig, HardwareSetup, InitialState, SimConfig, WinchConfig};
@@ -59,6 +60,7 @@ pub struct LaunchConfig {
     pub controller: ControllerConfig,
     pub reference: ReferenceConfig,
     pub allocator: AllocatorConfig,
+    pub processes: ProcessesConfig,
 }
 
 /// Why a launch configuration was refused.
@@ -68,6 +70,8 @@ pub enum ConfigError {
     Overlay(#[from] OverlayError),
     #[error("invalid value: {0}")]
     Param(#[from] ParamError),
+    #[error("invalid value: {0}")]
+    Process(#[from] runtime::process::SettingError),
 }
 
 impl ConfigError {
@@ -87,6 +91,7 @@ impl LaunchConfig {
         let value = overlay::load_layers(DEFAULT_TOML, user, sets, OPEN_TABLES)?;
         let cfg: LaunchConfig = overlay::to_typed(value)?;
         cfg.validate()?;
+        cfg.processes.validate(runtime::process::cpu_count())?;
         Ok(cfg)
     }
 

@@ -41,7 +41,7 @@ pub struct LaunchArgs {
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
     /// Length of the scenario in seconds (sets `run.duration_s`).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Seed of the waves and sensor errors (sets `run.seed`).
     #[arg(long)]

@@ -27,8 +27,10 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{
     ipc, set_log_level_from_env_or, CallbackProgression, Config, FileName, LogLevel, NodeName,
-    SemanticString, ServiceName, ZeroCopySend,
+    PortFactory, SemanticString, ServiceName, ZeroCopySend,
 };
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use shared_types::services::{
     CONTROL_SUBSCRIBER_BUFFER, HISTORY_SIZE, MAX_LOANS, MAX_PUBLISHERS, MAX_SUBSCRIBERS,
     RECORDER_SUBSCRIBER_BUFFER,
@@ -337,6 +339,8 @@ impl IpcNode {
             service,
             publisher,
             notifier,
+            pubsub,
+            event,
             epoch: new_epoch(),
             next_seq: 0,
             sent: 0,
@@ -391,6 +395,8 @@ impl IpcNode {
             service,
             subscriber,
             listener,
+            pubsub,
+            event,
             max_per_drain: 4 * buffer,
             last: Cell::new(None),
             counters: Cell::new(InputCounters::default()),
@@ -443,6 +449,8 @@ where
     service: &'static str,
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
+    pubsub: PubSubFactory<ipc::Service, T, ()>,
+    event: EventFactory<ipc::Service>,
     epoch: u32,
     next_seq: u64,
     sent: u64,
@@ -509,6 +517,23 @@ where
         self.epoch
     }
 
+    /// Sets the epoch [`Self::publish_stamped`] writes (the `--epoch` the
+    /// supervisor gave this start; 0 is replaced by a fresh [`new_epoch`]).
+    pub fn set_epoch(&mut self, epoch: u32) {
+        self.epoch = if epoch == 0 { new_epoch() } else { epoch };
+    }
+
+    /// The subscribers connected to this service now (every process's, this
+    /// one's excluded as it has none), read from the service's shared state.
+    pub fn number_of_subscribers(&self) -> usize {
+        self.pubsub.dynamic_config().number_of_subscribers()
+    }
+
+    /// The listeners of this service's event now: subscribers that can be woken.
+    pub fn number_of_listeners(&self) -> usize {
+        self.event.dynamic_config().number_of_listeners()
+    }
+
     /// The sequence number the next [`Self::publish_stamped`] writes.
     pub fn next_seq(&self) -> u64 {
         self.next_seq
@@ -568,6 +593,8 @@ where
     service: &'static str,
     subscriber: Subscriber<ipc::Service, T, ()>,
     listener: Listener<ipc::Service>,
+    pubsub: PubSubFactory<ipc::Service, T, ()>,
+    event: EventFactory<ipc::Service>,
     max_per_drain: usize,
     last: Cell<Option<(u32, u64)>>,
     counters: Cell<InputCounters>,
@@ -630,6 +657,42 @@ where
         Ok(newest)
     }
 
+    /// Drains the listener's pending events and hands *every* queued sample,
+    /// oldest first, to `f` (for a consumer that needs them all, like the
+    /// recorder; nothing is counted as skipped). Gaps in the sequence
+    /// numbers are counted as overwritten. Returns the number of samples
+    /// taken, at most four buffer depths per call (the rest is taken at the
+    /// next call). Never blocks, never allocates.
+    pub fn drain_each(&self, mut f: impl FnMut(T)) -> Result<usize, IpcError> {
+        self.consume_events()?;
+        let mut c = self.counters.get();
+        let mut taken = 0usize;
+        while taken < self.max_per_drain {
+            let sample = match self.subscriber.receive() {
+                Ok(Some(s)) => s,
+                Ok(None) => break,
+                Err(source) => {
+                    self.counters.set(c);
+                    return Err(IpcError::Receive {
+                        service: self.service,
+                        source,
+                    });
+                }
+            };
+            let value = *sample.payload();
+            drop(sample);
+            taken += 1;
+            c.received += 1;
+            self.account(&mut c, value.header().epoch, value.header().seq);
+            f(value);
+        }
+        if taken == 0 {
+            c.empty_drains += 1;
+        }
+        self.counters.set(c);
+        Ok(taken)
+    }
+
     fn account(&self, c: &mut InputCounters, epoch: u32, seq: u64) {
         match self.last.get() {
             Some((e, s)) if e == epoch => {
@@ -675,6 +738,17 @@ where
     /// The listener, to attach to a WaitSet of one's own.
     pub fn listener(&self) -> &Listener<ipc::Service> {
         &self.listener
+    }
+
+    /// The publishers connected to this service now, read from the
+    /// service's shared state.
+    pub fn number_of_publishers(&self) -> usize {
+        self.pubsub.dynamic_config().number_of_publishers()
+    }
+
+    /// The notifiers of this service's event now: publishers that can wake us.
+    pub fn number_of_notifiers(&self) -> usize {
+        self.event.dynamic_config().number_of_notifiers()
     }
 }
 

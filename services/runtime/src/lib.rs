@@ -26,6 +26,7 @@
 pub mod clock;
 pub mod cycle;
 pub mod ipc;
+pub mod parent;
 pub mod process;
 pub mod rt;
 pub mod shutdown;

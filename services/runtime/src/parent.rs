@@ -1,0 +1,74 @@
+//! Children die with their supervisor.
+//!
+//! `stillwater run` starts every process as its child. Should the supervisor
+//! die (SIGKILL, a crash), its children must not run on holding the winches
+//! and the shared memory: [`die_with_parent`] asks the kernel to SIGKILL
+//! this process when its parent dies (`prctl(PR_SET_PDEATHSIG, SIGKILL)`,
+//! through `nix`'s safe wrapper, so no `unsafe` of our own).
+//!
+//! Two details:
+//! - The death signal fires when the parent *thread* that forked the child
+//!   exits; the supervisor therefore spawns its children from its main
+//!   thread.
+//! - A parent that died before the call cannot be caught by it. The
+//!   supervisor passes its pid in [`SUPERVISOR_PID_ENV`]; if this process's
+//!   parent is no longer that pid, [`die_with_parent`] reports
+//!   [`ParentError::Orphaned`] and the caller exits.
+
+/// The environment variable in which the supervisor passes its pid.
+pub const SUPERVISOR_PID_ENV: &str = "STILLWATER_SUPERVISOR_PID";
+
+/// Why [`die_with_parent`] did not arm.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ParentError {
+    /// The kernel refused `PR_SET_PDEATHSIG`.
+    #[error("prctl(PR_SET_PDEATHSIG, SIGKILL) failed: {0}")]
+    Prctl(String),
+    /// The supervisor named in [`SUPERVISOR_PID_ENV`] is not our parent
+    /// any more: it died before the death signal was armed.
+    #[error("the supervisor (pid {expected}) is gone: parent is now pid {actual}")]
+    Orphaned {
+        /// The supervisor's pid from the environment.
+        expected: u32,
+        /// The present parent pid.
+        actual: u32,
+    },
+}
+
+/// Arms SIGKILL on the death of the parent (call first thing in `main`).
+///
+/// Returns [`ParentError::Orphaned`] if `$STILLWATER_SUPERVISOR_PID` is set
+/// and is not the parent any more (the caller should exit at once). Without
+/// that variable (a process started by hand) the death signal is armed all
+/// the same: the shell is the parent then.
+pub fn die_with_parent() -> Result<(), ParentError> {
+    nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGKILL)
+        .map_err(|e| ParentError::Prctl(e.to_string()))?;
+    if let Some(expected) = std::env::var(SUPERVISOR_PID_ENV)
+        .ok()
+        .and_then(|s| s.trim().parse::<u32>().ok())
+    {
+        let actual = std::os::unix::process::parent_id();
+        if actual != expected {
+            return Err(ParentError::Orphaned { expected, actual });
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn arms_in_a_test_process() {
+        // The test harness is our parent; without the variable it just arms.
+        // (The variable is process-wide: do not set it here, tests run in
+        // parallel.)
+        if std::env::var_os(SUPERVISOR_PID_ENV).is_none() {
+            assert_eq!(die_with_parent(), Ok(()));
+            // Disarm again so this test process behaves as before.
+            nix::sys::prctl::set_pdeathsig(None).unwrap();
+        }
+    }
+}

@@ -1,1 +1,41 @@
-//! Bench helpers.
+//! Fixtures of the benches: a warmed-up chain of the embedded default, and
+//! one cycle's samples to feed each stage on its own.
+
+use launch::config::LaunchConfig;
+use launch::sim::Chain;
+use shared_types::{EstState, RawHw, SenseSample, TorqueCmd};
+
+/// The samples of one cycle of a warmed-up chain.
+pub struct Fixture {
+    pub cfg: LaunchConfig,
+    pub chain: Chain,
+    pub raw: RawHw,
+    pub sense: SenseSample,
+    pub est: EstState,
+    pub torque: TorqueCmd,
+}
+
+/// A chain of the embedded default (noisy sensors, waves, catamaran) run for
+/// `warmup` cycles, and the samples of its next cycle.
+pub fn fixture(warmup: u64) -> Fixture {
+    let cfg = LaunchConfig::load(None, &[]).expect("the embedded default loads");
+    let mut chain = Chain::new(&cfg).expect("chain");
+    for _ in 0..warmup {
+        chain.cycle();
+    }
+    let t = chain.hw.time_ns();
+    let (raw, _) = chain.hw.sample(t);
+    let sense = chain.sensor.step(&raw, t);
+    let est = chain.estimator.step(&sense, t);
+    let torque = chain.controller.step(&est, t);
+    Fixture { cfg, chain, raw, sense, est, torque }
+}
+
+/// Advance a sample's header to the next cycle (stages refuse repeats).
+pub fn next_cycle<T: shared_types::HasHeader>(s: &mut T) {
+    let h = s.header_mut();
+    h.seq += 1;
+    h.cycle += 1;
+    h.origin_ns += shared_types::PERIOD_NS;
+    h.stamp_ns += shared_types::PERIOD_NS;
+}

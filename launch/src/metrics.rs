@@ -340,18 +340,21 @@ pub fn summary_table(m: &Metrics) -> String {
         m.estimate_error_deg.max_abs,
         4,
     );
-    row(
-        &mut s,
-        "world error rms [deg] t>=3s",
-        m.world_error_deg.rms_after_3s,
-        4,
-    );
-    row(
-        &mut s,
-        "world error max [deg] t>=3s",
-        m.world_error_deg.max_abs_after_3s,
-        4,
-    );
+    // The camera's error in {S} only means something when {S} is the target.
+    if m.scenario == "world-hold" {
+        row(
+            &mut s,
+            "camera error in {S} rms [deg] t>=3s",
+            m.world_error_deg.rms_after_3s,
+            4,
+        );
+        row(
+            &mut s,
+            "camera error in {S} max [deg] t>=3s",
+            m.world_error_deg.max_abs_after_3s,
+            4,
+        );
+    }
     let _ = writeln!(
         s,
         "tensions [N]: min {:.2}  max {:.2}  saturated cycles {}",
@@ -434,12 +437,14 @@ pub fn compare_table(runs: &[Metrics]) -> String {
             3,
         );
     }
-    metric(
-        &mut s,
-        "world err rms a/b/g [deg]",
-        &|m| Some(m.world_error_deg.rms_after_3s),
-        3,
-    );
+    if runs.iter().any(|m| m.scenario == "world-hold") {
+        metric(
+            &mut s,
+            "world err rms a/b/g [deg]",
+            &|m| Some(m.world_error_deg.rms_after_3s),
+            3,
+        );
+    }
     metric(
         &mut s,
         "est err rms a/b/g [deg]",

@@ -17,6 +17,11 @@
 //! A typical main: [`rt::apply`], [`ipc::IpcNode::new`], create ports, then
 //! [`cycle::run_loop`] with a closure that drains inputs, steps the stage,
 //! publishes and records timing; at the end [`timing::StageTimers::write_histograms`].
+//!
+//! [`main_support`] does all of that for the process mains: the command line
+//! of the process contract, the launch file, the run-directory files, and
+//! [`main_support::run_stage`], a whole downstream stage process around its
+//! `step`.
 
 #![warn(missing_docs)]
 // `unsafe` is allowed in exactly two functions of `rt` (mlockall, a
@@ -26,6 +31,7 @@
 pub mod clock;
 pub mod cycle;
 pub mod ipc;
+pub mod main_support;
 pub mod parent;
 pub mod process;
 pub mod rt;

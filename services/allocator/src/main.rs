@@ -1,0 +1,41 @@
+//! `stillwater-allocator`: `ctrl/torque` → tension distribution within the
+//! cable bounds → `hw/winch-cmd`. See `docs/process-contract.md`; `--help`
+//! for the arguments.
+
+use std::process::ExitCode;
+
+use allocator::{AllocatorConfig, AllocatorStage};
+use platform::params::PlatformParams;
+use runtime::main_support::{bad_config, process_main, run_stage};
+use runtime::ProcessKind;
+use serde::Deserialize;
+use shared_types::services::{CTRL_TORQUE, HW_WINCH_CMD};
+use shared_types::{TorqueCmd, WinchCmd};
+
+/// The launch-file sections this process needs.
+#[derive(Deserialize)]
+struct Cfg {
+    allocator: AllocatorConfig,
+    platform: PlatformParams,
+}
+
+fn main() -> ExitCode {
+    process_main(ProcessKind::Allocator, |proc| {
+        let cfg: Cfg = proc.config()?;
+        let mut stage = AllocatorStage::new(&cfg.allocator, &cfg.platform, proc.epoch())
+            .map_err(bad_config)?;
+        run_stage(
+            proc,
+            CTRL_TORQUE,
+            HW_WINCH_CMD,
+            &mut stage,
+            |s, torque: &TorqueCmd, now| -> WinchCmd { s.step(torque, now) },
+            |s| {
+                serde_json::json!({
+                    "saturated_count": s.saturated_count(),
+                    "rejected_count": s.rejected_count(),
+                })
+            },
+        )
+    })
+}

@@ -1,0 +1,41 @@
+//! `stillwater-controller`: `est/state` → the control law (DIGFTSMC, GFTSMC
+//! or SMC) tracking the reference → `ctrl/torque`. See
+//! `docs/process-contract.md`; `--help` for the arguments.
+//!
+//! The optional operator set-point (`ctrl/setpoint`) is not subscribed yet:
+//! the reference comes from the launch file's `[reference]`.
+
+use std::process::ExitCode;
+
+use controller::{ControllerConfig, ControllerStage, ReferenceConfig};
+use platform::params::PlatformParams;
+use runtime::main_support::{bad_config, process_main, run_stage};
+use runtime::ProcessKind;
+use serde::Deserialize;
+use shared_types::services::{CTRL_TORQUE, EST_STATE};
+use shared_types::{EstState, TorqueCmd};
+
+/// The launch-file sections this process needs.
+#[derive(Deserialize)]
+struct Cfg {
+    controller: ControllerConfig,
+    reference: ReferenceConfig,
+    platform: PlatformParams,
+}
+
+fn main() -> ExitCode {
+    process_main(ProcessKind::Controller, |proc| {
+        let cfg: Cfg = proc.config()?;
+        let mut stage =
+            ControllerStage::new(&cfg.controller, &cfg.reference, &cfg.platform, proc.epoch())
+                .map_err(bad_config)?;
+        run_stage(
+            proc,
+            EST_STATE,
+            CTRL_TORQUE,
+            &mut stage,
+            |s, est: &EstState, now| -> TorqueCmd { s.step(est, now) },
+            |s| serde_json::json!({ "rejected": s.rejected() }),
+        )
+    })
+}

@@ -1,0 +1,436 @@
+//! `stillwater-sim-hardware`: the clock and the physics of the stack. See
+//! `docs/process-contract.md`; `--help` for the arguments.
+//!
+//! After its ports exist it waits (at most [`CONNECT_TIMEOUT`]) until the
+//! chain is connected: `hw/raw` has a subscriber and a listener (the sensor)
+//! and `hw/winch-cmd` a publisher and a notifier (the allocator). It then
+//! ticks `run.duration_s` seconds at 1 kHz on absolute CLOCK_MONOTONIC
+//! deadlines `t_k = start + k·1 ms`. At each tick:
+//!
+//! 1. wake at `t_k` (`clock_nanosleep(TIMER_ABSTIME)`), record the tick
+//!    jitter `now − t_k`; a wake at or after `t_{k+1}` is an overrun (the
+//!    schedule stays absolute and no plant time is skipped);
+//! 2. integrate the plant to `k·1 ms`, sample it, publish `hw/raw` and
+//!    `hw/truth` (`origin_ns` = the wake-up time);
+//! 3. wait on the `hw/winch-cmd` listener until the command of cycle `k`
+//!    arrives or `t_{k+1}` passes (a timed wait: no busy-waiting). A command
+//!    arriving at `t_a` is applied at plant time `k·1 ms + (t_a − t_k)`
+//!    (zero-order hold from that moment); for cycle `k` its end-to-end
+//!    latency `t_a − origin_ns` is recorded, a deadline miss counted when it
+//!    exceeds `processes.sim-hardware.deadline_us`; no command for cycle `k`
+//!    by `t_{k+1}` is a missing command and a deadline miss.
+//!
+//! Then it writes its histograms (the four standard ones, `tick_jitter`,
+//! `e2e_latency`) and counters, and exits 0 by itself.
+
+use std::process::ExitCode;
+use std::time::Duration;
+
+use platform::catamaran::CatamaranParams;
+use platform::params::PlatformParams;
+use platform::sensors::SensorSpecs;
+use platform::waves::WaveParams;
+use runtime::clock::{age_ns, monotonic_ns, sleep_until_ns, Wake};
+use runtime::main_support::{
+    bad_config, process_main, ExitError, Process, RateLimited, RejectCounts, EXIT_NOT_CONNECTED,
+    EXIT_USAGE,
+};
+use runtime::shutdown::shutdown_requested;
+use runtime::{Counters, HistId, Input, InputCounters, IpcError, Output, ProcessKind};
+use runtime::{StageTimers, StatsPublisher};
+use serde::{Deserialize, Serialize};
+use shared_types::services::{HW_RAW, HW_TRUTH, HW_WINCH_CMD};
+use shared_types::{Ranges, RawHw, Truth, Validate, WinchCmd, FLAGS_FATAL, PERIOD_NS};
+use sim_hardware::{
+    HardwareConfig, HardwareSetup, InitialState, SimConfig, SimHardware, WinchConfig,
+};
+
+/// How long to wait for the chain to connect before giving up.
+const CONNECT_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// `[run]`: the keys this process needs.
+#[derive(Deserialize)]
+struct Run {
+    duration_s: f64,
+    seed: u64,
+}
+
+/// The launch-file sections this process needs (as
+/// `launch::config::LaunchConfig::hardware()` assembles them).
+#[derive(Deserialize)]
+struct Cfg {
+    run: Run,
+    platform: PlatformParams,
+    waves: WaveParams,
+    catamaran: CatamaranParams,
+    sensors: SensorSpecs,
+    sim: SimConfig,
+    winch: WinchConfig,
+    initial: InitialState,
+}
+
+/// `sim-hardware.counters.json`.
+#[derive(Debug, Default, Serialize)]
+struct HwCounters {
+    process: &'static str,
+    epoch: u32,
+    /// Cycles ticked (raw samples published).
+    cycles: u64,
+    /// Cycles of the scenario (`round(run.duration_s / 1 ms)`).
+    cycles_planned: u64,
+    /// Cycles whose command was later than `deadline_us`, or missing.
+    deadline_misses: u64,
+    /// Cycles that got no command at all by the next tick.
+    missing_commands: u64,
+    /// Commands of an earlier cycle that arrived (after their own cycle ended).
+    late_commands: u64,
+    /// Ticks that woke at or after the next tick's deadline.
+    overruns: u64,
+    /// Commands received.
+    commands_received: u64,
+    /// Commands the drives took.
+    commands_applied: u64,
+    /// Commands the drives refused (invalid, fatally flagged, out of order).
+    rejected: u64,
+    /// The refused commands per reason.
+    rejected_by_reason: RejectCounts,
+    /// Refused for a fatal flag (`FLAG_DEGRADED`).
+    rejected_fatal_flag: u64,
+    /// Refused for their header (order or time stamps).
+    rejected_order_or_stamp: u64,
+    /// Commands published that were never acted on.
+    lost: u64,
+    /// The command port's own counters.
+    input: InputCounters,
+    /// Cycles in which the drives were braked (command timeout).
+    braked_cycles: u64,
+    publish_errors: u64,
+    notify_failures: u64,
+    receive_errors: u64,
+    listen_errors: u64,
+    stats_published: u64,
+}
+
+fn main() -> ExitCode {
+    process_main(ProcessKind::SimHardware, run)
+}
+
+fn run(proc: &Process) -> anyhow::Result<()> {
+    let cfg: Cfg = proc.config()?;
+    let d = cfg.run.duration_s;
+    if !(d.is_finite() && d > 0.0 && d <= 86_400.0) {
+        return Err(ExitError::new(
+            EXIT_USAGE,
+            anyhow::anyhow!("run.duration_s: must be in (0, 86400] s, got {d}"),
+        )
+        .into());
+    }
+    let cycles = (d * 1e9 / PERIOD_NS as f64).round() as u64;
+    let ranges = Ranges {
+        tension_max: cfg.platform.tension_max_n,
+        ..Ranges::default()
+    };
+    let setup = HardwareSetup {
+        platform: cfg.platform,
+        waves: cfg.waves,
+        catamaran: cfg.catamaran,
+        sensors: cfg.sensors,
+        hardware: HardwareConfig {
+            sim: cfg.sim,
+            winch: cfg.winch,
+            initial: cfg.initial,
+        },
+        seed: cfg.run.seed,
+    };
+    let mut hw = SimHardware::new(&setup, proc.epoch()).map_err(bad_config)?;
+
+    proc.apply_rt()?;
+    let node = proc.node()?;
+    let mut raw_out = node.output::<RawHw>(HW_RAW)?;
+    raw_out.set_epoch(proc.epoch());
+    let mut truth_out = node.output::<Truth>(HW_TRUTH)?;
+    truth_out.set_epoch(proc.epoch());
+    let cmd_in = node.input::<WinchCmd>(HW_WINCH_CMD)?;
+    let mut stats = StatsPublisher::new(&node, ProcessKind::SimHardware)?;
+    let mut timers = StageTimers::new()?;
+    let hists = Hists {
+        jitter: timers.add("tick_jitter")?,
+        e2e: timers.add("e2e_latency")?,
+    };
+    proc.write_ready()?;
+
+    let mut c = HwCounters {
+        process: proc.name(),
+        epoch: proc.epoch(),
+        cycles_planned: cycles,
+        ..HwCounters::default()
+    };
+    let connected = wait_connected(&raw_out, &cmd_in)?;
+    if connected {
+        tracing::info!(cycles, epoch = proc.epoch(), "chain connected; ticking");
+        let mut clock = Clock {
+            hw: &mut hw,
+            raw_out: &mut raw_out,
+            truth_out: &mut truth_out,
+            cmd_in: &cmd_in,
+            stats: &mut stats,
+            timers: &mut timers,
+            hists,
+            ranges,
+            deadline_ns: proc.deadline_ns(),
+            c: &mut c,
+            io_warn: RateLimited::default(),
+        };
+        clock.run(cycles);
+    }
+
+    let hc = hw.counters();
+    c.commands_applied = hc.commands_applied;
+    c.rejected = hc.commands_rejected;
+    c.input = cmd_in.counters();
+    c.lost = c.input.lost();
+    c.notify_failures = raw_out.notify_failures() + truth_out.notify_failures();
+    proc.write_histograms(&timers)?;
+    proc.write_counters(&c)?;
+    let e2e = timers.summary(hists.e2e);
+    let jitter = timers.summary(hists.jitter);
+    tracing::info!(
+        cycles = c.cycles,
+        deadline_misses = c.deadline_misses,
+        missing_commands = c.missing_commands,
+        overruns = c.overruns,
+        e2e_p50_us = e2e.p50,
+        e2e_p99_us = e2e.p99,
+        e2e_max_us = e2e.max,
+        jitter_p99_us = jitter.p99,
+        jitter_max_us = jitter.max,
+        "done"
+    );
+    drop(stats);
+    drop(cmd_in);
+    drop(truth_out);
+    drop(raw_out);
+    drop(node);
+    Ok(())
+}
+
+/// Waits until the sensor subscribes to `hw/raw` and the allocator
+/// publishes on `hw/winch-cmd`. `Ok(false)`: shutdown was requested first.
+fn wait_connected(raw_out: &Output<RawHw>, cmd_in: &Input<WinchCmd>) -> anyhow::Result<bool> {
+    let start = monotonic_ns();
+    loop {
+        let subscribers = raw_out.number_of_subscribers();
+        let listeners = raw_out.number_of_listeners();
+        let publishers = cmd_in.number_of_publishers();
+        let notifiers = cmd_in.number_of_notifiers();
+        if subscribers > 0 && listeners > 0 && publishers > 0 && notifiers > 0 {
+            return Ok(true);
+        }
+        if shutdown_requested() {
+            tracing::warn!("shutdown requested before the chain connected");
+            return Ok(false);
+        }
+        if age_ns(monotonic_ns(), start) > CONNECT_TIMEOUT.as_nanos() as u64 {
+            return Err(ExitError::new(
+                EXIT_NOT_CONNECTED,
+                anyhow::anyhow!(
+                    "the chain did not connect within {CONNECT_TIMEOUT:?}: {HW_RAW} has \
+                     {subscribers} subscriber(s) and {listeners} listener(s), {HW_WINCH_CMD} \
+                     has {publishers} publisher(s) and {notifiers} notifier(s) (each needs >= 1)"
+                ),
+            )
+            .into());
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Hists {
+    jitter: HistId,
+    e2e: HistId,
+}
+
+/// The tick loop and everything it touches.
+struct Clock<'a> {
+    hw: &'a mut SimHardware,
+    raw_out: &'a mut Output<RawHw>,
+    truth_out: &'a mut Output<Truth>,
+    cmd_in: &'a Input<WinchCmd>,
+    stats: &'a mut StatsPublisher,
+    timers: &'a mut StageTimers,
+    hists: Hists,
+    ranges: Ranges,
+    deadline_ns: u64,
+    c: &'a mut HwCounters,
+    io_warn: RateLimited,
+}
+
+impl Clock<'_> {
+    /// Ticks `cycles` cycles (fewer on shutdown). Never allocates.
+    fn run(&mut self, cycles: u64) {
+        // The first tick one period from now: a clean phase for cycle 0.
+        let start = monotonic_ns() + PERIOD_NS;
+        let mut k = 0u64;
+        while k < cycles {
+            if shutdown_requested() {
+                tracing::info!(cycle = k, "shutdown requested; stopping the clock");
+                return;
+            }
+            let t_k = start + k * PERIOD_NS;
+            if sleep_until_ns(t_k) == Wake::Interrupted {
+                continue; // a signal: check for shutdown, then sleep on
+            }
+            self.tick(k, t_k);
+            k += 1;
+        }
+    }
+
+    fn tick(&mut self, k: u64, t_k: u64) {
+        let now = monotonic_ns();
+        let t_next = t_k + PERIOD_NS;
+        self.timers.record(self.hists.jitter, age_ns(now, t_k));
+        self.timers.record_arrival(now);
+        if now >= t_next {
+            self.c.overruns += 1;
+        }
+
+        // Sample the plant at exactly k·1 ms and publish.
+        self.hw.advance_to(k * PERIOD_NS);
+        let (raw, truth) = self.hw.sample(now);
+        if raw.header.flags & shared_types::FLAG_BRAKED != 0 {
+            self.c.braked_cycles += 1;
+        }
+        let stamp = monotonic_ns();
+        self.publish_raw(raw, stamp);
+        let published = monotonic_ns();
+        self.timers.record(StageTimers::OUTPUT_AGE, age_ns(stamp, now));
+        self.timers
+            .record(StageTimers::COMPUTE, age_ns(published, now));
+        self.publish_truth(truth, published);
+        self.c.cycles += 1;
+
+        // Wait for the command of cycle k until the next tick.
+        let mut got = false;
+        loop {
+            match self.cmd_in.drain_latest() {
+                Ok(Some(cmd)) => got |= self.take(cmd, k, t_k),
+                Ok(None) => {}
+                Err(e) => {
+                    self.c.receive_errors += 1;
+                    if let Some(n) = self.io_warn.hit(monotonic_ns()) {
+                        tracing::warn!(count = n, "receive failed: {e}");
+                    }
+                }
+            }
+            if got || shutdown_requested() {
+                break;
+            }
+            let now = monotonic_ns();
+            if now >= t_next {
+                break;
+            }
+            let wait = Duration::from_nanos(t_next - now);
+            if let Err(e) = self.cmd_in.listener().timed_wait(|_| {}, wait) {
+                // Interrupted by a signal, or a listener failure: never spin
+                // on it; the next tick's drain takes what arrived meanwhile.
+                if shutdown_requested() {
+                    break;
+                }
+                self.c.listen_errors += 1;
+                if let Some(n) = self.io_warn.hit(monotonic_ns()) {
+                    tracing::warn!(count = n, "listener wait failed: {e:?}");
+                }
+                sleep_until_ns(t_next);
+                break;
+            }
+        }
+        if !got {
+            self.c.missing_commands += 1;
+            self.c.deadline_misses += 1;
+        }
+
+        // Housekeeping in the slack of the cycle.
+        let counters = Counters {
+            cycles: self.c.cycles,
+            rejected: self.hw.counters().commands_rejected,
+            lost: self.cmd_in.counters().lost(),
+            deadline_misses: self.c.deadline_misses,
+        };
+        match self
+            .stats
+            .publish_if_due(&counters, self.timers, monotonic_ns())
+        {
+            Ok(true) => self.c.stats_published += 1,
+            Ok(false) => {}
+            Err(IpcError::Notify { .. }) => self.c.stats_published += 1,
+            Err(e) => {
+                if let Some(n) = self.io_warn.hit(monotonic_ns()) {
+                    tracing::warn!(count = n, "stats publish failed: {e}");
+                }
+            }
+        }
+    }
+
+    /// Applies a command that arrived during cycle `k`; true if it is the
+    /// command of cycle `k`.
+    fn take(&mut self, cmd: WinchCmd, k: u64, t_k: u64) -> bool {
+        let t_a = monotonic_ns();
+        self.c.commands_received += 1;
+        // The plant's time of the arrival, kept inside cycle k.
+        let offset = age_ns(t_a, t_k).min(PERIOD_NS - 1);
+        self.hw.advance_to(k * PERIOD_NS + offset);
+        let applied = self.hw.apply(&cmd, t_a);
+        let age = age_ns(t_a, cmd.header.origin_ns);
+        self.timers.record(StageTimers::INPUT_AGE, age);
+        if !applied {
+            self.classify_rejection(&cmd);
+        }
+        if cmd.header.cycle == k {
+            self.timers.record(self.hists.e2e, age);
+            if age > self.deadline_ns {
+                self.c.deadline_misses += 1;
+            }
+            true
+        } else {
+            if cmd.header.cycle < k {
+                self.c.late_commands += 1;
+            }
+            false
+        }
+    }
+
+    fn classify_rejection(&mut self, cmd: &WinchCmd) {
+        if let Err(r) = cmd.validate(&self.ranges) {
+            self.c.rejected_by_reason.count(&r);
+        } else if cmd.header.flags & FLAGS_FATAL != 0 {
+            self.c.rejected_fatal_flag += 1;
+        } else {
+            self.c.rejected_order_or_stamp += 1;
+        }
+    }
+
+    fn publish_raw(&mut self, raw: RawHw, stamp: u64) {
+        match self.raw_out.publish_stamped(raw, stamp) {
+            Ok(()) | Err(IpcError::Notify { .. }) => {}
+            Err(e) => {
+                self.c.publish_errors += 1;
+                if let Some(n) = self.io_warn.hit(stamp) {
+                    tracing::warn!(count = n, "publish failed: {e}");
+                }
+            }
+        }
+    }
+
+    fn publish_truth(&mut self, truth: Truth, stamp: u64) {
+        match self.truth_out.publish_stamped(truth, stamp) {
+            Ok(()) | Err(IpcError::Notify { .. }) => {}
+            Err(e) => {
+                self.c.publish_errors += 1;
+                if let Some(n) = self.io_warn.hit(stamp) {
+                    tracing::warn!(count = n, "publish failed: {e}");
+                }
+            }
+        }
+    }
+}

@@ -28,7 +28,14 @@ pub fn fixture(warmup: u64) -> Fixture {
     let sense = chain.sensor.step(&raw, t);
     let est = chain.estimator.step(&sense, t);
     let torque = chain.controller.step(&est, t);
-    Fixture { cfg, chain, raw, sense, est, torque }
+    Fixture {
+        cfg,
+        chain,
+        raw,
+        sense,
+        est,
+        torque,
+    }
 }
 
 /// Advance a sample's header to the next cycle (stages refuse repeats).

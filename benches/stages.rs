@@ -21,14 +21,17 @@ fn stages(c: &mut Criterion) {
     let f = fixture(3000);
     let cfg = &f.cfg;
 
-    c.bench_function("sim-hardware: 1 ms of plant (10 RK4 sub-steps) + sample", |b| {
-        let mut hw = SimHardware::new(&cfg.hardware(), 1).unwrap();
-        b.iter(|| {
-            let t = hw.time_ns() + PERIOD_NS;
-            hw.advance_to(t);
-            black_box(hw.sample(t));
-        })
-    });
+    c.bench_function(
+        "sim-hardware: 1 ms of plant (10 RK4 sub-steps) + sample",
+        |b| {
+            let mut hw = SimHardware::new(&cfg.hardware(), 1).unwrap();
+            b.iter(|| {
+                let t = hw.time_ns() + PERIOD_NS;
+                hw.advance_to(t);
+                black_box(hw.sample(t));
+            })
+        },
+    );
 
     c.bench_function("sensor: step", |b| {
         let mut s = SensorStage::new(&cfg.sensor, &cfg.sensors, 1).unwrap();
@@ -50,7 +53,10 @@ fn stages(c: &mut Criterion) {
 
     for kind in Kind::ALL {
         c.bench_function(&format!("controller: {} step", kind.name()), |b| {
-            let cc = ControllerConfig { kind, ..cfg.controller.clone() };
+            let cc = ControllerConfig {
+                kind,
+                ..cfg.controller.clone()
+            };
             let mut ctl = ControllerStage::new(&cc, &cfg.reference, &cfg.platform, 1).unwrap();
             let mut est = f.est;
             b.iter(|| {
@@ -76,7 +82,14 @@ fn stages(c: &mut Criterion) {
         let theta = v3(f.est.theta);
         let lengths = f.sense.cable_len;
         let start = theta + nalgebra::Vector3::repeat(1e-4);
-        b.iter(|| black_box(forward_kinematics(&g, black_box(&lengths), &start, &FkOptions::default())))
+        b.iter(|| {
+            black_box(forward_kinematics(
+                &g,
+                black_box(&lengths),
+                &start,
+                &FkOptions::default(),
+            ))
+        })
     });
 }
 

@@ -8,5 +8,6 @@ pub mod overlay;
 pub mod plots;
 pub mod progress;
 pub mod record;
+pub mod recorder;
 pub mod sim;
 pub mod trace;

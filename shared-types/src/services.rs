@@ -38,5 +38,19 @@ pub const MAX_SUBSCRIBERS: usize = 8;
 /// Maximum publishers per service (one owner, plus a replacement that starts
 /// while the dead one's resources are being cleaned, plus a test injector).
 pub const MAX_PUBLISHERS: usize = 3;
+/// Maximum publishers of `diag/stats`: every process of the stack publishes
+/// there (five, the recorder, and replacements starting while a dead one's
+/// resources are being cleaned), so it needs more than a control-path service.
+pub const DIAG_STATS_MAX_PUBLISHERS: usize = 16;
+
+/// The maximum publishers (and notifiers) of `service`: every opener of a
+/// service must ask for the same limits.
+pub fn max_publishers(service: &str) -> usize {
+    if service == DIAG_STATS {
+        DIAG_STATS_MAX_PUBLISHERS
+    } else {
+        MAX_PUBLISHERS
+    }
+}
 /// Samples a publisher may hold loaned at once.
 pub const MAX_LOANS: usize = 2;

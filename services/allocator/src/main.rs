@@ -22,8 +22,8 @@ struct Cfg {
 fn main() -> ExitCode {
     process_main(ProcessKind::Allocator, |proc| {
         let cfg: Cfg = proc.config()?;
-        let mut stage = AllocatorStage::new(&cfg.allocator, &cfg.platform, proc.epoch())
-            .map_err(bad_config)?;
+        let mut stage =
+            AllocatorStage::new(&cfg.allocator, &cfg.platform, proc.epoch()).map_err(bad_config)?;
         run_stage(
             proc,
             CTRL_TORQUE,

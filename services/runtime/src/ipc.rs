@@ -32,7 +32,7 @@ use iceoryx2::prelude::{
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use shared_types::services::{
-    CONTROL_SUBSCRIBER_BUFFER, HISTORY_SIZE, MAX_LOANS, MAX_PUBLISHERS, MAX_SUBSCRIBERS,
+    max_publishers, CONTROL_SUBSCRIBER_BUFFER, HISTORY_SIZE, MAX_LOANS, MAX_SUBSCRIBERS,
     RECORDER_SUBSCRIBER_BUFFER,
 };
 use shared_types::HasHeader;
@@ -321,7 +321,7 @@ impl IpcNode {
             .history_size(HISTORY_SIZE)
             .subscriber_max_buffer_size(RECORDER_SUBSCRIBER_BUFFER)
             .enable_safe_overflow(true)
-            .max_publishers(MAX_PUBLISHERS)
+            .max_publishers(max_publishers(service))
             .max_subscribers(MAX_SUBSCRIBERS)
             .open_or_create()
             .map_err(|e| service_err(service, e))?;
@@ -376,7 +376,7 @@ impl IpcNode {
             .history_size(HISTORY_SIZE)
             .subscriber_max_buffer_size(RECORDER_SUBSCRIBER_BUFFER)
             .enable_safe_overflow(true)
-            .max_publishers(MAX_PUBLISHERS)
+            .max_publishers(max_publishers(service))
             .max_subscribers(MAX_SUBSCRIBERS)
             .open_or_create()
             .map_err(|e| service_err(service, e))?;
@@ -411,7 +411,7 @@ impl IpcNode {
         self.node
             .service_builder(name)
             .event()
-            .max_notifiers(MAX_PUBLISHERS)
+            .max_notifiers(max_publishers(service))
             .max_listeners(MAX_SUBSCRIBERS)
             .open_or_create()
             .map_err(|e| service_err(service, e))

@@ -130,7 +130,11 @@ pub fn bad_config<E>(e: E) -> anyhow::Error
 where
     E: std::error::Error + Send + Sync + 'static,
 {
-    ExitError::new(EXIT_USAGE, anyhow::Error::new(e).context("invalid launch file")).into()
+    ExitError::new(
+        EXIT_USAGE,
+        anyhow::Error::new(e).context("invalid launch file"),
+    )
+    .into()
 }
 
 /// Runs a process main: parses the arguments (exit 2 on bad ones), starts
@@ -149,7 +153,9 @@ where
     let code = match result {
         Ok(()) => EXIT_OK,
         Err(e) => {
-            let code = e.downcast_ref::<ExitError>().map_or(EXIT_FAILURE, |x| x.code);
+            let code = e
+                .downcast_ref::<ExitError>()
+                .map_or(EXIT_FAILURE, |x| x.code);
             tracing::error!("{e:#}");
             eprintln!("stillwater-{}: error: {e:#}", kind.name());
             code
@@ -217,7 +223,10 @@ impl Process {
         std::fs::create_dir_all(&args.run_dir).map_err(|e| {
             ExitError::new(
                 EXIT_FAILURE,
-                anyhow::anyhow!("cannot create the run directory {}: {e}", args.run_dir.display()),
+                anyhow::anyhow!(
+                    "cannot create the run directory {}: {e}",
+                    args.run_dir.display()
+                ),
             )
         })?;
         let epoch = match args.epoch {
@@ -320,7 +329,9 @@ impl Process {
     /// Writes `RUN_DIR/NAME.<suffix>` whole: to a temporary name, then renamed.
     pub fn write_file(&self, suffix: &str, bytes: &[u8]) -> anyhow::Result<()> {
         let path = self.path(suffix);
-        let tmp = self.run_dir().join(format!(".{}.{suffix}.tmp", self.name()));
+        let tmp = self
+            .run_dir()
+            .join(format!(".{}.{suffix}.tmp", self.name()));
         std::fs::write(&tmp, bytes)
             .and_then(|()| std::fs::rename(&tmp, &path))
             .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))
@@ -684,7 +695,15 @@ mod tests {
     #[test]
     fn args_parse_and_bad_args_are_usage_errors() {
         let a = ProcessArgs::try_parse_from([
-            "x", "--launch", "l.toml", "--run-dir", "d", "--prefix", "p_", "--epoch", "7",
+            "x",
+            "--launch",
+            "l.toml",
+            "--run-dir",
+            "d",
+            "--prefix",
+            "p_",
+            "--epoch",
+            "7",
         ])
         .unwrap();
         assert_eq!(a.epoch, Some(7));

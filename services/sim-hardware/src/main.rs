@@ -304,7 +304,8 @@ impl Clock<'_> {
         let stamp = monotonic_ns();
         self.publish_raw(raw, stamp);
         let published = monotonic_ns();
-        self.timers.record(StageTimers::OUTPUT_AGE, age_ns(stamp, now));
+        self.timers
+            .record(StageTimers::OUTPUT_AGE, age_ns(stamp, now));
         self.timers
             .record(StageTimers::COMPUTE, age_ns(published, now));
         self.publish_truth(truth, published);

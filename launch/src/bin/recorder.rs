@@ -1,0 +1,249 @@
+//! `stillwater-recorder`: records the run of the process stack as
+//! `RUN_DIR/trace.csv`, the same columns as `stillwater sim`.
+//!
+//! It only subscribes (`hw/truth`, `est/state`, `ctrl/torque`,
+//! `hw/winch-cmd`, each with the recorder buffer depth; the services
+//! overflow safely), so it can never block a publisher: when it falls
+//! behind, its own buffers overwrite their oldest samples and it counts
+//! them as lost. See `docs/process-contract.md`.
+
+use std::path::Path;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::Parser;
+use launch::config::LaunchConfig;
+use launch::recorder::{JoinCounters, Joiner, Part};
+use launch::trace::TraceWriter;
+use runtime::clock::{age_ns, monotonic_ns};
+use runtime::cycle::{run_loop, Control, LoopSettings, WakeReason};
+use runtime::ipc::{Input, InputCounters, IpcNode};
+use runtime::main_support::{init_logging, ExitError, ProcessArgs, EXIT_FAILURE, EXIT_USAGE};
+use runtime::timing::StageTimers;
+use serde::Serialize;
+use shared_types::services::{
+    CTRL_TORQUE, EST_STATE, HW_TRUTH, HW_WINCH_CMD, RECORDER_SUBSCRIBER_BUFFER,
+};
+use shared_types::{EstState, HasHeader, TorqueCmd, Truth, WinchCmd};
+
+const NAME: &str = "recorder";
+
+/// `recorder.counters.json`.
+#[derive(Debug, Serialize)]
+struct RecorderCounters {
+    process: &'static str,
+    /// Rows written (as `cycles` for the report).
+    cycles: u64,
+    #[serde(flatten)]
+    join: JoinCounters,
+    /// Samples published that the recorder never received (its buffers
+    /// overflowed), all four inputs.
+    lost: u64,
+    /// Receive errors, all inputs.
+    receive_errors: u64,
+    inputs: Inputs,
+}
+
+#[derive(Debug, Serialize)]
+struct Inputs {
+    truth: InputCounters,
+    est: InputCounters,
+    torque: InputCounters,
+    cmd: InputCounters,
+}
+
+fn main() -> ExitCode {
+    let args = ProcessArgs::parse();
+    init_logging();
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let code = e
+                .downcast_ref::<ExitError>()
+                .map_or(EXIT_FAILURE, |x| x.code);
+            tracing::error!("{e:#}");
+            eprintln!("stillwater-{NAME}: error: {e:#}");
+            ExitCode::from(code)
+        }
+    }
+}
+
+fn usage(e: impl Into<anyhow::Error>) -> anyhow::Error {
+    ExitError::new(EXIT_USAGE, e).into()
+}
+
+fn write_whole(dir: &Path, suffix: &str, bytes: &[u8]) -> anyhow::Result<()> {
+    let path = dir.join(format!("{NAME}.{suffix}"));
+    let tmp = dir.join(format!(".{NAME}.{suffix}.tmp"));
+    std::fs::write(&tmp, bytes)
+        .and_then(|()| std::fs::rename(&tmp, &path))
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn write_json<T: Serialize>(dir: &Path, suffix: &str, v: &T) -> anyhow::Result<()> {
+    write_whole(
+        dir,
+        suffix,
+        (serde_json::to_string_pretty(v)? + "\n").as_bytes(),
+    )
+}
+
+fn run(args: &ProcessArgs) -> anyhow::Result<()> {
+    match runtime::parent::die_with_parent() {
+        Ok(()) => {}
+        Err(e @ runtime::parent::ParentError::Orphaned { .. }) => return Err(e.into()),
+        Err(e) => tracing::warn!("{e}; this process will not die with its supervisor"),
+    }
+    let text = std::fs::read_to_string(&args.launch).map_err(|e| {
+        usage(anyhow::anyhow!(
+            "cannot read the launch file {}: {e}",
+            args.launch.display()
+        ))
+    })?;
+    let cfg: LaunchConfig = toml::from_str(&text).map_err(|e| {
+        usage(anyhow::anyhow!(
+            "launch file {}: {e}",
+            args.launch.display()
+        ))
+    })?;
+    let settings = cfg.processes.recorder.clone();
+    settings
+        .validate(NAME, runtime::process::cpu_count())
+        .map_err(usage)?;
+    let dir = args.run_dir.as_path();
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+
+    // 1. RT settings (SCHED_OTHER by default: the recorder is off the control path).
+    let rt = runtime::rt::apply(&settings.rt());
+    write_json(dir, "rt.json", &rt)?;
+
+    // 2. Node, ports, trace file, then ready.
+    let node = IpcNode::new(NAME, Some(&args.prefix))?;
+    let truth: Input<Truth> = node.input_with_buffer(HW_TRUTH, RECORDER_SUBSCRIBER_BUFFER)?;
+    let est: Input<EstState> = node.input_with_buffer(EST_STATE, RECORDER_SUBSCRIBER_BUFFER)?;
+    let torque: Input<TorqueCmd> =
+        node.input_with_buffer(CTRL_TORQUE, RECORDER_SUBSCRIBER_BUFFER)?;
+    let cmd: Input<WinchCmd> = node.input_with_buffer(HW_WINCH_CMD, RECORDER_SUBSCRIBER_BUFFER)?;
+    let mut writer = TraceWriter::create(&dir.join("trace.csv"))?;
+    let mut joiner = Joiner::new();
+    // input_age: how far behind the recorder runs (winch-cmd origin to its
+    // receipt); compute: one wake's drain, join and write.
+    let mut timers = StageTimers::new()?;
+    write_whole(dir, "ready", format!("{}\n", std::process::id()).as_bytes())?;
+    tracing::info!(prefix = %args.prefix, "ready");
+
+    // 3. The loop: wake on any input, take every queued sample of it.
+    let mut failure: Option<anyhow::Error> = None;
+    let mut receive_errors = 0u64;
+    let mut drain = |i: usize,
+                     joiner: &mut Joiner,
+                     writer: &mut TraceWriter,
+                     timers: &mut StageTimers|
+     -> anyhow::Result<usize> {
+        let t0 = monotonic_ns();
+        let mut rows_err: Option<anyhow::Error> = None;
+        let mut emit = |row: Option<launch::trace::TraceRow>| {
+            if let Some(r) = row {
+                if let Err(e) = writer.push(&r) {
+                    rows_err.get_or_insert(e.into());
+                }
+            }
+        };
+        let n = match i {
+            0 => truth.drain_each(|s| emit(joiner.push(Part::Truth(s)))),
+            1 => est.drain_each(|s| emit(joiner.push(Part::Est(s)))),
+            2 => torque.drain_each(|s| emit(joiner.push(Part::Torque(s)))),
+            _ => cmd.drain_each(|s| {
+                timers.record(
+                    StageTimers::INPUT_AGE,
+                    age_ns(monotonic_ns(), s.header().origin_ns),
+                );
+                emit(joiner.push(Part::Cmd(s)))
+            }),
+        };
+        if let Some(e) = rows_err {
+            return Err(e);
+        }
+        let n = match n {
+            Ok(n) => n,
+            Err(e) => {
+                receive_errors += 1;
+                tracing::warn!("{e}");
+                0
+            }
+        };
+        if n > 0 {
+            timers.record(StageTimers::COMPUTE, monotonic_ns().saturating_sub(t0));
+        }
+        Ok(n)
+    };
+    let settings = LoopSettings {
+        deadline: Duration::from_secs(1),
+        housekeeping: None,
+    };
+    let exit = run_loop(&[&truth, &est, &torque, &cmd], settings, |reason| {
+        if let WakeReason::Input(i) = reason {
+            if let Err(e) = drain(i, &mut joiner, &mut writer, &mut timers) {
+                failure = Some(e);
+                return Control::Stop;
+            }
+        }
+        Control::Continue
+    });
+
+    // 4. Shutdown: take what is still queued, close the join, write everything.
+    if failure.is_none() {
+        for _ in 0..64 {
+            let mut n = 0;
+            for i in 0..4 {
+                match drain(i, &mut joiner, &mut writer, &mut timers) {
+                    Ok(k) => n += k,
+                    Err(e) => {
+                        failure = Some(e);
+                        break;
+                    }
+                }
+            }
+            if n == 0 || failure.is_some() {
+                break;
+            }
+        }
+    }
+    let join = joiner.finish();
+    let inputs = Inputs {
+        truth: truth.counters(),
+        est: est.counters(),
+        torque: torque.counters(),
+        cmd: cmd.counters(),
+    };
+    let lost = [inputs.truth, inputs.est, inputs.torque, inputs.cmd]
+        .iter()
+        .map(|c| c.lost())
+        .sum();
+    let counters = RecorderCounters {
+        process: NAME,
+        cycles: join.rows,
+        join,
+        lost,
+        receive_errors,
+        inputs,
+    };
+    let rows = writer.finish();
+    timers.write_histograms(dir, NAME)?;
+    write_json(dir, "counters.json", &counters)?;
+    let rows = rows?;
+    exit?;
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    tracing::info!(
+        rows,
+        incomplete = join.incomplete_cycles,
+        lost,
+        "trace written"
+    );
+    drop((truth, est, torque, cmd));
+    drop(node);
+    Ok(())
+}

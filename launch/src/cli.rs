@@ -10,7 +10,7 @@ use crate::config::{ConfigError, LaunchConfig, DEFAULT_TOML};
 use crate::metrics::{self, Metrics, MetricsOpts};
 use crate::progress::Progress;
 use crate::trace::{TraceRow, TraceWriter};
-use crate::{plots, sim};
+use crate::{plots, report, sim, supervisor};
 
 /// stillwater: the real-time control stack of a cable-driven underwater
 /// camera stabilizer.
@@ -26,6 +26,13 @@ pub enum Command {
     /// Run the five stages in lockstep on a simulated clock, faster than
     /// real time and bit-for-bit repeatable; write a trace, metrics and plots.
     Sim(SimArgs),
+    /// Run the real-time process stack (recorder, sensor, estimator,
+    /// controller, allocator, then sim-hardware as the clock) for the
+    /// scenario's duration; write the trace, histograms, report.json and
+    /// plots into --out, print the latency and tracking table.
+    Run(RunArgs),
+    /// Print the table of a finished run directory and render its plots again.
+    Report(ReportArgs),
     /// Print the embedded default launch file (every key, with its default).
     DefaultLaunch,
 }
@@ -67,6 +74,25 @@ pub struct SimArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub launch: LaunchArgs,
+    /// Run directory (created): launch.toml, NAME.log, histograms,
+    /// counters, trace.csv, report.json, plots.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Skip the SVG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// A run directory written by `stillwater run`.
+    pub dir: PathBuf,
 }
 
 impl LaunchArgs {
@@ -205,10 +231,75 @@ pub fn cmd_sim(a: &SimArgs) -> anyhow::Result<i32> {
     Ok(0)
 }
 
+/// `stillwater run`.
+pub fn cmd_run(a: &RunArgs) -> anyhow::Result<i32> {
+    // Everything is validated before anything starts.
+    let cfg = match a.launch.load(&[]) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("stillwater: launch configuration refused: {e}");
+            return Ok(e.exit_code());
+        }
+    };
+    let opts = supervisor::RunOpts {
+        out: a.out.clone(),
+        bin_dir: None,
+        plots: !a.no_plots,
+    };
+    let o = supervisor::run(&cfg, &opts)?;
+    if !o.log_warnings.is_empty() {
+        println!("warnings in the process logs:");
+        const MAX: usize = 40;
+        for l in o.log_warnings.iter().take(MAX) {
+            println!("  {l}");
+        }
+        if o.log_warnings.len() > MAX {
+            println!(
+                "  ... {} more in {}/*.log",
+                o.log_warnings.len() - MAX,
+                a.out.display()
+            );
+        }
+    }
+    print!("{}", report::table(&o.report));
+    for w in &o.report.warnings {
+        println!("WARNING: {w}");
+    }
+    println!("wrote {}", a.out.display());
+    Ok(o.exit_code)
+}
+
+/// `stillwater report DIR`.
+pub fn cmd_report(a: &ReportArgs) -> anyhow::Result<i32> {
+    let r = report::read(&a.dir)?;
+    let title = match r.tracking.get("scenario").and_then(|v| v.as_str()) {
+        Some(s) => format!(
+            "run {s} / {}",
+            r.tracking
+                .get("controller")
+                .and_then(|v| v.as_str())
+                .unwrap_or("?")
+        ),
+        None => "run".to_string(),
+    };
+    let (files, warns) = report::render_plots(&a.dir, &title);
+    print!("{}", report::table(&r));
+    for w in &r.warnings {
+        println!("WARNING: {w}");
+    }
+    for w in warns {
+        println!("WARNING: {w}");
+    }
+    println!("wrote {} plots into {}", files.len(), a.dir.display());
+    Ok(0)
+}
+
 /// Run the command line; returns the process exit code.
 pub fn main_with(cli: Cli) -> anyhow::Result<i32> {
     match cli.command {
         Command::Sim(a) => cmd_sim(&a),
+        Command::Run(a) => cmd_run(&a),
+        Command::Report(a) => cmd_report(&a),
         Command::DefaultLaunch => {
             print!("{DEFAULT_TOML}");
             Ok(0)

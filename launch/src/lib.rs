@@ -9,5 +9,7 @@ pub mod plots;
 pub mod progress;
 pub mod record;
 pub mod recorder;
+pub mod report;
 pub mod sim;
+pub mod supervisor;
 pub mod trace;

@@ -156,7 +156,7 @@ where
             let code = e
                 .downcast_ref::<ExitError>()
                 .map_or(EXIT_FAILURE, |x| x.code);
-            tracing::error!("{e:#}");
+            // Once, on stderr (the supervisor keeps it), whatever the log level.
             eprintln!("stillwater-{}: error: {e:#}", kind.name());
             code
         }
@@ -173,6 +173,7 @@ pub fn init_logging() {
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
         .try_init();
 }

@@ -117,11 +117,16 @@ impl ProcessSettings {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ProcessesConfig {
+    /// `[processes.sim-hardware]`: the clock and the physics.
     #[serde(rename = "sim-hardware")]
     pub sim_hardware: ProcessSettings,
+    /// `[processes.sensor]`.
     pub sensor: ProcessSettings,
+    /// `[processes.estimator]`.
     pub estimator: ProcessSettings,
+    /// `[processes.controller]`.
     pub controller: ProcessSettings,
+    /// `[processes.allocator]`.
     pub allocator: ProcessSettings,
     /// The recorder is off the control path: SCHED_OTHER by default.
     pub recorder: ProcessSettings,

@@ -32,6 +32,14 @@ pub struct WinchConfig {
     pub tau_s: f64,
     /// With no fresh, valid command for this long the drives brake (ms).
     pub command_timeout_ms: f64,
+    /// Braked cable stiffness (N/m): the cable as a spring from its held length.
+    pub brake_stiffness_n_per_m: f64,
+    /// Braked cable damping (N·s/m).
+    pub brake_damping_n_s_per_m: f64,
+    /// Consecutive fresh, valid commands before the drives leave the brake.
+    pub release_commands: u32,
+    /// Blend from the brake's tension to the commanded one (ms).
+    pub blend_ms: f64,
 }
 
 impl Default for WinchConfig {
@@ -39,6 +47,10 @@ impl Default for WinchConfig {
         WinchConfig {
             tau_s: 0.0,
             command_timeout_ms: 20.0,
+            brake_stiffness_n_per_m: 50_000.0,
+            brake_damping_n_s_per_m: 400.0,
+            release_commands: 50,
+            blend_ms: 100.0,
         }
     }
 }
@@ -87,6 +99,35 @@ impl HardwareConfig {
         }
         if !(self.winch.tau_s.is_finite() && (0.0..=1.0).contains(&self.winch.tau_s)) {
             return Err(ParamError::new("winch.tau_s", "must be in [0, 1] s"));
+        }
+        let w = &self.winch;
+        if !(w.brake_stiffness_n_per_m.is_finite()
+            && (1e3..=1e7).contains(&w.brake_stiffness_n_per_m))
+        {
+            return Err(ParamError::new(
+                "winch.brake_stiffness_n_per_m",
+                "must be in [1e3, 1e7] N/m",
+            ));
+        }
+        if !(w.brake_damping_n_s_per_m.is_finite()
+            && (0.0..=1e5).contains(&w.brake_damping_n_s_per_m))
+        {
+            return Err(ParamError::new(
+                "winch.brake_damping_n_s_per_m",
+                "must be in [0, 1e5] N·s/m",
+            ));
+        }
+        if !(1..=10_000).contains(&w.release_commands) {
+            return Err(ParamError::new(
+                "winch.release_commands",
+                "must be in [1, 10000]",
+            ));
+        }
+        if !(w.blend_ms.is_finite() && (0.0..=10_000.0).contains(&w.blend_ms)) {
+            return Err(ParamError::new(
+                "winch.blend_ms",
+                "must be in [0, 10000] ms",
+            ));
         }
         let t = self.winch.command_timeout_ms;
         if !(t.is_finite() && (2.0..=1000.0).contains(&t)) {

@@ -120,9 +120,10 @@ impl SimHardware {
             && cmd.header.flags & FLAGS_FATAL == 0
             && self.last_cmd.check(&cmd.header, now_ns, 0).is_ok();
         if ok {
-            self.winches.set(&cmd.tension);
+            self.winches.command(&cmd.tension, self.plant.time_ns());
             self.counters.commands_applied += 1;
         } else {
+            self.winches.refused();
             self.counters.commands_rejected += 1;
         }
         ok

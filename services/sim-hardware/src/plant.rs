@@ -23,6 +23,8 @@ pub struct PlantState {
     pub setpoint: [f64; 4],
     pub applied: [f64; 4],
     pub braked: bool,
+    pub hold_len: [f64; 4],
+    pub hold_tension: [f64; 4],
 }
 
 /// Wave torque and its derivative at the two ends of one period.
@@ -138,17 +140,33 @@ impl Plant {
         hermite(&sp.y0, &sp.d0, &sp.y1, &sp.d1, PERIOD_NS as f64 * 1e-9, s)
     }
 
-    /// Time derivative of (θ, ω_p) under tensions `t` and wave torque `m_e`.
+    /// Cable lengths and their rates at (θ, ω_p): l̇ = −J R ω_p.
+    pub fn cable_state(&self, theta: &Vector3<f64>, omega: &Vector3<f64>) -> ([f64; 4], [f64; 4]) {
+        let r = rotation(theta);
+        let c = self.geom.cables(&r);
+        let ldot = -(c.jacobian() * (r * omega));
+        (c.len, [ldot[0], ldot[1], ldot[2], ldot[3]])
+    }
+
+    /// Time derivative of (θ, ω_p) under the drives' tensions (which depend
+    /// on the cable state while braked) and wave torque `m_e`.
     fn derivative(
         &self,
         theta: &Vector3<f64>,
         omega: &Vector3<f64>,
-        tension: &Vector4<f64>,
+        winches: &WinchDrives,
         m_e: &Vector3<f64>,
         cat: &CatamaranState,
     ) -> (Vector3<f64>, Vector3<f64>) {
         let r = rotation(theta);
-        let j = self.geom.cables(&r).jacobian();
+        let c = self.geom.cables(&r);
+        let j = c.jacobian();
+        let tension = if winches.holds_lengths() {
+            let ldot = -(j * (r * omega));
+            Vector4::from(winches.tension(&c.len, &[ldot[0], ldot[1], ldot[2], ldot[3]]))
+        } else {
+            Vector4::from(*winches.applied())
+        };
         let m_cable_p = r.transpose() * (j.transpose() * tension);
         let torque = m_cable_p + m_e;
         (
@@ -167,8 +185,10 @@ impl Plant {
             let t1 = next_grid.min(t_end_ns);
             let h_ns = t1 - self.t_ns;
             let h = h_ns as f64 * 1e-9;
+            let (len, ldot) = self.cable_state(&self.theta, &self.omega_p);
+            winches.watchdog(self.t_ns, &len, &ldot);
             winches.advance(h);
-            let tension = Vector4::from(*winches.applied());
+            let w = &*winches;
             let t0 = self.t_ns;
             let tm = t0 + h_ns / 2;
             let (me0, mem, me1) = (
@@ -177,25 +197,25 @@ impl Plant {
                 self.wave_torque(t1),
             );
             let (c0, cm, c1) = (self.catamaran(t0), self.catamaran(tm), self.catamaran(t1));
-            let (th, w) = (self.theta, self.omega_p);
-            let (k1t, k1w) = self.derivative(&th, &w, &tension, &me0, &c0);
+            let (th, om) = (self.theta, self.omega_p);
+            let (k1t, k1w) = self.derivative(&th, &om, w, &me0, &c0);
             let (k2t, k2w) = self.derivative(
                 &(th + k1t * (h / 2.0)),
-                &(w + k1w * (h / 2.0)),
-                &tension,
+                &(om + k1w * (h / 2.0)),
+                w,
                 &mem,
                 &cm,
             );
             let (k3t, k3w) = self.derivative(
                 &(th + k2t * (h / 2.0)),
-                &(w + k2w * (h / 2.0)),
-                &tension,
+                &(om + k2w * (h / 2.0)),
+                w,
                 &mem,
                 &cm,
             );
-            let (k4t, k4w) = self.derivative(&(th + k3t * h), &(w + k3w * h), &tension, &me1, &c1);
+            let (k4t, k4w) = self.derivative(&(th + k3t * h), &(om + k3w * h), w, &me1, &c1);
             self.theta = th + (k1t + k2t * 2.0 + k3t * 2.0 + k4t) * (h / 6.0);
-            self.omega_p = w + (k1w + k2w * 2.0 + k3w * 2.0 + k4w) * (h / 6.0);
+            self.omega_p = om + (k1w + k2w * 2.0 + k3w * 2.0 + k4w) * (h / 6.0);
             self.t_ns = t1;
         }
     }
@@ -213,7 +233,10 @@ impl Plant {
             theta_o: a3(&cat.theta_o),
             omega_o: a3(&cat.carrier.omega_o),
             wave_torque_p: a3(&m_e),
-            tension: *winches.applied(),
+            tension: {
+                let (len, ldot) = self.cable_state(&self.theta, &self.omega_p);
+                winches.tension(&len, &ldot)
+            },
             braked: u32::from(winches.braked()),
             _pad: 0,
         }
@@ -233,6 +256,8 @@ impl Plant {
             setpoint: *w.setpoint(),
             applied: *w.applied(),
             braked: w.braked(),
+            hold_len: w.hold().0,
+            hold_tension: w.hold().1,
         }
     }
 

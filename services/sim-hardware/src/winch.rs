@@ -1,10 +1,29 @@
-//! The four winch drives: tension set-point → applied tension, a
-//! first-order lag with hard limits [0, T_max].
+//! The four winch drives: tension set-point → applied tension (a
+//! first-order lag with hard limits [0, T_max]), and their own safe state.
+//!
+//! The drives trust no one. When no fresh, valid command has arrived for
+//! `winch.command_timeout_ms` they brake: each drum holds the cable length it
+//! has, and the cable acts as a stiff, damped spring that can pull but not
+//! push, starting from the tension it carried (no jump). They leave the brake
+//! only after `winch.release_commands` consecutive fresh, valid commands, and
+//! blend from the brake's tension to the commanded one over
+//! `winch.blend_ms`, again without a jump.
 
 use platform::params::PlatformParams;
 
 use crate::config::WinchConfig;
 use crate::plant::PlantState;
+
+/// What the drives are doing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum WinchMode {
+    /// Following the commanded set-points.
+    Driving,
+    /// Holding cable lengths.
+    Braked,
+    /// Leaving the brake: weight of the commanded tension rises 0 → 1.
+    Blending { weight: f64 },
+}
 
 /// The winch drives.
 #[derive(Debug, Clone, PartialEq)]
@@ -13,7 +32,17 @@ pub struct WinchDrives {
     applied: [f64; 4],
     tau_s: f64,
     t_max: f64,
-    braked: bool,
+    mode: WinchMode,
+    hold_len: [f64; 4],
+    hold_tension: [f64; 4],
+    stiffness: f64,
+    damping: f64,
+    timeout_ns: u64,
+    release_commands: u32,
+    blend_s: f64,
+    good_run: u32,
+    last_cmd_ns: u64,
+    engagements: u64,
 }
 
 impl WinchDrives {
@@ -26,22 +55,64 @@ impl WinchDrives {
             applied: [t0; 4],
             tau_s: cfg.tau_s,
             t_max: p.tension_max_n,
-            braked: false,
+            mode: WinchMode::Driving,
+            hold_len: [0.0; 4],
+            hold_tension: [t0; 4],
+            stiffness: cfg.brake_stiffness_n_per_m,
+            damping: cfg.brake_damping_n_s_per_m,
+            timeout_ns: (cfg.command_timeout_ms * 1e6) as u64,
+            release_commands: cfg.release_commands,
+            blend_s: cfg.blend_ms * 1e-3,
+            good_run: 0,
+            last_cmd_ns: 0,
+            engagements: 0,
         }
     }
 
-    /// New set-points (clamped to the drives' hard limits).
-    pub fn set(&mut self, tension: &[f64; 4]) {
+    /// A fresh, valid command at plant time `t_ns`.
+    pub fn command(&mut self, tension: &[f64; 4], t_ns: u64) {
         for (s, &t) in self.setpoint.iter_mut().zip(tension) {
-            // a non-finite set-point is never taken (the caller validated it)
             if t.is_finite() {
                 *s = t.clamp(0.0, self.t_max);
             }
         }
+        self.last_cmd_ns = t_ns;
+        if self.mode == WinchMode::Braked {
+            self.good_run += 1;
+            if self.good_run >= self.release_commands {
+                self.mode = WinchMode::Blending { weight: 0.0 };
+                // the drive restarts on its set-point; the blend hides the step
+                self.applied = self.setpoint;
+            }
+        }
+    }
+
+    /// A command that was refused: a braked drive starts counting again.
+    pub fn refused(&mut self) {
+        self.good_run = 0;
+    }
+
+    /// Brake now if the last good command is older than the timeout at
+    /// plant time `t_ns`; `lengths` are the present cable lengths.
+    pub fn watchdog(&mut self, t_ns: u64, lengths: &[f64; 4], rates: &[f64; 4]) {
+        if self.mode != WinchMode::Braked && t_ns.saturating_sub(self.last_cmd_ns) > self.timeout_ns
+        {
+            self.engage(lengths, rates);
+        }
+    }
+
+    /// Engage the brake at the present lengths, keeping the present tensions.
+    pub fn engage(&mut self, lengths: &[f64; 4], rates: &[f64; 4]) {
+        self.hold_tension = self.tension(lengths, rates);
+        self.hold_len = *lengths;
+        self.mode = WinchMode::Braked;
+        self.good_run = 0;
+        self.engagements += 1;
     }
 
     /// Let the applied tensions follow the set-points over `h` seconds (the
-    /// exact solution of the lag for a constant set-point).
+    /// exact solution of the lag for a constant set-point), and the blend
+    /// out of the brake progress.
     pub fn advance(&mut self, h: f64) {
         let k = if self.tau_s > 0.0 {
             1.0 - (-h / self.tau_s).exp()
@@ -52,9 +123,46 @@ impl WinchDrives {
             let t = self.applied[i] + (self.setpoint[i] - self.applied[i]) * k;
             self.applied[i] = t.clamp(0.0, self.t_max);
         }
+        if let WinchMode::Blending { weight } = self.mode {
+            let w = if self.blend_s > 0.0 {
+                weight + h / self.blend_s
+            } else {
+                1.0
+            };
+            self.mode = if w >= 1.0 {
+                WinchMode::Driving
+            } else {
+                WinchMode::Blending { weight: w }
+            };
+        }
     }
 
-    /// The tensions the drives apply now (N).
+    fn brake_tension(&self, lengths: &[f64; 4], rates: &[f64; 4]) -> [f64; 4] {
+        core::array::from_fn(|i| {
+            let stretch = lengths[i] - self.hold_len[i];
+            (self.hold_tension[i] + self.stiffness * stretch + self.damping * rates[i])
+                .clamp(0.0, self.t_max)
+        })
+    }
+
+    /// The tension each cable carries at these lengths and length rates.
+    pub fn tension(&self, lengths: &[f64; 4], rates: &[f64; 4]) -> [f64; 4] {
+        match self.mode {
+            WinchMode::Driving => self.applied,
+            WinchMode::Braked => self.brake_tension(lengths, rates),
+            WinchMode::Blending { weight } => {
+                let b = self.brake_tension(lengths, rates);
+                core::array::from_fn(|i| (1.0 - weight) * b[i] + weight * self.applied[i])
+            }
+        }
+    }
+
+    /// Whether the drive tensions depend on the cable state (braked or blending).
+    pub fn holds_lengths(&self) -> bool {
+        self.mode != WinchMode::Driving
+    }
+
+    /// The tensions the drives apply when driving (N).
     pub fn applied(&self) -> &[f64; 4] {
         &self.applied
     }
@@ -64,9 +172,19 @@ impl WinchDrives {
         &self.setpoint
     }
 
-    /// Whether the drives are braked.
+    /// Whether the drives are braked (or still blending out of the brake).
     pub fn braked(&self) -> bool {
-        self.braked
+        self.mode != WinchMode::Driving
+    }
+
+    /// The mode.
+    pub fn mode(&self) -> WinchMode {
+        self.mode
+    }
+
+    /// How often the brake engaged.
+    pub fn engagements(&self) -> u64 {
+        self.engagements
     }
 
     /// The hard tension limit (N).
@@ -77,6 +195,18 @@ impl WinchDrives {
     pub(crate) fn restore(&mut self, s: &PlantState) {
         self.setpoint = s.setpoint;
         self.applied = s.applied;
-        self.braked = s.braked;
+        self.hold_len = s.hold_len;
+        self.hold_tension = s.hold_tension;
+        self.last_cmd_ns = s.t_ns;
+        self.mode = if s.braked {
+            WinchMode::Braked
+        } else {
+            WinchMode::Driving
+        };
+        self.good_run = 0;
+    }
+
+    pub(crate) fn hold(&self) -> ([f64; 4], [f64; 4]) {
+        (self.hold_len, self.hold_tension)
     }
 }

@@ -1,0 +1,192 @@
+//! The simulated hardware on its own: ideal sensors read the truth, the
+//! drives brake without commands and come back without a jump, and a
+//! snapshot resumes the plant exactly.
+
+use platform::rotation::rotation;
+use platform::sensors::SensorSpecs;
+use platform::{v3, Vector3};
+use shared_types::*;
+use sim_hardware::*;
+
+fn setup(ideal: bool) -> HardwareSetup {
+    HardwareSetup {
+        platform: Default::default(),
+        waves: Default::default(),
+        catamaran: Default::default(),
+        sensors: SensorSpecs {
+            ideal,
+            ..Default::default()
+        },
+        hardware: HardwareConfig {
+            initial: InitialState {
+                theta_deg: [2.0, -1.0, 0.5],
+                omega_dps: [0.0; 3],
+            },
+            ..Default::default()
+        },
+        seed: 3,
+    }
+}
+
+fn pretension_cmd(seq: u64, cycle: u64) -> WinchCmd {
+    WinchCmd {
+        header: Header {
+            seq,
+            cycle,
+            origin_ns: cycle * PERIOD_NS,
+            stamp_ns: cycle * PERIOD_NS,
+            epoch: 1,
+            flags: 0,
+        },
+        tension: [105.0; 4],
+        ..Default::default()
+    }
+}
+
+#[test]
+fn ideal_sensors_read_the_truth() {
+    let mut hw = SimHardware::new(&setup(true), 1).unwrap();
+    for k in 0..200u64 {
+        let t = k * PERIOD_NS;
+        hw.advance_to(t);
+        let (raw, truth) = hw.sample(t);
+        assert_eq!(raw.header.cycle, k);
+        let r = rotation(&v3(truth.theta));
+        let big = v3(truth.omega_p) + r.transpose() * v3(truth.omega_o);
+        assert!((v3(raw.gyro_p) - big).norm() < 1e-12);
+        assert!((v3(raw.gyro_o) - v3(truth.omega_o)).norm() < 1e-15);
+        let len = hw.plant().geometry().cables(&r).len;
+        for i in 0..4 {
+            assert!((raw.cable_len[i] - len[i]).abs() < 1e-15);
+        }
+        hw.apply(&pretension_cmd(k, k), t);
+    }
+}
+
+#[test]
+fn noisy_sensors_are_noisy_but_seeded() {
+    let run = || {
+        let mut hw = SimHardware::new(&setup(false), 1).unwrap();
+        (0..50u64)
+            .map(|k| {
+                hw.advance_to(k * PERIOD_NS);
+                hw.sample(k * PERIOD_NS).0.gyro_p
+            })
+            .collect::<Vec<_>>()
+    };
+    let (a, b) = (run(), run());
+    assert_eq!(a, b);
+    assert!(a.windows(2).any(|w| w[0] != w[1]));
+}
+
+/// No command at all: the drives brake after the timeout, hold the cable
+/// lengths (the platform, an inverted pendulum on pre-tension alone, stays
+/// within a fraction of a degree), and the tensions never leave [0, T_max].
+/// Then a run of good commands releases the brake without a tension jump.
+#[test]
+fn drives_brake_without_commands_and_release_bumplessly() {
+    let s = setup(true);
+    let mut hw = SimHardware::new(&s, 1).unwrap();
+    let theta0 = hw.plant().theta();
+    let mut last = [105.0; 4];
+    let mut max_step: f64 = 0.0;
+    let mut max_dev: f64 = 0.0;
+    for k in 0..3000u64 {
+        let t = k * PERIOD_NS;
+        hw.advance_to(t);
+        let (_, truth) = hw.sample(t);
+        if k > 25 {
+            assert_eq!(truth.braked, 1, "braked at cycle {k}");
+        }
+        for i in 0..4 {
+            assert!(
+                (0.0..=200.0).contains(&truth.tension[i]),
+                "{:?}",
+                truth.tension
+            );
+            if k > 30 {
+                max_step = max_step.max((truth.tension[i] - last[i]).abs());
+            }
+        }
+        last = truth.tension;
+        max_dev = max_dev.max((hw.plant().theta() - theta0).amax().to_degrees());
+    }
+    assert!(
+        max_dev < 1.0,
+        "the brake must hold the platform: {max_dev}°"
+    );
+    assert_eq!(hw.winches().engagements(), 1);
+    // good commands: the tension that holds the present attitude
+    let mut braked_until = None;
+    for k in 3000..4000u64 {
+        let t = k * PERIOD_NS;
+        hw.advance_to(t);
+        let (_, truth) = hw.sample(t);
+        if truth.braked == 0 && braked_until.is_none() {
+            braked_until = Some(k);
+        }
+        for i in 0..4 {
+            max_step = max_step.max((truth.tension[i] - last[i]).abs());
+        }
+        last = truth.tension;
+        let mut cmd = pretension_cmd(k, k);
+        cmd.tension = truth.tension;
+        hw.apply(&cmd, t);
+    }
+    let released = braked_until.expect("released");
+    // 50 commands, then a 100 ms blend
+    assert!((3140..3200).contains(&released), "released at {released}");
+    assert!(
+        max_step < 5.0,
+        "a tension jump of {max_step} N in one cycle"
+    );
+}
+
+#[test]
+fn bad_commands_are_refused_and_do_not_release_the_brake() {
+    let mut hw = SimHardware::new(&setup(true), 1).unwrap();
+    for k in 0..100u64 {
+        let t = k * PERIOD_NS;
+        hw.advance_to(t);
+        hw.sample(t);
+        let mut c = pretension_cmd(k, k);
+        match k % 4 {
+            0 => c.tension[1] = f64::NAN,
+            1 => c.tension[2] = 1e9,
+            2 => c.header.flags = FLAG_DEGRADED,
+            _ => c.tension[0] = -3.0,
+        }
+        assert!(!hw.apply(&c, t));
+    }
+    assert_eq!(hw.counters().commands_rejected, 100);
+    assert!(hw.winches().braked());
+    assert!(hw
+        .winches()
+        .applied()
+        .iter()
+        .all(|t| t.is_finite() && (0.0..=200.0).contains(t)));
+}
+
+#[test]
+fn snapshot_resumes_the_plant_exactly() {
+    let s = setup(true);
+    let mut a = SimHardware::new(&s, 1).unwrap();
+    for k in 0..500u64 {
+        a.advance_to(k * PERIOD_NS);
+        a.sample(k * PERIOD_NS);
+        a.apply(&pretension_cmd(k, k), k * PERIOD_NS);
+    }
+    let snap = a.snapshot();
+    let mut b = SimHardware::new(&s, 2).unwrap();
+    b.restore(&snap);
+    assert_eq!(b.time_ns(), a.time_ns());
+    for k in 500..700u64 {
+        for hw in [&mut a, &mut b] {
+            hw.advance_to(k * PERIOD_NS);
+            hw.sample(k * PERIOD_NS);
+            hw.apply(&pretension_cmd(k, k), k * PERIOD_NS);
+        }
+    }
+    let d: Vector3<f64> = a.plant().theta() - b.plant().theta();
+    assert!(d.norm() < 1e-15, "{d:?}");
+}

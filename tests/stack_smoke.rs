@@ -1,0 +1,189 @@
+//! End-to-end smoke test of the process stack: the five process binaries,
+//! started by hand as `stillwater run` would (the stages first, then
+//! sim-hardware once every stage wrote its `.ready`), on a prefix and a run
+//! directory of their own, for a 2 s scenario.
+//!
+//! The binaries are not built by `cargo test -p stillwater-tests`: build them
+//! first with `cargo build --workspace --bins` (same profile as the tests).
+//! Only this test's own children are signalled, by PID; every wait has a
+//! timeout; no shared memory of the prefix is left behind.
+
+use std::fs::File;
+use std::path::Path;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
+use stillwater_tests::{bin, fresh_dir};
+
+const STAGES: [&str; 4] = ["sensor", "estimator", "controller", "allocator"];
+const ALL: [&str; 5] = [
+    "sensor",
+    "estimator",
+    "controller",
+    "allocator",
+    "sim-hardware",
+];
+const DEFAULT_TOML: &str = include_str!("../launch/default.toml");
+
+/// The children of this test; any still running when it ends (a failed
+/// assertion) are killed by PID and reaped.
+struct Children(Vec<(&'static str, Child)>);
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        for (_, child) in &mut self.0 {
+            if let Ok(None) = child.try_wait() {
+                let _ = child.kill();
+                let _ = child.wait();
+            }
+        }
+    }
+}
+
+fn start(name: &'static str, dir: &Path, launch: &Path, prefix: &str, epoch: u32) -> Child {
+    let log = File::create(dir.join(format!("{name}.log"))).expect("log file");
+    Command::new(bin(&format!("stillwater-{name}")))
+        .arg("--launch")
+        .arg(launch)
+        .arg("--run-dir")
+        .arg(dir)
+        .arg("--prefix")
+        .arg(prefix)
+        .arg("--epoch")
+        .arg(epoch.to_string())
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(log)
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start stillwater-{name}: {e}"))
+}
+
+fn wait_timeout(child: &mut Child, timeout: Duration) -> Option<ExitStatus> {
+    let t0 = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().expect("try_wait") {
+            return Some(status);
+        }
+        if t0.elapsed() > timeout {
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn logs(dir: &Path) -> String {
+    ALL.iter()
+        .map(|n| {
+            let text = std::fs::read_to_string(dir.join(format!("{n}.log"))).unwrap_or_default();
+            format!("--- {n}.log ---\n{text}")
+        })
+        .collect()
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+#[test]
+fn five_processes_run_a_two_second_scenario() {
+    let dir = fresh_dir("stack-smoke");
+    let prefix = format!("swsmoke{}_", std::process::id());
+    let old = "\nduration_s = 15.0\n";
+    assert_eq!(DEFAULT_TOML.matches(old).count(), 1, "default.toml changed");
+    let launch = dir.join("launch.toml");
+    std::fs::write(&launch, DEFAULT_TOML.replace(old, "\nduration_s = 2.0\n")).expect("launch");
+
+    let mut children = Children(Vec::new());
+    for (i, name) in STAGES.iter().enumerate() {
+        let child = start(name, &dir, &launch, &prefix, 100 + i as u32);
+        children.0.push((name, child));
+    }
+    // Every stage ready (bounded), else fail with the logs.
+    let t0 = Instant::now();
+    while !STAGES
+        .iter()
+        .all(|n| dir.join(format!("{n}.ready")).exists())
+    {
+        for (name, child) in &mut children.0 {
+            if let Some(status) = child.try_wait().expect("try_wait") {
+                panic!(
+                    "{name} exited before it was ready: {status}\n{}",
+                    logs(&dir)
+                );
+            }
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(15),
+            "stages not ready after 15 s\n{}",
+            logs(&dir)
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+
+    let mut sim = start("sim-hardware", &dir, &launch, &prefix, 200);
+    let status = wait_timeout(&mut sim, Duration::from_secs(30));
+    children.0.push(("sim-hardware", sim));
+    let status =
+        status.unwrap_or_else(|| panic!("sim-hardware still running after 30 s\n{}", logs(&dir)));
+    assert!(status.success(), "sim-hardware: {status}\n{}", logs(&dir));
+
+    // As the supervisor does: 200 ms to drain, then SIGTERM, by PID.
+    std::thread::sleep(Duration::from_millis(200));
+    for (name, child) in &mut children.0 {
+        if *name != "sim-hardware" {
+            kill(Pid::from_raw(child.id() as i32), Signal::SIGTERM).expect("SIGTERM");
+        }
+    }
+    for (name, child) in &mut children.0 {
+        let status = wait_timeout(child, Duration::from_secs(10))
+            .unwrap_or_else(|| panic!("{name} ignored SIGTERM for 10 s\n{}", logs(&dir)));
+        assert!(status.success(), "{name}: {status}\n{}", logs(&dir));
+    }
+
+    for name in ALL {
+        for suffix in ["ready", "rt.json", "hist.json", "counters.json"] {
+            let p = dir.join(format!("{name}.{suffix}"));
+            assert!(p.exists(), "{} missing\n{}", p.display(), logs(&dir));
+        }
+        let hist = json(&dir.join(format!("{name}.hist.json")));
+        for h in ["input_age", "compute", "output_age", "period"] {
+            assert!(hist.get(h).is_some(), "{name}.hist.json lacks {h}");
+            assert!(dir.join(format!("{name}.{h}.hgrm")).exists());
+        }
+        let counters = json(&dir.join(format!("{name}.counters.json")));
+        assert!(
+            counters["cycles"].as_u64().unwrap_or(0) > 0,
+            "{name}: {counters}"
+        );
+    }
+    let counters = json(&dir.join("sim-hardware.counters.json"));
+    assert_eq!(counters["cycles"], 2000, "{counters}");
+    let hist = json(&dir.join("sim-hardware.hist.json"));
+    let e2e = hist["e2e_latency"]["count"].as_u64().unwrap_or(0);
+    assert!(e2e > 1900, "e2e_latency count {e2e}: {hist}\n{counters}");
+    assert!(
+        hist["tick_jitter"]["count"].as_u64().unwrap_or(0) == 2000,
+        "{hist}"
+    );
+    let allocator = json(&dir.join("allocator.counters.json"));
+    assert!(
+        allocator["stage"]["saturated_count"].is_u64(),
+        "{allocator}"
+    );
+
+    runtime::ipc::remove_run_leftovers(&prefix).expect("cleanup");
+    let left: Vec<String> = std::fs::read_dir("/dev/shm")
+        .map(|rd| {
+            rd.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(&prefix))
+                .collect()
+        })
+        .unwrap_or_default();
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -400,14 +400,7 @@ pub fn table(r: &Report) -> String {
             }
         }
     }
-    if let Ok(m) = serde_json::from_value::<metrics::Metrics>(nan_nulls(r.tracking.clone())) {
-        s.push_str("tracking (recorded trace):\n");
-        for line in metrics::summary_table(&m).lines() {
-            let _ = writeln!(s, "  {line}");
-        }
-    } else {
-        let _ = writeln!(s, "tracking: no trace");
-    }
+    tracking_rows(&mut s, &r.tracking);
     let bad: Vec<String> = r
         .processes
         .iter()
@@ -424,30 +417,64 @@ pub fn table(r: &Report) -> String {
     s
 }
 
-/// `null` (a NaN metric as serde_json writes it) back to NaN so the typed
-/// metrics deserialize.
-fn nan_nulls(v: serde_json::Value) -> serde_json::Value {
-    use serde_json::Value;
-    match v {
-        Value::Null => serde_json::json!(f64::NAN),
-        Value::Array(a) => Value::Array(a.into_iter().map(nan_nulls).collect()),
-        Value::Object(o) => {
-            // `step` is an Option: keep its null.
-            Value::Object(
-                o.into_iter()
-                    .map(|(k, v)| {
-                        let v = if k == "step" && v.is_null() {
-                            v
-                        } else {
-                            nan_nulls(v)
-                        };
-                        (k, v)
-                    })
-                    .collect(),
-            )
-        }
-        other => other,
+/// The tracking part of the table, from the metrics as JSON (a metric
+/// that is not defined is `null` there and printed as `-`).
+fn tracking_rows(s: &mut String, t: &serde_json::Value) {
+    if t.is_null() {
+        let _ = writeln!(s, "tracking: no trace");
+        return;
     }
+    let axis3 = |v: &serde_json::Value, prec: usize| -> String {
+        (0..3)
+            .map(|i| match v.get(i).and_then(serde_json::Value::as_f64) {
+                Some(x) => format!("{x:>9.prec$}"),
+                None => format!("{:>9}", "-"),
+            })
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let after = t.get("error_deg").map(|_| "t>=3s").unwrap_or_default();
+    let _ = writeln!(
+        s,
+        "tracking ({} rows recorded)  {:<14}{:>9} {:>9} {:>9}",
+        t.get("cycles")
+            .and_then(serde_json::Value::as_u64)
+            .unwrap_or(0),
+        "",
+        "alpha",
+        "beta",
+        "gamma"
+    );
+    let rows = [
+        (
+            format!("tracking error max [deg] {after}"),
+            &t["error_deg"]["max_abs_after_3s"],
+        ),
+        (
+            format!("tracking error rms [deg] {after}"),
+            &t["error_deg"]["rms_after_3s"],
+        ),
+        (
+            "estimate error max [deg]".to_string(),
+            &t["estimate_error_deg"]["max_abs"],
+        ),
+        (
+            "estimate error rms [deg]".to_string(),
+            &t["estimate_error_deg"]["rms"],
+        ),
+    ];
+    for (name, v) in rows {
+        let _ = writeln!(s, "  {name:<40}{}", axis3(v, 4));
+    }
+    let tn = &t["tension_n"];
+    let f = |v: &serde_json::Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.2}"));
+    let _ = writeln!(
+        s,
+        "  tensions [N]: min {}  max {}  saturated cycles {}",
+        f(&tn["min"]),
+        f(&tn["max"]),
+        tn["saturated_cycles"].as_u64().unwrap_or(0)
+    );
 }
 
 /// One row of an `.hgrm` file: value (µs), percentile (0..1), cumulative count.

@@ -436,15 +436,12 @@ fn tracking_rows(s: &mut String, t: &serde_json::Value) {
     let after = t.get("error_deg").map(|_| "t>=3s").unwrap_or_default();
     let _ = writeln!(
         s,
-        "tracking ({} rows recorded)  {:<14}{:>9} {:>9} {:>9}",
+        "tracking ({} rows recorded):",
         t.get("cycles")
             .and_then(serde_json::Value::as_u64)
-            .unwrap_or(0),
-        "",
-        "alpha",
-        "beta",
-        "gamma"
+            .unwrap_or(0)
     );
+    let _ = writeln!(s, "  {:<40}{:>9} {:>9} {:>9}", "", "alpha", "beta", "gamma");
     let rows = [
         (
             format!("tracking error max [deg] {after}"),

@@ -1,0 +1,311 @@
+//! `stillwater run`: the real process stack end to end (supervisor,
+//! recorder, the five processes over iceoryx2), checked for behaviour only:
+//! cycles, histograms present and ordered, the trajectory of the lockstep
+//! simulator reproduced, nothing left in /dev/shm; and launch files that
+//! make no sense refused before anything starts. No test asserts a latency
+//! bound (timing is measured by benchmarks, not asserted).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use launch::trace::{read_trace, TraceRow};
+use stillwater_tests::{bin, fresh_dir, run_with_timeout};
+
+fn stillwater() -> Command {
+    Command::new(bin("stillwater"))
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+const PROCESSES: [&str; 6] = [
+    "recorder",
+    "sensor",
+    "estimator",
+    "controller",
+    "allocator",
+    "sim-hardware",
+];
+const PCTS: [&str; 5] = ["p50", "p99", "p999", "p9999", "max"];
+
+fn assert_ordered_summary(s: &serde_json::Value, what: &str) {
+    assert!(s["count"].as_u64().unwrap_or(0) > 0, "{what}: empty: {s}");
+    let v: Vec<f64> = PCTS
+        .iter()
+        .map(|p| {
+            s[*p]
+                .as_f64()
+                .unwrap_or_else(|| panic!("{what}: no {p} in {s}"))
+        })
+        .collect();
+    assert!(
+        v.windows(2).all(|w| w[0] <= w[1]),
+        "{what}: percentiles not ordered: {s}"
+    );
+    assert!(v[0] >= 0.0, "{what}: {s}");
+}
+
+/// Rows by cycle (t_s in ms).
+fn by_cycle(rows: &[TraceRow]) -> BTreeMap<u64, TraceRow> {
+    rows.iter()
+        .map(|r| ((r.t_s * 1000.0).round() as u64, *r))
+        .collect()
+}
+
+fn max_abs_tracking(rows: &BTreeMap<u64, TraceRow>, from_cycle: u64) -> f64 {
+    rows.range(from_cycle..)
+        .flat_map(|(_, r)| {
+            let (a, d) = (r.actual(), r.desired());
+            (0..3).map(move |i| (a[i] - d[i]).abs())
+        })
+        .fold(0.0, f64::max)
+}
+
+/// The multi-process run and the lockstep simulator with the run's median
+/// transport delay follow the same trajectory.
+///
+/// Why a tolerance, and this one: the lockstep simulator applies each
+/// winch command after a constant `sim.command_delay_us`; the stack applies
+/// it when it actually arrives, `e2e_latency` after the sample, which varies
+/// from cycle to cycle (tick jitter, scheduling, a wake-up of an idle CPU)
+/// and now and then misses a cycle (the drives then hold the previous
+/// tensions for one more period). Each such timing difference δ changes the
+/// torque impulse of that cycle by ΔM·δ, ΔM being the change of the command
+/// from one cycle to the next: large in the first few hundred ms (the
+/// controller pulls the platform from 0° onto the 5° sine), small once it
+/// tracks. The closed loop is contracting, so the differences of the
+/// transient decay and, after it, stay of the order of the per-cycle
+/// impulse differences. Measured on a 2-vCPU host (debug build, busy with
+/// compilation): 0.06° in the first 0.5 s, 0.005° in 0.5..1 s, 0.0016° in
+/// 1..3 s. We assert 0.05° from t = 1 s on (30 times the measured
+/// difference, still half the tracking error itself, so a different
+/// trajectory, e.g. a lost or doubled cycle offset, would fail) and 1° over
+/// the whole run (the same trajectory, no divergence). A host so starved
+/// that more than 1 % of the cycles got no command at all does not run the
+/// experiment this compares; the comparison is skipped then (and says so),
+/// everything else is still asserted.
+#[test]
+fn run_stack_reproduces_the_lockstep_trajectory_and_reports() {
+    let root = fresh_dir("run-stack");
+    let out = root.join("run");
+    let o = run_with_timeout(
+        stillwater()
+            .args([
+                "run",
+                "--duration",
+                "3",
+                "--set",
+                "sensors.ideal=true",
+                "--out",
+            ])
+            .arg(&out),
+        Duration::from_secs(120),
+    );
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        o.status.success(),
+        "exit {:?}\nstdout:\n{stdout}\nstderr:\n{stderr}",
+        o.status
+    );
+    println!("{stdout}");
+    assert!(stdout.contains("end to end"), "{stdout}");
+
+    let r = json(&out.join("report.json"));
+    assert_eq!(r["cycles"], 3000, "{r}");
+    assert_eq!(r["deadline_us"], 800);
+    for k in ["deadline_misses", "missing_commands", "lost_samples"] {
+        assert!(r[k].is_u64(), "{k} missing in {r}");
+    }
+    assert_ordered_summary(&r["e2e_latency_us"], "e2e_latency_us");
+    assert_ordered_summary(&r["tick_jitter_us"], "tick_jitter_us");
+    let e2e_count = r["e2e_latency_us"]["count"].as_u64().unwrap();
+    let missing = r["missing_commands"].as_u64().unwrap();
+    assert!(
+        e2e_count + missing >= 3000,
+        "every cycle has a command or counts as missing: {r}"
+    );
+    for p in PROCESSES {
+        assert!(
+            out.join(format!("{p}.hist.json")).is_file(),
+            "{p}.hist.json"
+        );
+        assert!(
+            out.join(format!("{p}.compute.hgrm")).is_file(),
+            "{p}.compute.hgrm"
+        );
+        assert_ordered_summary(&r["stages"][p]["compute_us"], &format!("{p} compute"));
+        assert_eq!(r["processes"][p]["code"], 0, "{p}: {}", r["processes"][p]);
+        assert!(r["rt"][p]["in_effect"]["policy"].is_string(), "rt.{p}");
+    }
+    for p in ["sensor", "estimator", "controller", "allocator"] {
+        assert_ordered_summary(&r["stages"][p]["input_age_us"], &format!("{p} input age"));
+    }
+    for f in [
+        "latency_e2e.svg",
+        "latency_input_age.svg",
+        "latency_compute.svg",
+        "tick_jitter_hist.svg",
+        "attitude.svg",
+        "launch.toml",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    // Nothing of the run is left in shared memory.
+    let prefix = r["prefix"].as_str().expect("prefix").to_string();
+    assert!(prefix.len() > 3);
+    let left: Vec<String> = std::fs::read_dir("/dev/shm")
+        .map(|rd| {
+            rd.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(&prefix))
+                .collect()
+        })
+        .unwrap_or_default();
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
+
+    // The recorded trace: every row a complete cycle, in order.
+    let rows = read_trace(&out.join("trace.csv")).expect("trace");
+    let rec = &r["recorder"];
+    assert_eq!(rows.len() as u64, rec["rows"].as_u64().unwrap());
+    assert_eq!(
+        rows.len() as u64 + rec["incomplete_cycles"].as_u64().unwrap(),
+        3000,
+        "rows plus incomplete cycles: {rec}"
+    );
+    assert!(rows.windows(2).all(|w| w[0].t_s < w[1].t_s));
+    assert!(r["tracking"]["error_deg"].is_object());
+
+    // The same scenario in lockstep with the run's median transport delay.
+    let delay_us = r["e2e_latency_us"]["p50"].as_f64().unwrap().round() as u64;
+    let sim_out = root.join("sim");
+    let o = run_with_timeout(
+        stillwater()
+            .args([
+                "sim",
+                "--quiet",
+                "--duration",
+                "3",
+                "--set",
+                "sensors.ideal=true",
+            ])
+            .arg("--set")
+            .arg(format!("sim.command_delay_us={delay_us}"))
+            .arg("--out")
+            .arg(&sim_out),
+        Duration::from_secs(120),
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sim = by_cycle(&read_trace(&sim_out.join("trace.csv")).expect("sim trace"));
+    let run = by_cycle(&rows);
+    let mut max_all = 0.0f64;
+    let mut max_after_1s = 0.0f64;
+    for (k, a) in &run {
+        let b = sim
+            .get(k)
+            .unwrap_or_else(|| panic!("cycle {k} not in the sim trace"));
+        let (ta, tb) = (a.actual(), b.actual());
+        let d = (0..3).map(|i| (ta[i] - tb[i]).abs()).fold(0.0, f64::max);
+        max_all = max_all.max(d);
+        if *k >= 1000 {
+            max_after_1s = max_after_1s.max(d);
+        }
+        // The reference is a function of the cycle alone: identical.
+        let (da, db) = (a.desired(), b.desired());
+        for i in 0..3 {
+            assert!((da[i] - db[i]).abs() < 1e-9, "cycle {k}: reference differs");
+        }
+    }
+    let e_run = max_abs_tracking(&run, 1000);
+    let e_sim = max_abs_tracking(&sim, 1000);
+    println!(
+        "delay {delay_us} µs: max |Δθ| {max_all:.4}° (whole run), {max_after_1s:.4}° (t >= 1 s); \
+         tracking error t >= 1 s: run {e_run:.4}°, lockstep {e_sim:.4}°; missing commands {missing}"
+    );
+    if missing > 30 {
+        println!(
+            "host too starved for the comparison ({missing} cycles without a command): skipped"
+        );
+        return;
+    }
+    assert!(
+        max_after_1s < 0.05,
+        "trajectories differ by {max_after_1s}° after 1 s"
+    );
+    assert!(max_all < 1.0, "trajectories differ by {max_all}°");
+    assert!(
+        e_run <= e_sim + 0.05,
+        "tracking error after the transient: run {e_run}°, lockstep {e_sim}°"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// A launch file that makes no sense is refused with exit code 2 and the
+/// key (or the file and line) named, before any process starts: the run
+/// directory is not even created.
+#[test]
+fn bad_launch_files_are_refused_before_anything_starts() {
+    let root = fresh_dir("run-refused");
+    let cases: [(&str, &str, &str); 6] = [
+        ("bad-toml", "[run\nduration_s = 1\n", "bad-toml.toml"),
+        ("unknown-key", "[waves]\ngian = 1.0\n", "waves.gian"),
+        (
+            "priority-0",
+            "[processes.sensor]\npriority = 0\n",
+            "processes.sensor.priority",
+        ),
+        (
+            "priority-100",
+            "[processes.estimator]\npriority = 100\n",
+            "processes.estimator.priority",
+        ),
+        (
+            "cpu-99",
+            "[processes.controller]\ncpus = [99]\n",
+            "processes.controller.cpus",
+        ),
+        (
+            "deadline-2000",
+            "[processes.sim-hardware]\ndeadline_us = 2000\n",
+            "processes.sim-hardware.deadline_us",
+        ),
+    ];
+    for (name, text, key) in cases {
+        let file = root.join(format!("{name}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let out = root.join(format!("out-{name}"));
+        let o = run_with_timeout(
+            stillwater()
+                .arg("run")
+                .arg(&file)
+                .args(["--duration", "1", "--out"])
+                .arg(&out),
+            Duration::from_secs(60),
+        );
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{name}: {stderr}");
+        assert!(
+            stderr.contains(key),
+            "{name}: `{key}` not named in: {stderr}"
+        );
+        assert!(!out.exists(), "{name}: the run directory was created");
+    }
+    // The same through --set.
+    let out = root.join("out-set");
+    let o = run_with_timeout(
+        stillwater()
+            .args(["run", "--set", "processes.allocator.priority=0", "--out"])
+            .arg(&out),
+        Duration::from_secs(60),
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("processes.allocator.priority"), "{stderr}");
+    assert!(!out.exists());
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -56,8 +56,8 @@ fn ideal_sensors_read_the_truth() {
         assert!((v3(raw.gyro_p) - big).norm() < 1e-12);
         assert!((v3(raw.gyro_o) - v3(truth.omega_o)).norm() < 1e-15);
         let len = hw.plant().geometry().cables(&r).len;
-        for i in 0..4 {
-            assert!((raw.cable_len[i] - len[i]).abs() < 1e-15);
+        for (measured, truth) in raw.cable_len.iter().zip(&len) {
+            assert!((measured - truth).abs() < 1e-15);
         }
         hw.apply(&pretension_cmd(k, k), t);
     }
@@ -125,8 +125,8 @@ fn drives_brake_without_commands_and_release_bumplessly() {
         if truth.braked == 0 && braked_until.is_none() {
             braked_until = Some(k);
         }
-        for i in 0..4 {
-            max_step = max_step.max((truth.tension[i] - last[i]).abs());
+        for (t, l) in truth.tension.iter().zip(&last) {
+            max_step = max_step.max((t - l).abs());
         }
         last = truth.tension;
         let mut cmd = pretension_cmd(k, k);

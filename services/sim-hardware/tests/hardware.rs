@@ -98,14 +98,10 @@ fn drives_brake_without_commands_and_release_bumplessly() {
         if k > 25 {
             assert_eq!(truth.braked, 1, "braked at cycle {k}");
         }
-        for i in 0..4 {
-            assert!(
-                (0.0..=200.0).contains(&truth.tension[i]),
-                "{:?}",
-                truth.tension
-            );
+        for (t, l) in truth.tension.iter().zip(&last) {
+            assert!((0.0..=200.0).contains(t), "{:?}", truth.tension);
             if k > 30 {
-                max_step = max_step.max((truth.tension[i] - last[i]).abs());
+                max_step = max_step.max((t - l).abs());
             }
         }
         last = truth.tension;

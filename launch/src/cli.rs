@@ -33,8 +33,15 @@ pub enum Command {
     Run(RunArgs),
     /// Print the table of a finished run directory and render its plots again.
     Report(ReportArgs),
+    /// Benchmark the stack's end-to-end latency against a raw iceoryx2
+    /// chain of the same hops and the scheduling floor, one after the
+    /// other with the same placement and priorities; write DIR/bench.json.
+    Bench(BenchArgs),
     /// Print the embedded default launch file (every key, with its default).
     DefaultLaunch,
+    /// Send a signal to one process of a running `stillwater run` (fault
+    /// injection by hand; the supervisor detects it and restarts it).
+    Inject(InjectArgs),
 }
 
 /// Options shared by every command that reads a launch file.
@@ -87,6 +94,45 @@ pub struct RunArgs {
     /// Skip the SVG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// A planned fault, in scenario time, e.g. `kill controller @5s`,
+    /// `stop estimator @8s for 300ms`, `kill-supervisor @6s` (appended to
+    /// the launch file's `[[faults]]`). Repeatable.
+    #[arg(long = "fault", value_name = "FAULT")]
+    pub faults: Vec<String>,
+}
+
+#[derive(Debug, Args)]
+pub struct InjectArgs {
+    /// The process: sim-hardware, sensor, estimator, controller, allocator, recorder.
+    pub name: String,
+    /// The signal.
+    #[arg(long, value_parser = ["KILL", "STOP", "CONT", "TERM"])]
+    pub signal: String,
+    /// The run directory of the running stack (its supervisor.json);
+    /// default: the newest run registered in /tmp/stillwater-runs/.
+    #[arg(long)]
+    pub run: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    #[command(flatten)]
+    pub launch: LaunchArgs,
+    /// 1 ms cycles of each run (stack, raw chain, floor).
+    #[arg(long, default_value_t = 100_000)]
+    pub cycles: u64,
+    /// CPUs of the five processes: same-core (all on the last CPU),
+    /// spread (sim-hardware and sensor on CPU 0, the rest on CPU 1), auto
+    /// (the launch file's own).
+    #[arg(long, value_enum, default_value_t = crate::bench::Placement::Auto)]
+    pub placement: crate::bench::Placement,
+    /// SCHED_OTHER and no mlockall for all five and the baselines.
+    #[arg(long)]
+    pub no_rt: bool,
+    /// Output directory (created): bench.json, bench-percentiles.svg, and
+    /// the runs in floor/, raw/, stack/.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 #[derive(Debug, Args)]
@@ -234,13 +280,26 @@ pub fn cmd_sim(a: &SimArgs) -> anyhow::Result<i32> {
 /// `stillwater run`.
 pub fn cmd_run(a: &RunArgs) -> anyhow::Result<i32> {
     // Everything is validated before anything starts.
-    let cfg = match a.launch.load(&[]) {
+    let mut cfg = match a.launch.load(&[]) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("stillwater: launch configuration refused: {e}");
             return Ok(e.exit_code());
         }
     };
+    for (i, text) in a.faults.iter().enumerate() {
+        match crate::faults::parse_cli(text) {
+            Ok(f) => cfg.faults.push(f),
+            Err(e) => {
+                eprintln!("stillwater: launch configuration refused: --fault[{i}] {text:?}: {e}");
+                return Ok(2);
+            }
+        }
+    }
+    if let Err(e) = crate::faults::plan(&cfg.faults, a.faults.len(), cfg.run.duration_s) {
+        eprintln!("stillwater: launch configuration refused: {e}");
+        return Ok(2);
+    }
     let opts = supervisor::RunOpts {
         out: a.out.clone(),
         bin_dir: None,
@@ -269,6 +328,33 @@ pub fn cmd_run(a: &RunArgs) -> anyhow::Result<i32> {
     Ok(o.exit_code)
 }
 
+/// `stillwater bench`.
+pub fn cmd_bench(a: &BenchArgs) -> anyhow::Result<i32> {
+    let cfg = match a.launch.load(&[]) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("stillwater: launch configuration refused: {e}");
+            return Ok(e.exit_code());
+        }
+    };
+    if a.cycles < 1000 {
+        eprintln!("stillwater: --cycles must be at least 1000");
+        return Ok(2);
+    }
+    let opts = crate::bench::BenchOpts {
+        cycles: a.cycles,
+        placement: a.placement,
+        no_rt: a.no_rt,
+        out: a.out.clone(),
+        bin_dir: None,
+    };
+    let r = crate::bench::run(&cfg, &opts)?;
+    print!("{}", crate::bench::table(&r));
+    println!("wrote {}", a.out.join("bench.json").display());
+    let ok = r.stack_exit_code == 0 && r.e2e_latency_us.is_some();
+    Ok(if ok { 0 } else { 1 })
+}
+
 /// `stillwater report DIR`.
 pub fn cmd_report(a: &ReportArgs) -> anyhow::Result<i32> {
     let r = report::read(&a.dir)?;
@@ -294,12 +380,52 @@ pub fn cmd_report(a: &ReportArgs) -> anyhow::Result<i32> {
     Ok(0)
 }
 
+/// `stillwater inject NAME --signal SIG [--run DIR]`.
+pub fn cmd_inject(a: &InjectArgs) -> anyhow::Result<i32> {
+    let dir = match &a.run {
+        Some(d) => d.clone(),
+        None => match supervisor::newest_registered_run() {
+            Some(d) => d,
+            None => {
+                eprintln!(
+                    "stillwater: no running stack registered in {} (give --run DIR)",
+                    supervisor::RUNS_REGISTRY
+                );
+                return Ok(1);
+            }
+        },
+    };
+    let sig = match a.signal.as_str() {
+        "KILL" => nix::sys::signal::Signal::SIGKILL,
+        "STOP" => nix::sys::signal::Signal::SIGSTOP,
+        "CONT" => nix::sys::signal::Signal::SIGCONT,
+        _ => nix::sys::signal::Signal::SIGTERM,
+    };
+    match supervisor::inject(&dir, &a.name, sig) {
+        Ok(pid) => {
+            println!(
+                "sent SIG{} to {} (pid {pid}) of {}",
+                a.signal,
+                a.name,
+                dir.display()
+            );
+            Ok(0)
+        }
+        Err(e) => {
+            eprintln!("stillwater: inject: {e:#}");
+            Ok(1)
+        }
+    }
+}
+
 /// Run the command line; returns the process exit code.
 pub fn main_with(cli: Cli) -> anyhow::Result<i32> {
     match cli.command {
         Command::Sim(a) => cmd_sim(&a),
         Command::Run(a) => cmd_run(&a),
         Command::Report(a) => cmd_report(&a),
+        Command::Bench(a) => cmd_bench(&a),
+        Command::Inject(a) => cmd_inject(&a),
         Command::DefaultLaunch => {
             print!("{DEFAULT_TOML}");
             Ok(0)

@@ -43,6 +43,58 @@ impl Default for RunConfig {
     }
 }
 
+/// `[supervisor]`: how `stillwater run` watches and restarts the processes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SupervisorConfig {
+    /// A process whose `diag/stats` heartbeat has not progressed for this
+    /// long is hung: SIGKILLed and restarted (ms).
+    pub hang_timeout_ms: u64,
+    /// Restarts allowed per process; one more failure stops the stack.
+    pub restart_budget: u32,
+    /// Delay before the first restart of a process (ms); doubled at each
+    /// further restart of it.
+    pub backoff_initial_ms: u64,
+    /// The longest delay before a restart (ms).
+    pub backoff_max_ms: u64,
+}
+
+impl Default for SupervisorConfig {
+    fn default() -> Self {
+        SupervisorConfig {
+            hang_timeout_ms: 200,
+            restart_budget: 5,
+            backoff_initial_ms: 20,
+            backoff_max_ms: 1000,
+        }
+    }
+}
+
+impl SupervisorConfig {
+    /// Refuse values that cannot work, naming the key.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        if !(50..=60_000).contains(&self.hang_timeout_ms) {
+            return Err(ParamError::new(
+                "supervisor.hang_timeout_ms",
+                "must be in 50..=60000 ms (diag/stats comes at 10 Hz)",
+            ));
+        }
+        if self.backoff_initial_ms > 60_000 {
+            return Err(ParamError::new(
+                "supervisor.backoff_initial_ms",
+                "must be at most 60000 ms",
+            ));
+        }
+        if self.backoff_max_ms < self.backoff_initial_ms || self.backoff_max_ms > 600_000 {
+            return Err(ParamError::new(
+                "supervisor.backoff_max_ms",
+                "must be in backoff_initial_ms..=600000 ms",
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The whole launch file.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -61,6 +113,11 @@ pub struct LaunchConfig {
     pub reference: ReferenceConfig,
     pub allocator: AllocatorConfig,
     pub processes: ProcessesConfig,
+    pub supervisor: SupervisorConfig,
+    /// `[[faults]]`: the fault plan of `stillwater run` (see
+    /// [`crate::faults`]); checked by [`crate::faults::plan`].
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<crate::faults::FaultEntry>,
 }
 
 /// Why a launch configuration was refused.
@@ -107,6 +164,7 @@ impl LaunchConfig {
         self.controller.validate()?;
         self.reference.validate()?;
         self.allocator.validate()?;
+        self.supervisor.validate()?;
         Ok(())
     }
 

@@ -1,8 +1,10 @@
 //! The `stillwater` command as a library: launch files, the lockstep
 //! simulator, traces, metrics, plots and the command-line front end.
 
+pub mod bench;
 pub mod cli;
 pub mod config;
+pub mod faults;
 pub mod metrics;
 pub mod overlay;
 pub mod plots;

@@ -96,6 +96,16 @@ pub struct Report {
     pub processes: BTreeMap<String, ProcessExit>,
     /// Everything that went wrong or was refused, one line each.
     pub warnings: Vec<String>,
+    /// Restarts per process (every process of the run, 0 if none).
+    #[serde(default)]
+    pub restarts: BTreeMap<String, u32>,
+    /// Every fault the supervisor saw (killed, died, hung), in order.
+    #[serde(default)]
+    pub faults: Vec<crate::faults::FaultRecord>,
+    /// The steady tracking bound the faults' recovery is measured against
+    /// (deg); see [`crate::faults::steady_bound_deg`].
+    #[serde(default)]
+    pub fault_steady_bound_deg: Option<f64>,
 }
 
 impl Report {
@@ -249,6 +259,9 @@ pub fn collect(
         tracking,
         processes: exits.clone(),
         warnings,
+        restarts: names.iter().map(|n| (n.to_string(), 0)).collect(),
+        faults: Vec::new(),
+        fault_steady_bound_deg: None,
     }
 }
 
@@ -413,6 +426,35 @@ pub fn table(r: &Report) -> String {
         for b in bad {
             let _ = writeln!(s, "!!! process {b}");
         }
+    }
+    if !r.faults.is_empty() {
+        let opt = |v: Option<f64>, p: usize| v.map_or("-".to_string(), |x| format!("{x:.p$}"));
+        let _ = writeln!(
+            s,
+            "faults (steady bound {} deg):   t [s]  kind    detect  restart  outage [ms]  peak [deg]  recovery [s]",
+            opt(r.fault_steady_bound_deg, 3)
+        );
+        for f in &r.faults {
+            let _ = writeln!(
+                s,
+                "  {:<14}{:>16.3}  {:<7}{:>7.0}{:>9}{:>13}{:>12}{:>14}",
+                f.process,
+                f.time_s,
+                f.kind,
+                f.detected_after_ms,
+                opt(f.restarted_after_ms, 0),
+                opt(f.outage_ms, 0),
+                opt(f.peak_excursion_deg, 3),
+                opt(f.recovery_s, 2)
+            );
+        }
+        let restarted: Vec<String> = r
+            .restarts
+            .iter()
+            .filter(|(_, n)| **n > 0)
+            .map(|(k, n)| format!("{k} {n}"))
+            .collect();
+        let _ = writeln!(s, "restarts: {}", restarted.join(", "));
     }
     s
 }

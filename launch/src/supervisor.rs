@@ -25,7 +25,6 @@
 //! `DIR/NAME.log`.
 
 use std::collections::BTreeMap;
-use std::fs::File;
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -34,11 +33,16 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
-use runtime::ipc::{remove_run_leftovers, IpcError, PREFIX_ENV};
+use runtime::clock::monotonic_ns;
+use runtime::ipc::{remove_dead_nodes, remove_run_leftovers, Input, IpcError, IpcNode, PREFIX_ENV};
 use runtime::parent::SUPERVISOR_PID_ENV;
 use runtime::process::binary_name;
+use runtime::ProcessKind;
+use shared_types::services::{DIAG_STATS, HW_STATE, HW_WINCH_CMD};
+use shared_types::{PlantSnapshot, Stats, WinchCmd};
 
-use crate::config::LaunchConfig;
+use crate::config::{LaunchConfig, SupervisorConfig};
+use crate::faults::{self, FaultKind, FaultRecord, PlannedFault};
 use crate::report::{self, ProcessExit, Report, RECORDER};
 
 /// How long a process may take to write its `.ready`.
@@ -56,6 +60,18 @@ pub const BIN_DIR_ENV: &str = "STILLWATER_BIN_DIR";
 pub const PREFIX_STEM: &str = "sw";
 
 const POLL: Duration = Duration::from_millis(10);
+/// Where a running supervisor registers its run (`<pid>.json`: its pid and
+/// run directory), for `stillwater inject` without `--run`.
+pub const RUNS_REGISTRY: &str = "/tmp/stillwater-runs";
+/// A pause between two winch commands this long is an outage.
+const OUTAGE_GAP_NS: u64 = 10_000_000;
+/// A fault after which the commands flowed this long without such a gap
+/// caused no outage.
+const NO_OUTAGE_AFTER_NS: u64 = 2_000_000_000;
+/// A (re)started process that has published no heartbeat at all this long
+/// after its `.ready` counts as hung (sim-hardware publishes none while it
+/// waits for the chain to connect).
+const FIRST_HEARTBEAT_GRACE_NS: u64 = 2_000_000_000;
 
 /// Options of one run.
 #[derive(Debug, Clone)]
@@ -178,6 +194,8 @@ fn clear_run_files(dir: &Path) -> anyhow::Result<()> {
         let n = e.file_name().to_string_lossy().into_owned();
         let stale = n == "trace.csv"
             || n == "report.json"
+            || n == "supervisor.json"
+            || n == "sim-hardware.resume.json"
             || names.iter().any(|p| {
                 n.strip_prefix(p).is_some_and(|rest| {
                     rest == ".ready"
@@ -204,7 +222,7 @@ struct Proc {
     log: PathBuf,
     status: Option<ExitStatus>,
     stopped: &'static str,
-    reported_early_exit: bool,
+    epoch: u32,
 }
 
 impl Proc {
@@ -244,6 +262,8 @@ impl Proc {
             return;
         }
         self.signal(Signal::SIGTERM);
+        // A stopped process (a fault plan's SIGSTOP) must run to exit.
+        self.signal(Signal::SIGCONT);
         self.stopped = "SIGTERM";
         if !self.wait_for(TERM_TIMEOUT) {
             tracing::warn!(
@@ -300,21 +320,46 @@ struct Stack<'a> {
     prefix: String,
     launch: PathBuf,
     procs: Vec<Proc>,
+    starts: u32,
 }
 
 impl Stack<'_> {
     fn spawn(&mut self, name: &'static str) -> Result<(), Stop> {
+        let p = self.start(name, None, false)?;
+        self.procs.push(p);
+        self.write_supervisor_json();
+        Ok(())
+    }
+
+    /// Starts process `name` (a new epoch); `resume`: sim-hardware's
+    /// `--resume FILE`; `append`: keep the log of the earlier instance.
+    fn start(
+        &mut self,
+        name: &'static str,
+        resume: Option<&Path>,
+        append: bool,
+    ) -> Result<Proc, Stop> {
         let bin = self.bins.join(binary_name(name));
         let log = self.dir.join(format!("{name}.log"));
-        let out = File::create(&log)
+        let out = std::fs::OpenOptions::new()
+            .create(true)
+            .write(true)
+            .append(append)
+            .truncate(!append)
+            .open(&log)
             .map_err(|e| Stop::Failed(format!("cannot create {}: {e}", log.display())))?;
         let err = out
             .try_clone()
             .map_err(|e| Stop::Failed(format!("cannot open {}: {e}", log.display())))?;
+        self.starts += 1;
         let epoch = runtime::ipc::new_epoch()
-            .wrapping_add(self.procs.len() as u32)
+            .wrapping_add(self.starts.wrapping_mul(7919))
             .max(1);
-        let child = Command::new(&bin)
+        let mut cmd = Command::new(&bin);
+        if let Some(r) = resume {
+            cmd.arg("--resume").arg(r);
+        }
+        let child = cmd
             .arg("--launch")
             .arg(&self.launch)
             .arg("--run-dir")
@@ -333,17 +378,48 @@ impl Stack<'_> {
             .spawn()
             .map_err(|e| Stop::Failed(format!("cannot start {}: {e}", bin.display())))?;
         let pid = child.id();
-        tracing::debug!(name, pid, "started");
-        self.procs.push(Proc {
+        tracing::debug!(name, pid, epoch, "started");
+        Ok(Proc {
             name,
             child,
             pid,
             log,
             status: None,
             stopped: "by itself",
-            reported_early_exit: false,
+            epoch,
+        })
+    }
+
+    /// `DIR/supervisor.json`: the supervisor's pid, the prefix and each
+    /// child's pid and epoch (rewritten at every (re)start), for
+    /// `stillwater inject` and tests.
+    fn write_supervisor_json(&self) {
+        let children: serde_json::Map<String, serde_json::Value> = self
+            .procs
+            .iter()
+            .map(|p| {
+                (
+                    p.name.to_string(),
+                    serde_json::json!({ "pid": p.pid, "epoch": p.epoch }),
+                )
+            })
+            .collect();
+        let v = serde_json::json!({
+            "pid": std::process::id(),
+            "prefix": self.prefix,
+            "run_dir": self.dir,
+            "children": children,
         });
-        Ok(())
+        let path = self.dir.join("supervisor.json");
+        let tmp = self.dir.join(".supervisor.json.tmp");
+        let text = serde_json::to_string_pretty(&v).unwrap_or_default() + "\n";
+        if let Err(e) = std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, &path)) {
+            tracing::warn!("cannot write {}: {e}", path.display());
+        }
+    }
+
+    fn index(&self, name: &str) -> Option<usize> {
+        self.procs.iter().position(|p| p.name == name)
     }
 
     fn wait_ready(&mut self) -> Result<(), Stop> {
@@ -378,40 +454,6 @@ impl Stack<'_> {
         }
     }
 
-    /// Waits for sim-hardware (the last process) to end by itself.
-    fn wait_hardware(&mut self, timeout: Duration) -> Result<(), Stop> {
-        let t0 = Instant::now();
-        loop {
-            let (hw, others) = self.procs.split_last_mut().expect("sim-hardware started");
-            if hw.poll().is_some() {
-                return Ok(());
-            }
-            for p in others.iter_mut() {
-                if let Some(st) = p.poll() {
-                    if !p.reported_early_exit {
-                        p.reported_early_exit = true;
-                        tracing::warn!(
-                            "{} exited during the run ({}): see {}",
-                            p.name,
-                            describe(st),
-                            p.log.display()
-                        );
-                    }
-                }
-            }
-            if runtime::shutdown::shutdown_requested() {
-                return Err(Stop::Interrupted);
-            }
-            if t0.elapsed() >= timeout {
-                return Err(Stop::Failed(format!(
-                    "sim-hardware did not finish within {timeout:?}: see {}",
-                    hw.log.display()
-                )));
-            }
-            std::thread::sleep(POLL);
-        }
-    }
-
     /// Stops everything still running: sim-hardware first (if it runs),
     /// then the rest at once, each with SIGTERM then SIGKILL.
     fn stop_all(&mut self, grace: bool) {
@@ -424,6 +466,7 @@ impl Stack<'_> {
         for p in self.procs.iter_mut() {
             if p.poll().is_none() {
                 p.signal(Signal::SIGTERM);
+                p.signal(Signal::SIGCONT);
                 p.stopped = "SIGTERM";
             }
         }
@@ -434,6 +477,579 @@ impl Stack<'_> {
             }
         }
     }
+}
+
+/// The supervisor's own iceoryx2 ports: the heartbeats, the plant's state
+/// and the winch commands (for the outage figures).
+struct Ipc {
+    stats: Input<Stats>,
+    state: Input<PlantSnapshot>,
+    cmds: Input<WinchCmd>,
+    // Dropped last: the ports above belong to it.
+    _node: IpcNode,
+}
+
+impl Ipc {
+    fn new(prefix: &str) -> Result<Self, IpcError> {
+        let node = IpcNode::new("supervisor", Some(prefix))?;
+        Ok(Ipc {
+            stats: node.input_with_buffer(DIAG_STATS, 64)?,
+            state: node.input_with_buffer(HW_STATE, 16)?,
+            cmds: node.input_with_buffer(HW_WINCH_CMD, 256)?,
+            _node: node,
+        })
+    }
+}
+
+/// Where a supervised process is in its life.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Phase {
+    /// Ready and watched.
+    Running,
+    /// Dead; restarted at `until_ns`.
+    Backoff { until_ns: u64, fault: usize },
+    /// Restarted; waiting for its `.ready`.
+    Starting { since_ns: u64, fault: usize },
+}
+
+/// The supervision state of one process.
+#[derive(Debug)]
+struct Watch {
+    phase: Phase,
+    restarts: u32,
+    /// (heartbeat, when it last progressed) of the present instance.
+    heartbeat: Option<(u64, u64)>,
+    running_since_ns: u64,
+}
+
+/// A planned fault done to a process, waiting to be seen by the detector.
+#[derive(Debug, Clone)]
+struct Injection {
+    process: &'static str,
+    pid: u32,
+    t_ns: u64,
+    cycle: Option<u64>,
+    text: String,
+}
+
+/// A fault whose outage (gap in the winch commands) is still open.
+#[derive(Debug, Clone, Copy)]
+struct OpenOutage {
+    fault: usize,
+    t_ns: u64,
+}
+
+/// How the supervision loop ended.
+enum Ended {
+    /// sim-hardware finished the scenario.
+    Finished,
+    Stopped(Stop),
+}
+
+struct Supervisor<'c> {
+    cfg: &'c SupervisorConfig,
+    duration_s: f64,
+    ipc: Option<Ipc>,
+    watch: Vec<Watch>,
+    plan: Vec<PlannedFault>,
+    next_planned: usize,
+    injections: Vec<Injection>,
+    conts: Vec<(u64, &'static str, u32)>,
+    faults: Vec<FaultRecord>,
+    fault_t_ns: Vec<u64>,
+    outages: Vec<OpenOutage>,
+    last_cmd_stamp: Option<u64>,
+    snapshot: Option<PlantSnapshot>,
+    t0_ns: u64,
+    hw_down_ns: u64,
+}
+
+fn ms(ns: u64) -> f64 {
+    ns as f64 / 1e6
+}
+
+impl<'c> Supervisor<'c> {
+    fn wall_s(&self, t_ns: u64) -> f64 {
+        t_ns.saturating_sub(self.t0_ns) as f64 / 1e9
+    }
+
+    fn cycle(&self) -> Option<u64> {
+        self.snapshot.map(|s| s.header.cycle)
+    }
+
+    /// Takes everything the supervisor's inputs hold.
+    fn drain(&mut self, stack: &Stack<'_>) {
+        let Some(ipc) = &self.ipc else { return };
+        let now = monotonic_ns();
+        let mut stats: Vec<Stats> = Vec::new();
+        let _ = ipc.stats.drain_each(|s| stats.push(s));
+        for s in stats {
+            let Some(kind) = ProcessKind::from_code(s.process) else {
+                continue;
+            };
+            let Some(i) = stack.index(kind.name()) else {
+                continue;
+            };
+            let w = &mut self.watch[i];
+            if stack.procs[i].pid != s.pid || w.phase != Phase::Running {
+                continue;
+            }
+            match w.heartbeat {
+                Some((hb, _)) if s.heartbeat <= hb => {}
+                _ => w.heartbeat = Some((s.heartbeat, now)),
+            }
+        }
+        while let Ok(Some(s)) = ipc.state.drain_latest() {
+            self.snapshot = Some(s);
+        }
+        let mut stamps: Vec<u64> = Vec::new();
+        let _ = ipc.cmds.drain_each(|c| stamps.push(c.header.stamp_ns));
+        for st in stamps {
+            let prev = self.last_cmd_stamp;
+            self.last_cmd_stamp = Some(prev.map_or(st, |p| p.max(st)));
+            let faults = &mut self.faults;
+            self.outages.retain(|o| {
+                if st <= o.t_ns {
+                    return true;
+                }
+                let gap = prev.is_some_and(|p| st.saturating_sub(p) >= OUTAGE_GAP_NS);
+                if gap {
+                    faults[o.fault].outage_ms = Some(ms(st - o.t_ns));
+                    false
+                } else if st - o.t_ns >= NO_OUTAGE_AFTER_NS {
+                    faults[o.fault].outage_ms = Some(0.0);
+                    false
+                } else {
+                    true
+                }
+            });
+        }
+    }
+
+    /// Does the planned faults that are due (scenario time) and the
+    /// SIGCONTs of the stops.
+    fn inject(&mut self, stack: &mut Stack<'_>) {
+        let now = monotonic_ns();
+        let conts = std::mem::take(&mut self.conts);
+        for (at, name, pid) in conts {
+            if now < at {
+                self.conts.push((at, name, pid));
+                continue;
+            }
+            if let Some(i) = stack.index(name) {
+                let p = &mut stack.procs[i];
+                if p.pid == pid && p.poll().is_none() {
+                    p.signal(Signal::SIGCONT);
+                    tracing::info!(
+                        t = self.wall_s(now),
+                        process = name,
+                        "fault plan: SIGCONT (the stop was not detected as a hang)"
+                    );
+                }
+            }
+            // Resumed in time (or already handled): nothing to attribute any more.
+            self.injections
+                .retain(|j| !(j.process == name && j.pid == pid));
+        }
+        let Some(cycle) = self.cycle() else { return };
+        while let Some(f) = self.plan.get(self.next_planned).cloned() {
+            if (cycle as f64) < (f.at_s * 1000.0).round() {
+                break;
+            }
+            self.next_planned += 1;
+            let t = self.wall_s(now);
+            match (f.kind, f.process) {
+                (FaultKind::KillSupervisor, _) => {
+                    tracing::info!(t, cycle, "fault plan: {}: SIGKILL to myself", f.text);
+                    eprintln!(
+                        "stillwater: fault plan: {}: the supervisor kills itself",
+                        f.text
+                    );
+                    let _ = kill(Pid::from_raw(std::process::id() as i32), Signal::SIGKILL);
+                    std::thread::sleep(Duration::from_secs(1));
+                }
+                (kind, Some(name)) => {
+                    let Some(i) = stack.index(name) else { continue };
+                    let p = &mut stack.procs[i];
+                    if p.poll().is_some() {
+                        tracing::warn!(t, "fault plan: {}: {name} is not running", f.text);
+                        continue;
+                    }
+                    let sig = if kind == FaultKind::Stop {
+                        Signal::SIGSTOP
+                    } else {
+                        Signal::SIGKILL
+                    };
+                    p.signal(sig);
+                    tracing::info!(t, cycle, pid = p.pid, "fault plan: {}: {sig}", f.text);
+                    self.injections.push(Injection {
+                        process: name,
+                        pid: p.pid,
+                        t_ns: now,
+                        cycle: Some(cycle),
+                        text: f.text.clone(),
+                    });
+                    if kind == FaultKind::Stop {
+                        self.conts.push((now + f.for_ms * 1_000_000, name, p.pid));
+                    }
+                }
+                (_, None) => {}
+            }
+        }
+    }
+
+    /// Records the fault of process `i` (exited with `st`; `hung`: killed
+    /// by the hang detector, whose heartbeat last progressed at `since`),
+    /// and schedules its restart, or stops the run when its budget is spent.
+    fn on_fault(
+        &mut self,
+        stack: &mut Stack<'_>,
+        i: usize,
+        st: ExitStatus,
+        hung: Option<u64>,
+    ) -> Result<(), Stop> {
+        let now = monotonic_ns();
+        let p = &stack.procs[i];
+        let name = p.name;
+        let inj = self
+            .injections
+            .iter()
+            .position(|j| j.process == name && j.pid == p.pid)
+            .map(|k| self.injections.remove(k));
+        let kind = if hung.is_some() {
+            "hung"
+        } else if st.signal() == Some(Signal::SIGKILL as i32) {
+            "killed"
+        } else {
+            "died"
+        };
+        let t_fault = inj
+            .as_ref()
+            .map(|j| j.t_ns)
+            .or(hung)
+            .unwrap_or(now)
+            .min(now);
+        let cycle = inj.as_ref().and_then(|j| j.cycle).or_else(|| {
+            // The clock went on since the fault unless sim-hardware is the one.
+            self.cycle().map(|c| {
+                if name == "sim-hardware" {
+                    c
+                } else {
+                    c.saturating_sub((now - t_fault) / 1_000_000)
+                }
+            })
+        });
+        let wall_s = self.wall_s(t_fault);
+        let w = &mut self.watch[i];
+        let budget_spent = w.restarts >= self.cfg.restart_budget;
+        if !budget_spent {
+            w.restarts += 1;
+        }
+        let rec = FaultRecord {
+            time_s: cycle.map_or(0.0, |c| c as f64 / 1000.0),
+            wall_s,
+            process: name.to_string(),
+            kind: kind.to_string(),
+            injected: inj.map(|j| j.text),
+            exit: describe(st),
+            detected_after_ms: ms(now - t_fault),
+            restart: w.restarts,
+            ..FaultRecord::default()
+        };
+        tracing::info!(
+            t = self.wall_s(now),
+            scenario_s = rec.time_s,
+            process = name,
+            kind,
+            exit = %rec.exit,
+            detected_after_ms = rec.detected_after_ms,
+            "fault detected"
+        );
+        self.faults.push(rec);
+        self.fault_t_ns.push(t_fault);
+        let fault = self.faults.len() - 1;
+        self.outages.push(OpenOutage {
+            fault,
+            t_ns: t_fault,
+        });
+        if budget_spent {
+            let msg = format!(
+                "{name} failed again ({kind}, {}) after {} restart(s): its restart budget \
+                 (supervisor.restart_budget = {}) is spent; stopping the stack (the winches \
+                 brake by themselves)",
+                describe(st),
+                self.watch[i].restarts,
+                self.cfg.restart_budget
+            );
+            tracing::error!(t = self.wall_s(now), "{msg}");
+            return Err(Stop::Failed(msg));
+        }
+        let n = self.watch[i].restarts;
+        let backoff_ms = self
+            .cfg
+            .backoff_initial_ms
+            .saturating_mul(1u64 << (n - 1).min(30))
+            .min(self.cfg.backoff_max_ms);
+        self.watch[i].phase = Phase::Backoff {
+            until_ns: now + backoff_ms * 1_000_000,
+            fault,
+        };
+        tracing::info!(
+            t = self.wall_s(now),
+            process = name,
+            restart = n,
+            backoff_ms,
+            "restart scheduled"
+        );
+        Ok(())
+    }
+
+    /// Cleans the dead node and starts process `i` again.
+    fn restart(&mut self, stack: &mut Stack<'_>, i: usize, fault: usize) -> Result<(), Stop> {
+        let name = stack.procs[i].name;
+        match remove_dead_nodes(&stack.prefix, Some(name)) {
+            Ok(n) => tracing::debug!(process = name, dead_nodes = n, "cleaned"),
+            Err(e) => tracing::warn!(process = name, "cleaning its dead node: {e}"),
+        }
+        let _ = std::fs::remove_file(stack.dir.join(format!("{name}.ready")));
+        let mut resume = None;
+        if name == "sim-hardware" {
+            // The newest state it published.
+            self.drain(stack);
+            let Some(snap) = self.snapshot else {
+                return Err(Stop::Failed(
+                    "sim-hardware died before it published its state: cannot resume it".into(),
+                ));
+            };
+            let file = stack.dir.join("sim-hardware.resume.json");
+            let r = sim_hardware::ResumeFile::from_snapshot(&snap);
+            let text = serde_json::to_string_pretty(&r).unwrap_or_default() + "\n";
+            std::fs::write(&file, text)
+                .map_err(|e| Stop::Failed(format!("cannot write {}: {e}", file.display())))?;
+            resume = Some(file);
+        }
+        let p = stack.start(name, resume.as_deref(), true)?;
+        let now = monotonic_ns();
+        tracing::info!(
+            t = self.wall_s(now),
+            process = name,
+            pid = p.pid,
+            epoch = p.epoch,
+            resume_after_cycle = resume.as_ref().and(self.cycle()),
+            "restarted"
+        );
+        stack.procs[i] = p;
+        stack.write_supervisor_json();
+        self.watch[i].phase = Phase::Starting {
+            since_ns: now,
+            fault,
+        };
+        Ok(())
+    }
+
+    /// One pass over every process: deaths, hangs, back-offs, start-ups.
+    /// `Ok(true)`: sim-hardware finished the scenario.
+    fn check(&mut self, stack: &mut Stack<'_>) -> Result<bool, Stop> {
+        let hang_ns = self.cfg.hang_timeout_ms * 1_000_000;
+        for i in 0..stack.procs.len() {
+            let now = monotonic_ns();
+            match self.watch[i].phase {
+                Phase::Running => {
+                    if let Some(st) = stack.procs[i].poll() {
+                        let p = &stack.procs[i];
+                        if p.name == "sim-hardware" && st.code() == Some(0) {
+                            return Ok(true);
+                        }
+                        tracing::warn!(
+                            "{} exited during the run ({}): see {}",
+                            p.name,
+                            describe(st),
+                            p.log.display()
+                        );
+                        self.on_fault(stack, i, st, None)?;
+                        continue;
+                    }
+                    if stack.procs[i].name == RECORDER {
+                        continue; // no diag/stats: death detection only
+                    }
+                    let w = &self.watch[i];
+                    let (since, limit) = match w.heartbeat {
+                        Some((_, t)) => (t, hang_ns),
+                        None => (w.running_since_ns, hang_ns.max(FIRST_HEARTBEAT_GRACE_NS)),
+                    };
+                    if now.saturating_sub(since) > limit {
+                        let p = &mut stack.procs[i];
+                        tracing::warn!(
+                            "{} hung: no heartbeat for {:.0} ms: SIGKILL",
+                            p.name,
+                            ms(now - since)
+                        );
+                        p.signal(Signal::SIGKILL);
+                        p.stopped = "SIGKILL (hung)";
+                        let st = match p.child.wait() {
+                            Ok(st) => st,
+                            Err(e) => {
+                                return Err(Stop::Failed(format!("cannot reap {}: {e}", p.name)))
+                            }
+                        };
+                        p.status = Some(st);
+                        self.on_fault(stack, i, st, Some(since))?;
+                    }
+                }
+                Phase::Backoff { until_ns, fault } => {
+                    if now >= until_ns {
+                        self.restart(stack, i, fault)?;
+                    }
+                }
+                Phase::Starting { since_ns, fault } => {
+                    let p = &mut stack.procs[i];
+                    if let Some(st) = p.poll() {
+                        tracing::warn!("{} exited while starting ({})", p.name, describe(st));
+                        self.on_fault(stack, i, st, None)?;
+                        continue;
+                    }
+                    let ready =
+                        std::fs::read_to_string(stack.dir.join(format!("{}.ready", p.name)))
+                            .ok()
+                            .and_then(|t| t.trim().parse::<u32>().ok());
+                    if ready == Some(p.pid) {
+                        let t_fault = self.fault_t_ns[fault];
+                        self.faults[fault].restarted_after_ms = Some(ms(now - t_fault));
+                        tracing::info!(
+                            t = self.wall_s(now),
+                            process = p.name,
+                            restarted_after_ms = ms(now - t_fault),
+                            "ready again"
+                        );
+                        let w = &mut self.watch[i];
+                        w.phase = Phase::Running;
+                        w.heartbeat = None;
+                        w.running_since_ns = now;
+                    } else if now - since_ns > READY_TIMEOUT.as_nanos() as u64 {
+                        tracing::warn!("{} did not get ready again: SIGKILL", p.name);
+                        p.signal(Signal::SIGKILL);
+                        let st = p
+                            .child
+                            .wait()
+                            .map_err(|e| Stop::Failed(format!("cannot reap {}: {e}", p.name)))?;
+                        p.status = Some(st);
+                        self.on_fault(stack, i, st, None)?;
+                    }
+                }
+            }
+        }
+        Ok(false)
+    }
+
+    /// Watches the running stack until sim-hardware finishes the scenario,
+    /// the run is interrupted, or a restart budget is spent.
+    fn run(&mut self, stack: &mut Stack<'_>) -> Ended {
+        let base = Duration::from_secs_f64(self.duration_s) + HW_EXTRA_TIMEOUT;
+        let mut last = monotonic_ns();
+        loop {
+            self.drain(stack);
+            self.inject(stack);
+            match self.check(stack) {
+                Ok(true) => return Ended::Finished,
+                Ok(false) => {}
+                Err(s) => return Ended::Stopped(s),
+            }
+            if runtime::shutdown::shutdown_requested() {
+                return Ended::Stopped(Stop::Interrupted);
+            }
+            let now = monotonic_ns();
+            if let Some(hw) = stack.index("sim-hardware") {
+                if self.watch[hw].phase != Phase::Running {
+                    self.hw_down_ns += now - last;
+                }
+            }
+            last = now;
+            let limit = base.as_nanos() as u64 + self.hw_down_ns;
+            if now - self.t0_ns > limit {
+                return Ended::Stopped(Stop::Failed(format!(
+                    "sim-hardware did not finish within {:?}: see {}",
+                    Duration::from_nanos(limit),
+                    stack.dir.join("sim-hardware.log").display()
+                )));
+            }
+            std::thread::sleep(POLL);
+        }
+    }
+}
+
+/// The file of this supervisor in [`RUNS_REGISTRY`].
+fn registry_file() -> PathBuf {
+    Path::new(RUNS_REGISTRY).join(format!("{}.json", std::process::id()))
+}
+
+fn register_run(dir: &Path, prefix: &str) {
+    let _ = std::fs::create_dir_all(RUNS_REGISTRY);
+    let v = serde_json::json!({ "pid": std::process::id(), "run_dir": dir, "prefix": prefix });
+    let _ = std::fs::write(registry_file(), v.to_string() + "\n");
+}
+
+/// The run directory of the newest run in [`RUNS_REGISTRY`] whose
+/// supervisor is alive.
+pub fn newest_registered_run() -> Option<PathBuf> {
+    let rd = std::fs::read_dir(RUNS_REGISTRY).ok()?;
+    let mut best: Option<(std::time::SystemTime, PathBuf)> = None;
+    for e in rd.flatten() {
+        let Ok(text) = std::fs::read_to_string(e.path()) else {
+            continue;
+        };
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+            continue;
+        };
+        let (Some(pid), Some(dir)) = (v["pid"].as_u64(), v["run_dir"].as_str()) else {
+            continue;
+        };
+        if !Path::new(&format!("/proc/{pid}")).exists() {
+            continue;
+        }
+        let t = e
+            .metadata()
+            .and_then(|m| m.modified())
+            .unwrap_or(std::time::UNIX_EPOCH);
+        if best.as_ref().is_none_or(|(bt, _)| t > *bt) {
+            best = Some((t, PathBuf::from(dir)));
+        }
+    }
+    best.map(|(_, d)| d)
+}
+
+/// `stillwater inject`: sends `signal` to process `name` of the stack
+/// supervised in `run_dir` (its `supervisor.json`). Returns the pid.
+pub fn inject(run_dir: &Path, name: &str, signal: Signal) -> anyhow::Result<u32> {
+    let path = run_dir.join("supervisor.json");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {} (is a stack running there?)", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}", path.display()))?;
+    let sup = v["pid"].as_u64().context("supervisor.json has no pid")?;
+    anyhow::ensure!(
+        Path::new(&format!("/proc/{sup}")).exists(),
+        "the supervisor (pid {sup}) of {} is not running",
+        run_dir.display()
+    );
+    let pid = v["children"][name]["pid"]
+        .as_u64()
+        .with_context(|| format!("{} names no process {name:?}", path.display()))?
+        as u32;
+    // Only a child of that supervisor (its parent pid), never a stranger
+    // that reused the pid.
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .with_context(|| format!("{name} (pid {pid}) is not running"))?;
+    let ppid: Option<u64> = stat
+        .rsplit_once(')')
+        .and_then(|(_, rest)| rest.split_whitespace().nth(1))
+        .and_then(|x| x.parse().ok());
+    anyhow::ensure!(
+        ppid == Some(sup),
+        "pid {pid} is not a child of the supervisor {sup} any more"
+    );
+    kill(Pid::from_raw(pid as i32), signal)
+        .with_context(|| format!("kill({pid}, {signal}) failed"))?;
+    Ok(pid)
 }
 
 /// Lines of a log that carry a warning or an error (ANSI colours removed).
@@ -494,6 +1110,9 @@ pub fn run(cfg: &LaunchConfig, opts: &RunOpts) -> anyhow::Result<RunOutcome> {
         }
     }
 
+    let plan = faults::plan(&cfg.faults, 0, cfg.run.duration_s)
+        .map_err(|e| anyhow::anyhow!("fault plan refused: {e}"))?;
+
     let prefix = new_prefix();
     let cleaned = cleanup_orphaned_prefixes(&prefix);
     if !cleaned.is_empty() {
@@ -506,6 +1125,7 @@ pub fn run(cfg: &LaunchConfig, opts: &RunOpts) -> anyhow::Result<RunOutcome> {
         tracing::warn!("cleaning the fresh prefix {prefix}: {e}");
     }
     runtime::shutdown::install();
+    let t0_ns = monotonic_ns();
 
     let mut stack = Stack {
         dir: &dir_abs,
@@ -513,9 +1133,40 @@ pub fn run(cfg: &LaunchConfig, opts: &RunOpts) -> anyhow::Result<RunOutcome> {
         prefix: prefix.clone(),
         launch,
         procs: Vec::new(),
+        starts: 0,
     };
     let mut warnings: Vec<String> = Vec::new();
     let mut stop: Option<Stop> = None;
+    // The supervisor's own ports (heartbeats, plant state, winch commands);
+    // created before the children so that every service has them from the
+    // start. Without them there is no hang detection and no resume.
+    let ipc = match Ipc::new(&prefix) {
+        Ok(i) => Some(i),
+        Err(e) => {
+            warnings.push(format!(
+                "the supervisor cannot subscribe to diag/stats: no hang detection: {e}"
+            ));
+            None
+        }
+    };
+    register_run(&dir_abs, &prefix);
+    let mut sup = Supervisor {
+        cfg: &cfg.supervisor,
+        duration_s: cfg.run.duration_s,
+        ipc,
+        watch: Vec::new(),
+        plan,
+        next_planned: 0,
+        injections: Vec::new(),
+        conts: Vec::new(),
+        faults: Vec::new(),
+        fault_t_ns: Vec::new(),
+        outages: Vec::new(),
+        last_cmd_stamp: None,
+        snapshot: None,
+        t0_ns,
+        hw_down_ns: 0,
+    };
     for name in [RECORDER, "sensor", "estimator", "controller", "allocator"] {
         if let Err(s) = stack.spawn(name).and_then(|()| stack.wait_ready()) {
             stop = Some(s);
@@ -523,11 +1174,24 @@ pub fn run(cfg: &LaunchConfig, opts: &RunOpts) -> anyhow::Result<RunOutcome> {
         }
     }
     if stop.is_none() {
-        let timeout = Duration::from_secs_f64(cfg.run.duration_s) + HW_EXTRA_TIMEOUT;
-        if let Err(s) = stack
-            .spawn("sim-hardware")
-            .and_then(|()| stack.wait_hardware(timeout))
-        {
+        if let Err(s) = stack.spawn("sim-hardware") {
+            stop = Some(s);
+        }
+    }
+    if stop.is_none() {
+        let now = monotonic_ns();
+        sup.watch = stack
+            .procs
+            .iter()
+            .map(|_| Watch {
+                phase: Phase::Running,
+                restarts: 0,
+                heartbeat: None,
+                running_since_ns: now,
+            })
+            .collect();
+        sup.t0_ns = now;
+        if let Ended::Stopped(s) = sup.run(&mut stack) {
             stop = Some(s);
         }
     }
@@ -573,6 +1237,23 @@ pub fn run(cfg: &LaunchConfig, opts: &RunOpts) -> anyhow::Result<RunOutcome> {
         exit_code = 1;
     }
 
+    // The supervisor's own node last: then every node is gone.
+    sup.drain(&stack);
+    sup.ipc = None;
+    let _ = std::fs::remove_file(registry_file());
+    // (A fault with no command after it at all keeps `outage_ms: null`.)
+    let mut fault_records = std::mem::take(&mut sup.faults);
+    let restarts: BTreeMap<String, u32> = report::all_processes()
+        .iter()
+        .map(|n| {
+            let r = stack
+                .index(n)
+                .and_then(|i| sup.watch.get(i))
+                .map_or(0, |w| w.restarts);
+            (n.to_string(), r)
+        })
+        .collect();
+
     // The run's iceoryx2 resources: every node is gone now.
     match remove_run_leftovers(&prefix) {
         Ok(l) => tracing::debug!(?l, "removed the run's iceoryx2 leftovers"),
@@ -587,7 +1268,14 @@ pub fn run(cfg: &LaunchConfig, opts: &RunOpts) -> anyhow::Result<RunOutcome> {
         ));
     }
 
-    let report = report::collect(dir, cfg, &prefix, &exits, warnings);
+    let mut report = report::collect(dir, cfg, &prefix, &exits, warnings);
+    report.restarts = restarts;
+    if !fault_records.is_empty() {
+        if let Ok(rows) = crate::trace::read_trace(&dir.join("trace.csv")) {
+            report.fault_steady_bound_deg = Some(faults::analyse(&rows, &mut fault_records));
+        }
+    }
+    report.faults = fault_records;
     report::write(dir, &report)?;
     let plots = if opts.plots {
         let title = format!(

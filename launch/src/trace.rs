@@ -223,6 +223,38 @@ impl TraceWriter {
         })
     }
 
+    /// Open an existing trace to append rows (a restarted recorder): a last
+    /// line cut short by the death of the earlier writer is dropped. A
+    /// missing or empty file is [`Self::create`]d.
+    pub fn append_or_create(path: &Path) -> Result<Self, TraceError> {
+        let io = |source| TraceError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let text = match std::fs::read(path) {
+            Ok(t) if !t.is_empty() => t,
+            _ => return Self::create(path),
+        };
+        let keep = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+        if keep == 0 {
+            return Self::create(path);
+        }
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .map_err(io)?;
+        file.set_len(keep as u64).map_err(io)?;
+        let mut file = file;
+        use std::io::Seek;
+        file.seek(std::io::SeekFrom::End(0)).map_err(io)?;
+        let rows = text[..keep].iter().filter(|&&b| b == b'\n').count() as u64;
+        Ok(TraceWriter {
+            path: path.to_path_buf(),
+            out: BufWriter::with_capacity(1 << 16, file),
+            rows: rows.saturating_sub(1),
+        })
+    }
+
     /// Append one row.
     pub fn push(&mut self, row: &TraceRow) -> Result<(), TraceError> {
         row.write_csv(&mut self.out)

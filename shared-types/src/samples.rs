@@ -167,6 +167,33 @@ pub struct WinchCmd {
     pub lambda: f64,
 }
 
+/// `hw/state`: the plant's state after each cycle, published by
+/// sim-hardware for the supervisor, which keeps the latest so that a
+/// restarted sim-hardware resumes the plant where it was (the fields of
+/// `sim_hardware::PlantState`; `header.cycle` is the cycle it closes).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct PlantSnapshot {
+    pub header: Header,
+    /// Plant time (ns since the start of the scenario).
+    pub t_ns: u64,
+    /// Attitude [α, β, γ] of {P} in {O} (rad).
+    pub theta: [f64; 3],
+    /// Body rate in {P} (rad/s).
+    pub omega_p: [f64; 3],
+    /// The drives' tension set-points (N).
+    pub setpoint: [f64; 4],
+    /// The tensions the drives apply when driving (N).
+    pub applied: [f64; 4],
+    /// The brake's held cable lengths (m).
+    pub hold_len: [f64; 4],
+    /// The brake's tensions at engagement (N).
+    pub hold_tension: [f64; 4],
+    /// 1: the drives are braked.
+    pub braked: u32,
+    pub _pad: u32,
+}
+
 /// `ctrl/setpoint`: an operator's attitude set-point (optional input).
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
@@ -209,7 +236,8 @@ impl_has_header!(
     EstState,
     TorqueCmd,
     WinchCmd,
-    Setpoint
+    Setpoint,
+    PlantSnapshot
 );
 
 #[cfg(test)]

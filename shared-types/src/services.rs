@@ -19,6 +19,9 @@ pub const EST_STATE: &str = "stillwater/est/state";
 pub const CTRL_TORQUE: &str = "stillwater/ctrl/torque";
 /// Operator set-point (optional), subscribed by `controller`.
 pub const CTRL_SETPOINT: &str = "stillwater/ctrl/setpoint";
+/// The plant's state after each cycle, published by `sim-hardware` for the
+/// supervisor (resume after a restart).
+pub const HW_STATE: &str = "stillwater/hw/state";
 /// Winch tension commands, published by `allocator`.
 pub const HW_WINCH_CMD: &str = "stillwater/hw/winch-cmd";
 /// Per-process statistics at 10 Hz.

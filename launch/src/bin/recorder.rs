@@ -125,7 +125,9 @@ fn run(args: &ProcessArgs) -> anyhow::Result<()> {
     let torque: Input<TorqueCmd> =
         node.input_with_buffer(CTRL_TORQUE, RECORDER_SUBSCRIBER_BUFFER)?;
     let cmd: Input<WinchCmd> = node.input_with_buffer(HW_WINCH_CMD, RECORDER_SUBSCRIBER_BUFFER)?;
-    let mut writer = TraceWriter::create(&dir.join("trace.csv"))?;
+    // A restart (the supervisor removed trace.csv before the first start)
+    // goes on with the trace of the earlier instance.
+    let mut writer = TraceWriter::append_or_create(&dir.join("trace.csv"))?;
     let mut joiner = Joiner::new();
     // input_age: how far behind the recorder runs (winch-cmd origin to its
     // receipt); compute: one wake's drain, join and write.

@@ -19,6 +19,9 @@ struct Cfg {
     platform: PlatformParams,
 }
 
+// Counts heap allocations after warm-up (`allocations_after_warmup`).
+runtime::count_allocations!();
+
 fn main() -> ExitCode {
     process_main(ProcessKind::Allocator, |proc| {
         let cfg: Cfg = proc.config()?;

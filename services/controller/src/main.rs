@@ -23,6 +23,9 @@ struct Cfg {
     platform: PlatformParams,
 }
 
+// Counts heap allocations after warm-up (`allocations_after_warmup`).
+runtime::count_allocations!();
+
 fn main() -> ExitCode {
     process_main(ProcessKind::Controller, |proc| {
         let cfg: Cfg = proc.config()?;

@@ -21,6 +21,9 @@ struct Cfg {
     sensors: SensorSpecs,
 }
 
+// Counts heap allocations after warm-up (`allocations_after_warmup`).
+runtime::count_allocations!();
+
 fn main() -> ExitCode {
     process_main(ProcessKind::Estimator, |proc| {
         let cfg: Cfg = proc.config()?;

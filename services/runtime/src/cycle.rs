@@ -100,9 +100,13 @@ pub enum CycleError {
 /// [`WakeReason::Input`], computes, publishes and records. Several reasons
 /// can arrive in one wake-up (e.g. a tick and an input).
 ///
-/// Set-up (WaitSet creation and attachments) allocates; the loop itself
-/// does not, except inside iceoryx2 0.10's `wait_and_process_once`, which
-/// collects the triggered file descriptors into a small `Vec` per wake-up.
+/// With exactly one input (every stage of the control path) the loop waits
+/// on that input's listener directly (`Listener::timed_wait`, bounded by
+/// the next deadline or tick): the same wake reasons and deadline
+/// semantics, and no allocation per wake. With several inputs (the
+/// recorder) it uses an iceoryx2 WaitSet; set-up allocates, and so does
+/// iceoryx2 0.10's `wait_and_process_once` (it collects the triggered file
+/// descriptors into small `Vec`s on every wake-up).
 pub fn run_loop<F>(
     inputs: &[&dyn Wakeable],
     settings: LoopSettings,
@@ -113,6 +117,9 @@ where
 {
     if inputs.is_empty() && settings.housekeeping.is_none() {
         return Err(CycleError::NothingToWaitOn);
+    }
+    if let [input] = inputs {
+        return single_input_loop(*input, settings, on_wake);
     }
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
@@ -186,6 +193,87 @@ where
                 }
             }
             Err(e) => return Err(CycleError::Wait(format!("{e:?}"))),
+        }
+    }
+}
+
+/// The shortest wait handed to `timed_wait`: a zero timeout would block
+/// forever on iceoryx2's socket-based listener (`SO_RCVTIMEO` 0).
+const MIN_WAIT_NS: u64 = 20_000;
+
+/// [`run_loop`] for one input without a WaitSet: `timed_wait` on the
+/// input's listener until its next silence deadline or the next
+/// housekeeping tick, whichever is first. A notification wakes
+/// [`WakeReason::Input`] (its events are consumed by the wait itself) and
+/// restarts the input's deadline; a silent input wakes
+/// [`WakeReason::Deadline`] once per `settings.deadline`; ticks keep their
+/// own schedule (a late tick is not repeated). Never allocates, never
+/// busy-waits.
+fn single_input_loop<F>(
+    input: &dyn Wakeable,
+    settings: LoopSettings,
+    mut on_wake: F,
+) -> Result<LoopExit, CycleError>
+where
+    F: FnMut(WakeReason) -> Control,
+{
+    use crate::clock::monotonic_ns;
+    use iceoryx2::port::listener::ListenerWaitError;
+
+    let listener = input.wake_listener();
+    let deadline_ns = (settings.deadline.as_nanos() as u64).max(MIN_WAIT_NS);
+    let tick_ns = settings
+        .housekeeping
+        .map(|p| (p.as_nanos() as u64).max(MIN_WAIT_NS));
+    let start = monotonic_ns();
+    let mut next_deadline = start + deadline_ns;
+    let mut next_tick = tick_ns.map(|p| start + p);
+    loop {
+        if crate::shutdown::shutdown_requested() {
+            return Ok(LoopExit::Shutdown);
+        }
+        let now = monotonic_ns();
+        if let (Some(t), Some(p)) = (next_tick, tick_ns) {
+            if now >= t {
+                let mut n = t + p;
+                if n <= now {
+                    n = now + p;
+                }
+                next_tick = Some(n);
+                if on_wake(WakeReason::Tick) == Control::Stop {
+                    return Ok(LoopExit::Stopped);
+                }
+            }
+        }
+        if now >= next_deadline {
+            next_deadline = now + deadline_ns;
+            if on_wake(WakeReason::Deadline(0)) == Control::Stop {
+                return Ok(LoopExit::Stopped);
+            }
+        }
+        let wake_at = next_tick.map_or(next_deadline, |t| t.min(next_deadline));
+        let wait = wake_at.saturating_sub(monotonic_ns()).max(MIN_WAIT_NS);
+        match listener.timed_wait(|_| {}, Duration::from_nanos(wait)) {
+            Ok(0) => {}
+            Ok(_) => {
+                next_deadline = monotonic_ns() + deadline_ns;
+                if on_wake(WakeReason::Input(0)) == Control::Stop {
+                    return Ok(LoopExit::Stopped);
+                }
+            }
+            Err(ListenerWaitError::InterruptSignal) => {
+                // SIGCONT after SIGSTOP interrupts the wait too: only a
+                // termination signal ends the loop.
+                if crate::shutdown::interrupted_by_termination() {
+                    return Ok(LoopExit::Shutdown);
+                }
+            }
+            Err(e) => {
+                return Err(CycleError::Ipc(IpcError::Listen {
+                    service: input.wake_service(),
+                    reason: format!("{e:?}"),
+                }))
+            }
         }
     }
 }

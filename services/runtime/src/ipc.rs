@@ -173,6 +173,21 @@ pub fn config_with_prefix(prefix: &str) -> Result<Config, IpcError> {
         value: prefix.to_string(),
         reason: format!("{e:?}"),
     })?;
+    // iceoryx2 keeps its node and service records under one root directory
+    // (default /tmp/iceoryx2/, created mode 0750 by whoever ran first). A
+    // user other than root gets a root of its own, so a stack run by a
+    // service user never trips over the directories a root run left.
+    let uid = nix::unistd::getuid();
+    if !uid.is_root() {
+        let root = format!("/tmp/iceoryx2-uid{uid}/");
+        let path =
+            iceoryx2::prelude::Path::new(root.as_bytes()).map_err(|e| IpcError::InvalidName {
+                what: "root path",
+                value: root.clone(),
+                reason: format!("{e:?}"),
+            })?;
+        config.global.set_root_path(&path);
+    }
     Ok(config)
 }
 
@@ -253,6 +268,54 @@ pub fn remove_run_leftovers(prefix: &str) -> Result<Leftovers, IpcError> {
         }
     }
     Ok(out)
+}
+
+/// Removes the stale resources of the dead nodes of `prefix` (all of them,
+/// or only the node named `only`), leaving live nodes alone: what the
+/// supervisor does before it restarts a process that was killed, so that the
+/// new one finds free publisher and subscriber slots. Returns the number of
+/// dead nodes cleaned. iceoryx2's cleanup may panic on a torn resource
+/// (cf. iceoryx2 #1880): that is caught and reported as
+/// [`IpcError::Cleanup`].
+pub fn remove_dead_nodes(prefix: &str, only: Option<&str>) -> Result<usize, IpcError> {
+    let cleanup_err = |reason: String| IpcError::Cleanup {
+        prefix: prefix.to_string(),
+        reason,
+    };
+    let config = config_with_prefix(prefix)?;
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let mut dead = Vec::new();
+        Node::<ipc::Service>::list(&config, |state| {
+            if let NodeState::Dead(view) = state {
+                let name_matches = match only {
+                    None => true,
+                    Some(n) => {
+                        use iceoryx2::node::NodeView;
+                        view.details()
+                            .as_ref()
+                            .is_some_and(|d| d.name().as_str() == n)
+                    }
+                };
+                if name_matches {
+                    dead.push(view);
+                }
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| format!("{e:?}"))?;
+        let mut n = 0usize;
+        for view in dead {
+            view.blocking_remove_stale_resources(std::time::Duration::from_millis(200))
+                .map_err(|e| format!("{e:?}"))?;
+            n += 1;
+        }
+        Ok::<usize, String>(n)
+    }));
+    match r {
+        Ok(Ok(n)) => Ok(n),
+        Ok(Err(reason)) => Err(cleanup_err(reason)),
+        Err(_) => Err(cleanup_err("iceoryx2 panicked during the cleanup".into())),
+    }
 }
 
 /// An iceoryx2 node of this process.
@@ -482,9 +545,8 @@ where
     /// waiting in a WaitSet wake at the next notification or deadline.
     pub fn publish(&mut self, value: T) -> Result<(), IpcError> {
         let service = self.service;
-        let sample = self
-            .publisher
-            .loan_uninit()
+        // iceoryx2 0.10 allocates one small `Rc` per loan: counted apart.
+        let sample = crate::alloc_count::in_iceoryx2_loan(|| self.publisher.loan_uninit())
             .map_err(|source| IpcError::Loan { service, source })?;
         sample
             .write_payload(value)

@@ -25,9 +25,11 @@
 
 #![warn(missing_docs)]
 // `unsafe` is allowed in exactly two functions of `rt` (mlockall, a
-// multi-CPU sched_setaffinity), each with its SAFETY argument.
+// multi-CPU sched_setaffinity) and in `alloc_count`'s `GlobalAlloc` impl
+// (forwarding to the system allocator), each with its SAFETY argument.
 #![deny(unsafe_code)]
 
+pub mod alloc_count;
 pub mod clock;
 pub mod cycle;
 pub mod ipc;

@@ -95,6 +95,11 @@ pub struct ProcessArgs {
     /// absent: a fresh one is drawn).
     #[arg(long, value_name = "N")]
     pub epoch: Option<u32>,
+    /// sim-hardware only: resume the plant from this snapshot (JSON written
+    /// by the supervisor at a restart) and continue the clock at the cycle
+    /// after it, without waiting for the chain (the others are running).
+    #[arg(long, value_name = "FILE")]
+    pub resume: Option<PathBuf>,
 }
 
 /// An error that ends the process with a given exit code.
@@ -199,7 +204,13 @@ impl Process {
     /// Checks the arguments, arms the death signal, reads the launch file
     /// and its `[processes]` section, creates the run directory.
     pub fn new(kind: ProcessKind, args: ProcessArgs) -> anyhow::Result<Self> {
-        match crate::parent::die_with_parent() {
+        // sim-hardware brakes its drives before it dies with the supervisor.
+        let death = if kind == ProcessKind::SimHardware {
+            nix::sys::signal::Signal::SIGTERM
+        } else {
+            nix::sys::signal::Signal::SIGKILL
+        };
+        match crate::parent::die_with_parent_signal(death) {
             Ok(()) => {}
             Err(e @ crate::parent::ParentError::Orphaned { .. }) => {
                 return Err(ExitError::new(EXIT_FAILURE, e).into())
@@ -311,13 +322,19 @@ impl Process {
 
     /// Writes `NAME.<hist>.hgrm` for every histogram and `NAME.hist.json`.
     pub fn write_histograms(&self, timers: &StageTimers) -> anyhow::Result<()> {
+        // The loop is over: what follows allocates (see `alloc_count`).
+        crate::alloc_count::freeze();
         timers.write_histograms(self.run_dir(), self.name())?;
         Ok(())
     }
 
     /// Writes `NAME.counters.json`.
+    /// Adds `allocations_after_warmup` and its companions
+    /// ([`crate::alloc_count::annotate`]) to an object.
     pub fn write_counters<C: Serialize>(&self, counters: &C) -> anyhow::Result<()> {
-        self.write_json("counters.json", counters)
+        let mut value = serde_json::to_value(counters)?;
+        crate::alloc_count::annotate(&mut value);
+        self.write_json("counters.json", &value)
     }
 
     /// Writes `RUN_DIR/NAME.<suffix>` as pretty JSON.
@@ -642,6 +659,7 @@ where
     });
 
     // Outputs first, even if the loop failed: they are what the run leaves.
+    crate::alloc_count::freeze();
     c.input = input.counters();
     c.lost = c.input.lost();
     c.notify_failures = output.notify_failures();

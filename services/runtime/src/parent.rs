@@ -42,8 +42,14 @@ pub enum ParentError {
 /// that variable (a process started by hand) the death signal is armed all
 /// the same: the shell is the parent then.
 pub fn die_with_parent() -> Result<(), ParentError> {
-    nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGKILL)
-        .map_err(|e| ParentError::Prctl(e.to_string()))?;
+    die_with_parent_signal(nix::sys::signal::Signal::SIGKILL)
+}
+
+/// As [`die_with_parent`], with `signal` as the death signal. sim-hardware
+/// asks for SIGTERM: it then brakes its drives and records that before it
+/// exits (the winch drives' safe state; a stage just dies with SIGKILL).
+pub fn die_with_parent_signal(signal: nix::sys::signal::Signal) -> Result<(), ParentError> {
+    nix::sys::prctl::set_pdeathsig(signal).map_err(|e| ParentError::Prctl(e.to_string()))?;
     if let Some(expected) = std::env::var(SUPERVISOR_PID_ENV)
         .ok()
         .and_then(|s| s.trim().parse::<u32>().ok())

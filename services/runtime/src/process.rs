@@ -136,16 +136,25 @@ impl Default for ProcessesConfig {
     fn default() -> Self {
         // The clock highest, then the chain in data-path order, so a stage
         // that becomes ready pre-empts the one that fed it only when that
-        // one is done with its cycle.
+        // one is done with its cycle. All five on CPU 1 and the recorder on
+        // CPU 0: on this 2-core machine that halves the end-to-end median
+        // against letting them roam, and cuts the deadline misses by an order
+        // of magnitude (docs/BENCHMARKS.md).
+        let chain = |priority| ProcessSettings {
+            priority,
+            cpus: vec![1],
+            ..Default::default()
+        };
         ProcessesConfig {
-            sim_hardware: ProcessSettings::with_priority(90),
-            sensor: ProcessSettings::with_priority(85),
-            estimator: ProcessSettings::with_priority(84),
-            controller: ProcessSettings::with_priority(83),
-            allocator: ProcessSettings::with_priority(82),
+            sim_hardware: chain(90),
+            sensor: chain(85),
+            estimator: chain(84),
+            controller: chain(83),
+            allocator: chain(82),
             recorder: ProcessSettings {
                 realtime: false,
                 priority: 1,
+                cpus: vec![0],
                 mlockall: false,
                 ..Default::default()
             },

@@ -132,6 +132,9 @@ impl StageTimers {
     /// Records the period since the previous arrival (nothing on the first).
     #[inline]
     pub fn record_arrival(&mut self, now_ns: u64) {
+        // One arrival is one cycle of the process: the allocation counter's
+        // warm-up clock (see `alloc_count`).
+        crate::alloc_count::note_cycle();
         if let Some(prev) = self.last_arrival_ns {
             self.record(Self::PERIOD, now_ns.saturating_sub(prev));
         }

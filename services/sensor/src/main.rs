@@ -18,6 +18,9 @@ struct Cfg {
     sensors: SensorSpecs,
 }
 
+// Counts heap allocations after warm-up (`allocations_after_warmup`).
+runtime::count_allocations!();
+
 fn main() -> ExitCode {
     process_main(ProcessKind::Sensor, |proc| {
         let cfg: Cfg = proc.config()?;

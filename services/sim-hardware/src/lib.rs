@@ -19,6 +19,50 @@ pub use config::{HardwareConfig, InitialState, SimConfig, WinchConfig};
 pub use plant::{Plant, PlantState};
 pub use winch::WinchDrives;
 
+/// The file a restarted sim-hardware resumes from (`--resume FILE`): the
+/// plant's state after `cycle`, written by the supervisor from the latest
+/// `hw/state` sample.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ResumeFile {
+    /// The last cycle the plant was integrated through; the clock goes on
+    /// with `cycle + 1`.
+    pub cycle: u64,
+    /// The plant and the drives.
+    pub state: PlantState,
+}
+
+impl ResumeFile {
+    /// From an `hw/state` sample.
+    pub fn from_snapshot(s: &PlantSnapshot) -> Self {
+        ResumeFile {
+            cycle: s.header.cycle,
+            state: PlantState {
+                t_ns: s.t_ns,
+                theta: s.theta,
+                omega_p: s.omega_p,
+                setpoint: s.setpoint,
+                applied: s.applied,
+                braked: s.braked != 0,
+                hold_len: s.hold_len,
+                hold_tension: s.hold_tension,
+            },
+        }
+    }
+
+    /// True if every number is finite (a file to trust).
+    pub fn is_finite(&self) -> bool {
+        let s = &self.state;
+        s.theta
+            .iter()
+            .chain(&s.omega_p)
+            .chain(&s.setpoint)
+            .chain(&s.applied)
+            .chain(&s.hold_len)
+            .chain(&s.hold_tension)
+            .all(|x| x.is_finite())
+    }
+}
+
 use platform::catamaran::CatamaranParams;
 use platform::params::{ParamError, PlatformParams};
 use platform::sensors::SensorSpecs;
@@ -171,6 +215,42 @@ impl SimHardware {
     /// The plant's state, to keep where it survives a restart of the process.
     pub fn snapshot(&self) -> PlantState {
         self.plant.state(&self.winches)
+    }
+
+    /// Brake the drives now, at the present cable lengths and tensions (what
+    /// the drives do on a command timeout; called when the process is told
+    /// to stop, e.g. its supervisor died). Returns whether they are braked.
+    pub fn brake_now(&mut self) -> bool {
+        if self.winches.mode() != winch::WinchMode::Braked {
+            let (len, ldot) = self
+                .plant
+                .cable_state(&self.plant.theta(), &self.plant.omega_p());
+            self.winches.engage(&len, &ldot);
+        }
+        self.winches.braked()
+    }
+
+    /// The snapshot as the `hw/state` sample of `cycle`.
+    pub fn snapshot_sample(&self, cycle: u64, now_ns: u64) -> PlantSnapshot {
+        let s = self.snapshot();
+        PlantSnapshot {
+            header: Header {
+                cycle,
+                origin_ns: now_ns,
+                stamp_ns: now_ns,
+                epoch: self.epoch,
+                ..Header::default()
+            },
+            t_ns: s.t_ns,
+            theta: s.theta,
+            omega_p: s.omega_p,
+            setpoint: s.setpoint,
+            applied: s.applied,
+            hold_len: s.hold_len,
+            hold_tension: s.hold_tension,
+            braked: u32::from(s.braked),
+            _pad: 0,
+        }
     }
 
     /// Resume from a snapshot (the real platform does not reset when its

@@ -39,10 +39,12 @@ use runtime::shutdown::shutdown_requested;
 use runtime::{Counters, HistId, Input, InputCounters, IpcError, Output, ProcessKind};
 use runtime::{StageTimers, StatsPublisher};
 use serde::{Deserialize, Serialize};
-use shared_types::services::{HW_RAW, HW_TRUTH, HW_WINCH_CMD};
-use shared_types::{Ranges, RawHw, Truth, Validate, WinchCmd, FLAGS_FATAL, PERIOD_NS};
+use shared_types::services::{HW_RAW, HW_STATE, HW_TRUTH, HW_WINCH_CMD};
+use shared_types::{
+    PlantSnapshot, Ranges, RawHw, Truth, Validate, WinchCmd, FLAGS_FATAL, PERIOD_NS,
+};
 use sim_hardware::{
-    HardwareConfig, HardwareSetup, InitialState, SimConfig, SimHardware, WinchConfig,
+    HardwareConfig, HardwareSetup, InitialState, ResumeFile, SimConfig, SimHardware, WinchConfig,
 };
 
 /// How long to wait for the chain to connect before giving up.
@@ -109,7 +111,18 @@ struct HwCounters {
     receive_errors: u64,
     listen_errors: u64,
     stats_published: u64,
+    /// `--resume`: the cycle this start resumed after (`cycles` then counts
+    /// from there: the cycle the clock reached).
+    resumed_after_cycle: Option<u64>,
+    /// The drives were braked when the process exited (it brakes them
+    /// itself before it exits, e.g. on SIGTERM when its supervisor died).
+    braked_at_exit: bool,
+    /// Why the clock stopped: "end of scenario", "signal", "not connected".
+    stopped_by: &'static str,
 }
+
+// Counts heap allocations after warm-up (`allocations_after_warmup`).
+runtime::count_allocations!();
 
 fn main() -> ExitCode {
     process_main(ProcessKind::SimHardware, run)
@@ -143,6 +156,37 @@ fn run(proc: &Process) -> anyhow::Result<()> {
         seed: cfg.run.seed,
     };
     let mut hw = SimHardware::new(&setup, proc.epoch()).map_err(bad_config)?;
+    let resume = match &proc.args().resume {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).map_err(|e| {
+                ExitError::new(
+                    EXIT_USAGE,
+                    anyhow::anyhow!("--resume {}: cannot read: {e}", path.display()),
+                )
+            })?;
+            let r: ResumeFile = serde_json::from_str(&text).map_err(|e| {
+                ExitError::new(
+                    EXIT_USAGE,
+                    anyhow::anyhow!("--resume {}: {e}", path.display()),
+                )
+            })?;
+            if !r.is_finite() || r.cycle >= cycles {
+                return Err(ExitError::new(
+                    EXIT_USAGE,
+                    anyhow::anyhow!(
+                        "--resume {}: not a usable snapshot (non-finite, or cycle {} not \
+                         before the scenario's {cycles})",
+                        path.display(),
+                        r.cycle
+                    ),
+                )
+                .into());
+            }
+            hw.restore(&r.state);
+            Some(r.cycle)
+        }
+        None => None,
+    };
 
     proc.apply_rt()?;
     let node = proc.node()?;
@@ -150,6 +194,8 @@ fn run(proc: &Process) -> anyhow::Result<()> {
     raw_out.set_epoch(proc.epoch());
     let mut truth_out = node.output::<Truth>(HW_TRUTH)?;
     truth_out.set_epoch(proc.epoch());
+    let mut state_out = node.output::<PlantSnapshot>(HW_STATE)?;
+    state_out.set_epoch(proc.epoch());
     let cmd_in = node.input::<WinchCmd>(HW_WINCH_CMD)?;
     let mut stats = StatsPublisher::new(&node, ProcessKind::SimHardware)?;
     let mut timers = StageTimers::new()?;
@@ -163,15 +209,31 @@ fn run(proc: &Process) -> anyhow::Result<()> {
         process: proc.name(),
         epoch: proc.epoch(),
         cycles_planned: cycles,
+        resumed_after_cycle: resume,
+        stopped_by: "not connected",
         ..HwCounters::default()
     };
-    let connected = wait_connected(&raw_out, &cmd_in)?;
+    // A resumed start does not wait: the others are running already.
+    let connected = match resume {
+        Some(k) => {
+            tracing::info!(
+                after_cycle = k,
+                epoch = proc.epoch(),
+                "resumed from the supervisor's snapshot; ticking"
+            );
+            c.cycles = k + 1;
+            true
+        }
+        None => wait_connected(&raw_out, &cmd_in)?,
+    };
     if connected {
         tracing::info!(cycles, epoch = proc.epoch(), "chain connected; ticking");
+        let from = resume.map_or(0, |k| k + 1);
         let mut clock = Clock {
             hw: &mut hw,
             raw_out: &mut raw_out,
             truth_out: &mut truth_out,
+            state_out: &mut state_out,
             cmd_in: &cmd_in,
             stats: &mut stats,
             timers: &mut timers,
@@ -181,15 +243,20 @@ fn run(proc: &Process) -> anyhow::Result<()> {
             c: &mut c,
             io_warn: RateLimited::default(),
         };
-        clock.run(cycles);
+        c.stopped_by = clock.run(from, cycles);
+    } else if shutdown_requested() {
+        c.stopped_by = "signal";
     }
+    // The drives' safe state: braked when nothing commands them any more.
+    c.braked_at_exit = hw.brake_now();
 
     let hc = hw.counters();
     c.commands_applied = hc.commands_applied;
     c.rejected = hc.commands_rejected;
     c.input = cmd_in.counters();
     c.lost = c.input.lost();
-    c.notify_failures = raw_out.notify_failures() + truth_out.notify_failures();
+    c.notify_failures =
+        raw_out.notify_failures() + truth_out.notify_failures() + state_out.notify_failures();
     proc.write_histograms(&timers)?;
     proc.write_counters(&c)?;
     let e2e = timers.summary(hists.e2e);
@@ -208,6 +275,7 @@ fn run(proc: &Process) -> anyhow::Result<()> {
     );
     drop(stats);
     drop(cmd_in);
+    drop(state_out);
     drop(truth_out);
     drop(raw_out);
     drop(node);
@@ -256,6 +324,7 @@ struct Clock<'a> {
     hw: &'a mut SimHardware,
     raw_out: &'a mut Output<RawHw>,
     truth_out: &'a mut Output<Truth>,
+    state_out: &'a mut Output<PlantSnapshot>,
     cmd_in: &'a Input<WinchCmd>,
     stats: &'a mut StatsPublisher,
     timers: &'a mut StageTimers,
@@ -267,23 +336,25 @@ struct Clock<'a> {
 }
 
 impl Clock<'_> {
-    /// Ticks `cycles` cycles (fewer on shutdown). Never allocates.
-    fn run(&mut self, cycles: u64) {
-        // The first tick one period from now: a clean phase for cycle 0.
+    /// Ticks cycles `from..cycles` (fewer on shutdown); returns why it
+    /// stopped. Never allocates.
+    fn run(&mut self, from: u64, cycles: u64) -> &'static str {
+        // The first tick one period from now: a clean phase for cycle `from`.
         let start = monotonic_ns() + PERIOD_NS;
-        let mut k = 0u64;
+        let mut k = from;
         while k < cycles {
             if shutdown_requested() {
                 tracing::info!(cycle = k, "shutdown requested; stopping the clock");
-                return;
+                return "signal";
             }
-            let t_k = start + k * PERIOD_NS;
+            let t_k = start + (k - from) * PERIOD_NS;
             if sleep_until_ns(t_k) == Wake::Interrupted {
                 continue; // a signal: check for shutdown, then sleep on
             }
             self.tick(k, t_k);
             k += 1;
         }
+        "end of scenario"
     }
 
     fn tick(&mut self, k: u64, t_k: u64) {
@@ -349,6 +420,18 @@ impl Clock<'_> {
         if !got {
             self.c.missing_commands += 1;
             self.c.deadline_misses += 1;
+        }
+
+        // The plant after this cycle, for a restart of this process.
+        let snap = self.hw.snapshot_sample(k, monotonic_ns());
+        match self.state_out.publish_stamped(snap, snap.header.stamp_ns) {
+            Ok(()) | Err(IpcError::Notify { .. }) => {}
+            Err(e) => {
+                self.c.publish_errors += 1;
+                if let Some(n) = self.io_warn.hit(monotonic_ns()) {
+                    tracing::warn!(count = n, "publish failed: {e}");
+                }
+            }
         }
 
         // Housekeeping in the slack of the cycle.

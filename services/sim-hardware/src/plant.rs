@@ -15,7 +15,7 @@ use crate::winch::WinchDrives;
 use crate::HardwareSetup;
 
 /// Everything needed to resume the plant where it was.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct PlantState {
     pub t_ns: u64,
     pub theta: [f64; 3],

@@ -214,7 +214,9 @@ fn invalid_input_holds_the_last_good_command_degraded() {
     bad = cmd(theta, Vector3::new(1.0, 0.0, 0.0));
     bad.omega_d[1] = f64::INFINITY; // non-finite in a field the allocator does not use
     cases.push(bad);
-    for fatal in [FLAG_NON_FINITE, FLAG_DEGRADED] {
+    // FLAG_DEGRADED is the one fatal flag: a channel-level flag such as
+    // FLAG_NON_FINITE travels downstream for information only.
+    for fatal in [FLAG_DEGRADED] {
         bad = cmd(theta, Vector3::new(1.0, 0.0, 0.0));
         bad.header.flags = fatal;
         cases.push(bad);

@@ -143,7 +143,6 @@ impl Default for ProcessesConfig {
         // same-core stays an option (`cpus = [1]`) until that is understood.
         let chain = |priority| ProcessSettings {
             priority,
-            cpus: vec![1],
             ..Default::default()
         };
         ProcessesConfig {

@@ -14,7 +14,12 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use launch::trace::{read_trace, TraceRow};
-use stillwater_tests::{bin, fresh_dir, run_with_timeout};
+use runtime::ipc::IpcNode;
+use shared_types::services::HW_TRUTH;
+use shared_types::Truth;
+use stillwater_tests::{
+    bin, fresh_dir, json, run_prefix, run_with_timeout, shm_left, spawn_run, wait_for,
+};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
@@ -26,12 +31,6 @@ const STAGES: [&str; 5] = [
     "allocator",
 ];
 const T_MAX_N: f64 = 200.0;
-
-fn json(path: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(path)
-        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
 
 /// `stillwater run` of `duration_s` with ideal sensors and `faults`.
 fn run(
@@ -316,13 +315,91 @@ fn children_die_with_a_killed_supervisor_and_leave_nothing() {
     // The next run cleans what the dead one left.
     let (_out2, o2) = run("fault-supervisor-next", 1, &[], &[]);
     assert!(o2.status.success(), "{}", describe(&o2));
-    let left: Vec<String> = std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with(&prefix))
-        .collect();
+    let left = shm_left(&prefix);
     assert!(left.is_empty(), "left in /dev/shm of {prefix}: {left:?}");
+}
+
+#[test]
+fn inject_kills_a_process_of_a_running_stack() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = fresh_dir("fault-inject");
+    let (mut run, out) = spawn_run(
+        &dir,
+        &[
+            "--duration",
+            "8",
+            "--set",
+            "sensors.ideal=true",
+            "--no-plots",
+        ],
+    );
+    let prefix = run_prefix(&out);
+    // 2 s into the scenario, by the plant's own clock (hw/truth).
+    {
+        let node = IpcNode::new("inject-test", Some(&prefix)).expect("test node");
+        let truth = node.input::<Truth>(HW_TRUTH).expect("subscriber");
+        wait_for("cycle 2000", Duration::from_secs(30), || {
+            let t = truth.drain_latest().ok().flatten()?;
+            (t.header.cycle >= 2000).then_some(())
+        });
+    }
+    let o = run_with_timeout(
+        Command::new(bin("stillwater"))
+            .args(["inject", "controller", "--signal", "KILL", "--run"])
+            .arg(&out),
+        Duration::from_secs(20),
+    );
+    assert!(o.status.success(), "inject: {}", describe(&o));
+    let status = run.wait_timeout(Duration::from_secs(90));
+    let stderr = std::fs::read_to_string(dir.join("stderr.txt")).unwrap_or_default();
+    assert!(status.success(), "exit {status:?}\nstderr:\n{stderr}");
+
+    let r = json(&out.join("report.json"));
+    assert_eq!(r["restarts"]["controller"], 1, "{}", r["restarts"]);
+    let faults = r["faults"].as_array().expect("faults");
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    let f = &faults[0];
+    println!("inject: {f}");
+    assert_eq!(f["process"], "controller", "{f}");
+    assert_eq!(f["kind"], "killed", "{f}");
+    let at = f["time_s"].as_f64().expect("time_s");
+    assert!((2.0..3.0).contains(&at), "{f}");
+    check_trace(&out, at, 8.0);
+    let left = shm_left(&prefix);
+    assert!(left.is_empty(), "left in /dev/shm of {prefix}: {left:?}");
+}
+
+#[test]
+fn kill_recorder_the_trace_goes_on() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (out, o) = run("fault-recorder", 8, &["kill recorder @3s"], &[]);
+    assert!(o.status.success(), "{}", describe(&o));
+    let r = json(&out.join("report.json"));
+    for p in STAGES {
+        assert_eq!(r["restarts"][p], 0, "{}", r["restarts"]);
+    }
+    assert_eq!(r["restarts"]["recorder"], 1, "{}", r["restarts"]);
+    let faults = r["faults"].as_array().expect("faults");
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    println!("recorder killed: {}", faults[0]);
+    assert_eq!(faults[0]["process"], "recorder");
+    // The restarted recorder appends to the same trace: rows before the
+    // kill, after it, to the end, in order, and the gap no longer than the
+    // restart (bounded loosely: it is the host's time, not asserted as a
+    // figure).
+    let rows = read_trace(&out.join("trace.csv")).expect("trace.csv");
+    assert!(
+        rows.windows(2).all(|w| w[0].t_s < w[1].t_s),
+        "rows out of order"
+    );
+    assert!(rows.iter().any(|r| r.t_s < 3.0));
+    assert!(rows.iter().any(|r| r.t_s >= 7.5), "the trace stops early");
+    let gap = rows
+        .windows(2)
+        .map(|w| w[1].t_s - w[0].t_s)
+        .fold(0.0, f64::max);
+    assert!(gap < 2.0, "a gap of {gap} s in the trace");
+    check_trace(&out, 3.0, 8.0);
 }
 
 #[test]

@@ -1,5 +1,6 @@
 //! Helpers shared by the integration tests: finding the workspace's
-//! binaries, running a command with a timeout, fresh output directories.
+//! binaries, running a command with a timeout, fresh output directories,
+//! a stack started in the background, its prefix and what it left.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -70,4 +71,84 @@ pub fn fresh_dir(tag: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).expect("create test dir");
     d
+}
+
+/// A file's JSON; panics with its path.
+pub fn json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// Polls `f` every 10 ms until it gives a value; panics after `timeout`.
+pub fn wait_for<T>(what: &str, timeout: Duration, mut f: impl FnMut() -> Option<T>) -> T {
+    let t0 = Instant::now();
+    loop {
+        if let Some(v) = f() {
+            return v;
+        }
+        assert!(t0.elapsed() < timeout, "{what}: nothing after {timeout:?}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// A child that is killed (by its PID only) and reaped if the test fails
+/// before it ended.
+pub struct ChildGuard(pub std::process::Child);
+
+impl ChildGuard {
+    /// Waits for the child's exit, at most `timeout`.
+    pub fn wait_timeout(&mut self, timeout: Duration) -> std::process::ExitStatus {
+        wait_for("the child's exit", timeout, || {
+            self.0.try_wait().expect("wait")
+        })
+    }
+}
+
+impl Drop for ChildGuard {
+    fn drop(&mut self) {
+        if self.0.try_wait().ok().flatten().is_none() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
+/// Starts `stillwater run ARGS --out DIR/run` in the background, its stdout
+/// and stderr in `DIR/stdout.txt` and `DIR/stderr.txt`; returns the guard
+/// and the run directory.
+pub fn spawn_run(dir: &Path, args: &[&str]) -> (ChildGuard, PathBuf) {
+    let out = dir.join("run");
+    let log = |n: &str| std::fs::File::create(dir.join(n)).expect("log file");
+    let child = Command::new(bin("stillwater"))
+        .arg("run")
+        .args(args)
+        .arg("--out")
+        .arg(&out)
+        .stdin(Stdio::null())
+        .stdout(log("stdout.txt"))
+        .stderr(log("stderr.txt"))
+        .spawn()
+        .expect("spawn stillwater run");
+    (ChildGuard(child), out)
+}
+
+/// The iceoryx2 prefix of a running stack, from its `supervisor.json`
+/// (waits for the file, at most 30 s).
+pub fn run_prefix(out: &Path) -> String {
+    wait_for("supervisor.json", Duration::from_secs(30), || {
+        let text = std::fs::read_to_string(out.join("supervisor.json")).ok()?;
+        let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+        v["prefix"].as_str().map(str::to_string)
+    })
+}
+
+/// Names in `/dev/shm` that start with `prefix`.
+pub fn shm_left(prefix: &str) -> Vec<String> {
+    std::fs::read_dir("/dev/shm")
+        .expect("/dev/shm")
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(prefix))
+        .collect()
 }

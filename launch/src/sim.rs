@@ -63,7 +63,8 @@ impl Chain {
         let cmd = self.allocator.step(&torque, t);
         let t_apply = t + self.delay_ns;
         self.hw.advance_to(t_apply);
-        self.hw.apply(&cmd, t_apply);
+        // A refused command leaves the drives as they were (and is counted).
+        let _ = self.hw.apply(&cmd, t_apply);
         self.hw.advance_to(t + PERIOD_NS);
         record::row(&truth, &est, &torque, &cmd)
     }

@@ -582,7 +582,10 @@ impl<'c> Supervisor<'c> {
         let Some(ipc) = &self.ipc else { return };
         let now = monotonic_ns();
         let mut stats: Vec<Stats> = Vec::new();
-        let _ = ipc.stats.drain_each(|s| stats.push(s));
+        let _ = ipc.stats.drain_each(|s| {
+            stats.push(s);
+            true
+        });
         for s in stats {
             let Some(kind) = ProcessKind::from_code(s.process) else {
                 continue;
@@ -599,11 +602,21 @@ impl<'c> Supervisor<'c> {
                 _ => w.heartbeat = Some((s.heartbeat, now)),
             }
         }
-        while let Ok(Some(s)) = ipc.state.drain_latest() {
+        // The plant snapshot to resume from: only sim-hardware's own (its
+        // present epoch), and only numbers.
+        let hw_epoch = stack.index("sim-hardware").map(|i| stack.procs[i].epoch);
+        let ours = |s: &PlantSnapshot| {
+            Some(s.header.epoch) == hw_epoch
+                && sim_hardware::ResumeFile::from_snapshot(s).is_finite()
+        };
+        while let Ok(Some(s)) = ipc.state.drain_valid(ours) {
             self.snapshot = Some(s);
         }
         let mut stamps: Vec<u64> = Vec::new();
-        let _ = ipc.cmds.drain_each(|c| stamps.push(c.header.stamp_ns));
+        let _ = ipc.cmds.drain_each(|c| {
+            stamps.push(c.header.stamp_ns);
+            true
+        });
         for st in stamps {
             let prev = self.last_cmd_stamp;
             self.last_cmd_stamp = Some(prev.map_or(st, |p| p.max(st)));

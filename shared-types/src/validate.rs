@@ -103,6 +103,20 @@ impl Validate for RawHw {
     }
 }
 
+impl Validate for Truth {
+    /// The simulator's truth is only checked for being numbers (it is what
+    /// the plant did, in or out of any range).
+    fn validate(&self, _r: &Ranges) -> Result<(), Reject> {
+        finite(&self.theta, "theta")?;
+        finite(&self.omega_p, "omega_p")?;
+        finite(&self.theta_cam_s, "theta_cam_s")?;
+        finite(&self.theta_o, "theta_o")?;
+        finite(&self.omega_o, "omega_o")?;
+        finite(&self.wave_torque_p, "wave_torque_p")?;
+        finite(&self.tension, "tension")
+    }
+}
+
 impl Validate for SenseSample {
     fn validate(&self, r: &Ranges) -> Result<(), Reject> {
         within(&self.gyro_p, r.gyro_max, "gyro_p")?;
@@ -166,19 +180,49 @@ impl Validate for Setpoint {
     }
 }
 
+/// A sample's `origin_ns` may lie at most this far after the receiver's
+/// `now` (one clock, CLOCK_MONOTONIC, on the platform computer: only
+/// rounding between the two readings; more is a forged or corrupt stamp).
+pub const FUTURE_TOLERANCE_NS: u64 = crate::PERIOD_NS;
+
+/// A sample of another epoch is taken as the publisher's restart only if
+/// its `origin_ns` is this much (ns) after the last accepted sample's: while
+/// the current publisher is live, another epoch is a foreign publisher. A
+/// restart takes tens of milliseconds, so a real restart always passes; the
+/// origin (not the receiver's clock) is compared, so a receiver that drains
+/// late (the recorder) judges a restart the same way.
+pub const EPOCH_TAKEOVER_NS: u64 = 5 * crate::PERIOD_NS;
+
+/// After this many consecutive samples of the current epoch rejected as out
+/// of order, each with a larger sequence number than the one before, the
+/// tracker resynchronises to them: one forged sample with a huge sequence
+/// number costs the real stream this many samples, not the rest of the run.
+pub const RESYNC_AFTER: u32 = 3;
+
 /// Tracks the order and freshness of one input stream.
 ///
-/// A new epoch is accepted (the publisher restarted) and becomes the current
-/// one; within an epoch the sequence must increase. Gaps are counted as
-/// lost samples.
+/// Within an epoch the sequence number and the cycle must both increase
+/// (sequence gaps are counted as lost samples). Another epoch is the publisher's restart, and becomes the
+/// current one, only once the current epoch has been silent for
+/// [`EPOCH_TAKEOVER_NS`] (by `origin_ns`); before that it is
+/// [`Reject::ForeignEpoch`]. A run
+/// of [`RESYNC_AFTER`] increasing samples rejected as out of order
+/// resynchronises the stream (see there).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct SeqTracker {
     epoch: Option<u32>,
     last_seq: u64,
+    last_cycle: u64,
+    /// The `origin_ns` of the last accepted sample.
+    last_origin_ns: u64,
+    /// The run of out-of-order samples: (last sequence number, length).
+    behind: Option<(u64, u32)>,
     /// Samples skipped (sequence gaps) within an epoch.
     pub lost: u64,
     /// Epoch changes seen (publisher restarts).
     pub epoch_changes: u64,
+    /// Resynchronisations after a run of out-of-order samples.
+    pub resyncs: u64,
 }
 
 impl SeqTracker {
@@ -186,7 +230,7 @@ impl SeqTracker {
     /// allowed age `max_age_ns` (0 disables the freshness check). On
     /// success the tracker advances.
     pub fn check(&mut self, h: &Header, now_ns: u64, max_age_ns: u64) -> Result<(), Reject> {
-        if h.stamp_ns < h.origin_ns || h.origin_ns > now_ns.saturating_add(1_000_000_000) {
+        if h.stamp_ns < h.origin_ns || h.origin_ns > now_ns.saturating_add(FUTURE_TOLERANCE_NS) {
             return Err(Reject::BadStamp);
         }
         if max_age_ns > 0 && now_ns.saturating_sub(h.origin_ns) > max_age_ns {
@@ -194,17 +238,42 @@ impl SeqTracker {
         }
         match self.epoch {
             Some(e) if e == h.epoch => {
-                if h.seq <= self.last_seq {
-                    return Err(Reject::OutOfOrder);
+                // Both must advance: a copy of a real sample under a forged
+                // next sequence number repeats its cycle.
+                if h.seq <= self.last_seq || h.cycle <= self.last_cycle {
+                    if !self.resync(h.seq) {
+                        return Err(Reject::OutOfOrder);
+                    }
+                    self.resyncs += 1;
+                } else {
+                    self.lost += h.seq - self.last_seq - 1;
                 }
-                self.lost += h.seq - self.last_seq - 1;
             }
-            Some(_) => self.epoch_changes += 1,
+            Some(_) => {
+                if h.origin_ns.saturating_sub(self.last_origin_ns) < EPOCH_TAKEOVER_NS {
+                    return Err(Reject::ForeignEpoch);
+                }
+                self.epoch_changes += 1;
+            }
             None => {}
         }
         self.epoch = Some(h.epoch);
         self.last_seq = h.seq;
+        self.last_cycle = h.cycle;
+        self.last_origin_ns = h.origin_ns;
+        self.behind = None;
         Ok(())
+    }
+
+    /// Counts an out-of-order `seq` into the run; true once the run is long
+    /// enough to resynchronise to.
+    fn resync(&mut self, seq: u64) -> bool {
+        let run = match self.behind {
+            Some((prev, n)) if seq > prev => n + 1,
+            _ => 1,
+        };
+        self.behind = Some((seq, run));
+        run >= RESYNC_AFTER
     }
 
     /// The current epoch of the stream, if any sample was accepted.
@@ -236,9 +305,38 @@ mod tests {
         assert_eq!(t.check(&h(1, 7, 100), 200, 0), Err(Reject::OutOfOrder));
         assert!(t.check(&h(5, 7, 100), 200, 0).is_ok());
         assert_eq!(t.lost, 3);
-        // a restart with a new epoch is accepted
-        assert!(t.check(&h(0, 8, 100), 200, 0).is_ok());
+        // another epoch while this one is live: a foreign publisher
+        assert_eq!(t.check(&h(0, 8, 100), 200, 0), Err(Reject::ForeignEpoch));
+        // a restart (the current epoch silent long enough) is accepted
+        let later = 200 + EPOCH_TAKEOVER_NS;
+        assert!(t.check(&h(0, 8, later), later, 0).is_ok());
         assert_eq!(t.epoch_changes, 1);
+        assert_eq!(t.epoch(), Some(8));
+    }
+
+    #[test]
+    fn one_forged_huge_sequence_number_costs_a_few_samples() {
+        let mut t = SeqTracker::default();
+        for s in 0..10 {
+            assert!(t.check(&h(s, 7, 100), 200, 0).is_ok());
+        }
+        assert!(t.check(&h(u64::MAX - 1, 7, 100), 200, 0).is_ok());
+        for s in 10..10 + u64::from(RESYNC_AFTER) - 1 {
+            assert_eq!(t.check(&h(s, 7, 100), 200, 0), Err(Reject::OutOfOrder));
+        }
+        let s = 10 + u64::from(RESYNC_AFTER) - 1;
+        assert!(t.check(&h(s, 7, 100), 200, 0).is_ok());
+        assert_eq!(t.resyncs, 1);
+        assert!(t.check(&h(s + 1, 7, 100), 200, 0).is_ok());
+        // a copy of the last sample under the next sequence number
+        let mut replay = h(s + 1, 7, 100);
+        replay.seq = s + 2;
+        assert_eq!(t.check(&replay, 200, 0), Err(Reject::OutOfOrder));
+        // a repeated sequence number never builds a run
+        for _ in 0..10 {
+            assert_eq!(t.check(&h(s, 7, 100), 200, 0), Err(Reject::OutOfOrder));
+        }
+        assert_eq!(t.resyncs, 1);
     }
 
     #[test]
@@ -251,6 +349,10 @@ mod tests {
         let mut bad = h(0, 1, 100);
         bad.stamp_ns = 50;
         assert_eq!(t.check(&bad, 200, 0), Err(Reject::BadStamp));
+        // from the future, beyond rounding
+        let future = h(0, 1, 200 + FUTURE_TOLERANCE_NS + 1);
+        assert_eq!(t.check(&future, 200, 0), Err(Reject::BadStamp));
+        assert!(t.check(&h(0, 1, 200 + FUTURE_TOLERANCE_NS), 200, 0).is_ok());
     }
 
     #[test]

@@ -74,17 +74,32 @@ proptest! {
         }
     }
 
-    /// The order tracker never panics and never accepts a repeat within an epoch.
+    /// The order tracker never panics; within an epoch it accepts a
+    /// sequence number that does not increase only as a resynchronisation;
+    /// it never switches epoch while the current one is live. (Few epochs,
+    /// small sequence numbers and origins near `now`, so that every branch
+    /// is taken; the arbitrary headers above cover the rest.)
     #[test]
-    fn seq_tracker(hs in proptest::collection::vec(header(), 1..50), now in any::<u64>(), age in any::<u64>()) {
+    fn seq_tracker(
+        steps in proptest::collection::vec((0u32..3, 0u64..20, 0u64..12_000_000, 0u64..8_000_000), 1..60),
+        start in 20_000_000u64..u64::MAX / 2,
+        age in prop_oneof![Just(0u64), 1u64..10_000_000],
+    ) {
         let mut t = SeqTracker::default();
-        let mut last: Option<(u32, u64)> = None;
-        for h in &hs {
-            if t.check(h, now, age).is_ok() {
-                if let Some((e, s)) = last {
-                    prop_assert!(h.epoch != e || h.seq > s);
+        let mut last: Option<(u32, u64, u64)> = None;
+        let mut now = start;
+        for &(epoch, seq, back, dt) in &steps {
+            now += dt;
+            let origin_ns = now - back;
+            let h = Header { seq, cycle: seq, origin_ns, stamp_ns: origin_ns, epoch, flags: 0 };
+            let resyncs = t.resyncs;
+            if t.check(&h, now, age).is_ok() {
+                prop_assert!(age == 0 || back <= age);
+                if let Some((e, s, at)) = last {
+                    prop_assert!(h.epoch != e || h.seq > s || t.resyncs == resyncs + 1);
+                    prop_assert!(h.epoch == e || origin_ns.saturating_sub(at) >= EPOCH_TAKEOVER_NS);
                 }
-                last = Some((h.epoch, h.seq));
+                last = Some((h.epoch, h.seq, origin_ns));
             }
         }
     }

@@ -5,7 +5,10 @@
 //! `hw/winch-cmd`, each with the recorder buffer depth; the services
 //! overflow safely), so it can never block a publisher: when it falls
 //! behind, its own buffers overwrite their oldest samples and it counts
-//! them as lost. See `docs/process-contract.md`.
+//! them as lost. Like every process it trusts no input: a sample that is
+//! not a number, or out of order, or from a foreign publisher (see
+//! `shared_types::SeqTracker`) is counted and left out of the trace, which
+//! records what the stack acted on. See `docs/process-contract.md`.
 
 use std::path::Path;
 use std::process::ExitCode;
@@ -25,7 +28,7 @@ use serde::Serialize;
 use shared_types::services::{
     CTRL_TORQUE, EST_STATE, HW_TRUTH, HW_WINCH_CMD, RECORDER_SUBSCRIBER_BUFFER,
 };
-use shared_types::{EstState, HasHeader, TorqueCmd, Truth, WinchCmd};
+use shared_types::{EstState, HasHeader, Ranges, SeqTracker, TorqueCmd, Truth, Validate, WinchCmd};
 
 const NAME: &str = "recorder";
 
@@ -43,6 +46,37 @@ struct RecorderCounters {
     /// Receive errors, all inputs.
     receive_errors: u64,
     inputs: Inputs,
+    /// Samples refused (not numbers, out of order, foreign), per input.
+    rejected: Rejected,
+}
+
+#[derive(Debug, Default, Serialize)]
+struct Rejected {
+    truth: u64,
+    est: u64,
+    torque: u64,
+    cmd: u64,
+}
+
+/// Older samples than this are refused (ns): the recorder may lag, but its
+/// buffers hold 256 ms at 1 kHz, so anything older is not the stack's.
+const MAX_AGE_NS: u64 = 500_000_000;
+
+/// The check every recorded sample passes: its payload's [`Validate`] and
+/// its header's order, epoch and age ([`MAX_AGE_NS`]).
+#[derive(Default)]
+struct Gate {
+    tracker: SeqTracker,
+    rejected: u64,
+}
+
+impl Gate {
+    fn pass<T: Validate + HasHeader>(&mut self, s: &T, now_ns: u64) -> bool {
+        let ok = s.validate(&Ranges::default()).is_ok()
+            && self.tracker.check(s.header(), now_ns, MAX_AGE_NS).is_ok();
+        self.rejected += u64::from(!ok);
+        ok
+    }
 }
 
 #[derive(Debug, Serialize)]
@@ -129,6 +163,7 @@ fn run(args: &ProcessArgs) -> anyhow::Result<()> {
     // goes on with the trace of the earlier instance.
     let mut writer = TraceWriter::append_or_create(&dir.join("trace.csv"))?;
     let mut joiner = Joiner::new();
+    let mut gates: [Gate; 4] = Default::default();
     // input_age: how far behind the recorder runs (winch-cmd origin to its
     // receipt); compute: one wake's drain, join and write.
     let mut timers = StageTimers::new()?;
@@ -152,16 +187,39 @@ fn run(args: &ProcessArgs) -> anyhow::Result<()> {
                 }
             }
         };
+        let now = t0;
         let n = match i {
-            0 => truth.drain_each(|s| emit(joiner.push(Part::Truth(s)))),
-            1 => est.drain_each(|s| emit(joiner.push(Part::Est(s)))),
-            2 => torque.drain_each(|s| emit(joiner.push(Part::Torque(s)))),
+            0 => truth.drain_each(|s| {
+                let ok = gates[0].pass(&s, now);
+                if ok {
+                    emit(joiner.push(Part::Truth(s)));
+                }
+                ok
+            }),
+            1 => est.drain_each(|s| {
+                let ok = gates[1].pass(&s, now);
+                if ok {
+                    emit(joiner.push(Part::Est(s)));
+                }
+                ok
+            }),
+            2 => torque.drain_each(|s| {
+                let ok = gates[2].pass(&s, now);
+                if ok {
+                    emit(joiner.push(Part::Torque(s)));
+                }
+                ok
+            }),
             _ => cmd.drain_each(|s| {
-                timers.record(
-                    StageTimers::INPUT_AGE,
-                    age_ns(monotonic_ns(), s.header().origin_ns),
-                );
-                emit(joiner.push(Part::Cmd(s)))
+                let ok = gates[3].pass(&s, now);
+                if ok {
+                    timers.record(
+                        StageTimers::INPUT_AGE,
+                        age_ns(monotonic_ns(), s.header().origin_ns),
+                    );
+                    emit(joiner.push(Part::Cmd(s)));
+                }
+                ok
             }),
         };
         if let Some(e) = rows_err {
@@ -230,6 +288,12 @@ fn run(args: &ProcessArgs) -> anyhow::Result<()> {
         lost,
         receive_errors,
         inputs,
+        rejected: Rejected {
+            truth: gates[0].rejected,
+            est: gates[1].rejected,
+            torque: gates[2].rejected,
+            cmd: gates[3].rejected,
+        },
     };
     let rows = writer.finish();
     timers.write_histograms(dir, NAME)?;

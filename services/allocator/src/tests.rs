@@ -1,7 +1,7 @@
 use super::*;
 use approx::assert_relative_eq;
 use proptest::prelude::*;
-use shared_types::{Header, FLAG_NON_FINITE, FLAG_STUCK};
+use shared_types::{Header, FLAG_STUCK};
 
 const T_MIN: f64 = 10.0;
 const T_MAX: f64 = 200.0;
@@ -216,11 +216,9 @@ fn invalid_input_holds_the_last_good_command_degraded() {
     cases.push(bad);
     // FLAG_DEGRADED is the one fatal flag: a channel-level flag such as
     // FLAG_NON_FINITE travels downstream for information only.
-    for fatal in [FLAG_DEGRADED] {
-        bad = cmd(theta, Vector3::new(1.0, 0.0, 0.0));
-        bad.header.flags = fatal;
-        cases.push(bad);
-    }
+    bad = cmd(theta, Vector3::new(1.0, 0.0, 0.0));
+    bad.header.flags = FLAG_DEGRADED;
+    cases.push(bad);
     for (k, c) in cases.iter().enumerate() {
         let out = s.step(c, 3 + k as u64);
         assert_eq!(out.tension, good.tension, "case {k}");

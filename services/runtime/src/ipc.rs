@@ -617,6 +617,19 @@ where
     }
 }
 
+/// How [`Input::wait_until`] returned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Waited {
+    /// A notification is pending.
+    Notified,
+    /// The deadline passed first.
+    Deadline,
+    /// A signal interrupted the wait: check for shutdown, then wait again.
+    Interrupted,
+    /// `ppoll` failed with this errno (do not retry in a loop).
+    Failed(i32),
+}
+
 /// What an [`Input`] has seen so far.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 pub struct InputCounters {
@@ -632,7 +645,7 @@ pub struct InputCounters {
     pub out_of_order: u64,
     /// Changes of the publisher epoch (publisher restarts).
     pub epoch_changes: u64,
-    /// Calls of [`Input::drain_latest`] that found nothing.
+    /// Drains that found nothing.
     pub empty_drains: u64,
 }
 
@@ -687,45 +700,54 @@ where
     /// publisher flooding the service cannot hold the consumer here; what is
     /// left is taken at the next call.
     pub fn drain_latest(&self) -> Result<Option<T>, IpcError> {
-        self.consume_events()?;
-        let mut c = self.counters.get();
+        self.drain_valid(|_| true)
+    }
+
+    /// Like [`Self::drain_latest`], but every queued sample, oldest first,
+    /// goes through `check` and the newest one it accepts is returned: a
+    /// rejected sample (a foreign or broken publisher's) neither hides the
+    /// valid ones queued before it nor enters the port's counters (sequence
+    /// gaps and epochs are accounted over accepted samples only); the
+    /// caller counts what it rejects. Accepted samples superseded within the
+    /// drain are counted as skipped. Never blocks, never allocates.
+    pub fn drain_valid(&self, mut check: impl FnMut(&T) -> bool) -> Result<Option<T>, IpcError> {
         let mut newest: Option<T> = None;
-        let mut taken = 0usize;
-        while taken < self.max_per_drain {
-            let sample = match self.subscriber.receive() {
-                Ok(Some(s)) => s,
-                Ok(None) => break,
-                Err(source) => {
-                    self.counters.set(c);
-                    return Err(IpcError::Receive {
-                        service: self.service,
-                        source,
-                    });
-                }
-            };
-            let value = *sample.payload();
-            drop(sample);
-            taken += 1;
-            c.received += 1;
-            self.account(&mut c, value.header().epoch, value.header().seq);
+        let mut accepted = 0u64;
+        self.drain_with(|c, value| {
+            if !check(&value) {
+                return;
+            }
+            accepted += 1;
+            self.account(c, value.header().epoch, value.header().seq);
             newest = Some(value);
+        })?;
+        if accepted > 1 {
+            let mut c = self.counters.get();
+            c.skipped += accepted - 1;
+            self.counters.set(c);
         }
-        if taken > 1 {
-            c.skipped += (taken - 1) as u64;
-        } else if taken == 0 {
-            c.empty_drains += 1;
-        }
-        self.counters.set(c);
         Ok(newest)
     }
 
     /// Drains the listener's pending events and hands *every* queued sample,
     /// oldest first, to `f` (for a consumer that needs them all, like the
-    /// recorder; nothing is counted as skipped). Gaps in the sequence
-    /// numbers are counted as overwritten. Returns the number of samples
-    /// taken, at most four buffer depths per call (the rest is taken at the
-    /// next call). Never blocks, never allocates.
-    pub fn drain_each(&self, mut f: impl FnMut(T)) -> Result<usize, IpcError> {
+    /// recorder; nothing is counted as skipped). `f` returns whether it took
+    /// the sample; sequence gaps are counted as overwritten over taken
+    /// samples only. Returns the number of samples received, at most four
+    /// buffer depths per call (the rest is taken at the next call). Never
+    /// blocks, never allocates.
+    pub fn drain_each(&self, mut f: impl FnMut(T) -> bool) -> Result<usize, IpcError> {
+        self.drain_with(|c, value| {
+            let (epoch, seq) = (value.header().epoch, value.header().seq);
+            if f(value) {
+                self.account(c, epoch, seq);
+            }
+        })
+    }
+
+    /// Receives at most four buffer depths of samples, each handed to `f`
+    /// with the counters; counts received samples and empty drains.
+    fn drain_with(&self, mut f: impl FnMut(&mut InputCounters, T)) -> Result<usize, IpcError> {
         self.consume_events()?;
         let mut c = self.counters.get();
         let mut taken = 0usize;
@@ -745,8 +767,7 @@ where
             drop(sample);
             taken += 1;
             c.received += 1;
-            self.account(&mut c, value.header().epoch, value.header().seq);
-            f(value);
+            f(&mut c, value);
         }
         if taken == 0 {
             c.empty_drains += 1;
@@ -800,6 +821,47 @@ where
     /// The listener, to attach to a WaitSet of one's own.
     pub fn listener(&self) -> &Listener<ipc::Service> {
         &self.listener
+    }
+
+    /// Blocks until a notification is pending on this input or
+    /// CLOCK_MONOTONIC reaches `deadline_ns`, whichever is first, to the
+    /// resolution of a high-resolution timer. Consumes nothing: drain next.
+    ///
+    /// iceoryx2 0.10's own timed waits are coarse: `Listener::timed_wait`
+    /// sets `SO_RCVTIMEO`, which the kernel rounds up to whole jiffies (4 ms
+    /// at HZ 250), and the WaitSet rounds up to whole milliseconds. The
+    /// clock of the stack cannot wait like that for a command that may not
+    /// come, so this waits with `ppoll(2)` on the listener's socket.
+    #[allow(unsafe_code)]
+    pub fn wait_until(&self, deadline_ns: u64) -> Waited {
+        use iceoryx2_bb_posix::file_descriptor::FileDescriptorBased;
+        let now = crate::clock::monotonic_ns();
+        if now >= deadline_ns {
+            return Waited::Deadline;
+        }
+        let left = deadline_ns - now;
+        // SAFETY: the descriptor is the listener's own and lives as long as
+        // `self`; it is only polled, never closed or read here.
+        let fd = unsafe { self.listener.file_descriptor().native_handle() };
+        let mut pfd = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ts = libc::timespec {
+            tv_sec: (left / 1_000_000_000) as libc::time_t,
+            tv_nsec: (left % 1_000_000_000) as libc::c_long,
+        };
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+        let r = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+        match r {
+            n if n > 0 => Waited::Notified,
+            0 => Waited::Deadline,
+            _ => match std::io::Error::last_os_error().raw_os_error() {
+                Some(libc::EINTR) => Waited::Interrupted,
+                e => Waited::Failed(e.unwrap_or(0)),
+            },
+        }
     }
 
     /// The publishers connected to this service now, read from the

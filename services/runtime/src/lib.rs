@@ -25,8 +25,9 @@
 
 #![warn(missing_docs)]
 // `unsafe` is allowed in exactly two functions of `rt` (mlockall, a
-// multi-CPU sched_setaffinity) and in `alloc_count`'s `GlobalAlloc` impl
-// (forwarding to the system allocator), each with its SAFETY argument.
+// multi-CPU sched_setaffinity), in `ipc::Input::wait_until` (ppoll on the
+// listener's socket) and in `alloc_count`'s `GlobalAlloc` impl (forwarding
+// to the system allocator), each with its SAFETY argument.
 #![deny(unsafe_code)]
 
 pub mod alloc_count;
@@ -42,7 +43,7 @@ pub mod stats;
 pub mod timing;
 
 pub use cycle::{run_loop, Control, LoopExit, LoopSettings, WakeReason};
-pub use ipc::{Input, InputCounters, IpcError, IpcNode, Output};
+pub use ipc::{Input, InputCounters, IpcError, IpcNode, Output, Waited};
 pub use rt::{RtReport, RtSettings};
 pub use stats::{Counters, ProcessKind, StatsPublisher};
 pub use timing::{HistId, StageTimers, Summary};

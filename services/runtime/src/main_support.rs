@@ -495,10 +495,10 @@ pub struct StageCounters {
 ///    output on `output_service` (with this start's epoch), `diag/stats`,
 ///    then `NAME.ready`;
 /// 3. [`run_loop`] woken by the input, with a silence deadline of
-///    [`SILENCE_PERIODS`] periods and the 10 Hz stats tick; per wake: take
-///    the newest sample, validate it (payload: [`Validate`]; header: a
+///    [`SILENCE_PERIODS`] periods and the 10 Hz stats tick; per wake:
+///    validate every queued sample (payload: [`Validate`]; header: a
 ///    [`SeqTracker`] for order, epoch and freshness, [`STALE_AFTER_NS`]),
-///    `step(stage, &sample, now)`, publish it stamped, record input age,
+///    `step(stage, &newest_valid, now)`, publish it stamped, record input age,
 ///    compute time, output age and period, count deadline misses
 ///    (output age > `processes.NAME.deadline_us`);
 /// 4. on SIGTERM/SIGINT: the histograms and `NAME.counters.json` (with
@@ -567,7 +567,31 @@ where
     let exit = run_loop(&[&input], settings, |reason| {
         match reason {
             WakeReason::Input(_) => {
-                let sample = match input.drain_latest() {
+                let t_wake = monotonic_ns();
+                // Every queued sample is validated, oldest first; the newest
+                // valid one is stepped on (a bad sample, e.g. a foreign
+                // publisher's, never hides a good one queued before it).
+                let drained = input.drain_valid(|sample| {
+                    let h = *sample.header();
+                    let checked = sample
+                        .validate(&ranges)
+                        .and_then(|()| tracker.check(&h, t_wake, STALE_AFTER_NS));
+                    let Err(r) = checked else { return true };
+                    c.rejected_by_reason.count(&r);
+                    c.rejected += 1;
+                    if let Some(n) = reject_warn.hit(t_wake) {
+                        tracing::warn!(
+                            service = input_service,
+                            reason = r.name(),
+                            field = r.field(),
+                            count = n,
+                            total = c.rejected,
+                            "input samples rejected (at most one line per second)"
+                        );
+                    }
+                    false
+                });
+                let sample = match drained {
                     Ok(Some(s)) => s,
                     Ok(None) => return Control::Continue,
                     Err(e) => {
@@ -580,27 +604,11 @@ where
                 };
                 let now = monotonic_ns();
                 live = true;
-                let h = *sample.header();
                 timers.record_arrival(now);
-                timers.record(StageTimers::INPUT_AGE, age_ns(now, h.origin_ns));
-                let checked = sample
-                    .validate(&ranges)
-                    .and_then(|()| tracker.check(&h, now, STALE_AFTER_NS));
-                if let Err(r) = checked {
-                    c.rejected_by_reason.count(&r);
-                    c.rejected += 1;
-                    if let Some(n) = reject_warn.hit(now) {
-                        tracing::warn!(
-                            service = input_service,
-                            reason = r.name(),
-                            field = r.field(),
-                            count = n,
-                            total = c.rejected,
-                            "input samples rejected (at most one line per second)"
-                        );
-                    }
-                    return Control::Continue;
-                }
+                timers.record(
+                    StageTimers::INPUT_AGE,
+                    age_ns(now, sample.header().origin_ns),
+                );
                 let out = step(stage, &sample, now);
                 let t_out = monotonic_ns();
                 let compute = t_out.saturating_sub(now);

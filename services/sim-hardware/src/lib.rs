@@ -92,6 +92,17 @@ impl HardwareSetup {
     }
 }
 
+/// Why the drives refused a winch command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refusal {
+    /// A tension (or another field) is not a number, or out of `[0, T_max]`.
+    Payload(Reject),
+    /// The allocator flagged it degraded (`FLAGS_FATAL`).
+    Flagged,
+    /// Its header: stale, out of order, a foreign epoch, bad stamps.
+    Header(Reject),
+}
+
 /// Counters of the hardware stage.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct HardwareCounters {
@@ -157,20 +168,35 @@ impl SimHardware {
     }
 
     /// Take a winch command now. Refused (and counted) when invalid, flagged
-    /// fatal, or out of order; the drives then keep their previous set-points.
-    /// Returns whether it was applied.
-    pub fn apply(&mut self, cmd: &WinchCmd, now_ns: u64) -> bool {
-        let ok = cmd.validate(&self.ranges).is_ok()
-            && cmd.header.flags & FLAGS_FATAL == 0
-            && self.last_cmd.check(&cmd.header, now_ns, 0).is_ok();
-        if ok {
-            self.winches.command(&cmd.tension, self.plant.time_ns());
-            self.counters.commands_applied += 1;
-        } else {
-            self.winches.refused();
-            self.counters.commands_rejected += 1;
+    /// fatal, out of order, from a foreign publisher, or older than the
+    /// command timeout; the drives then keep their previous set-points.
+    pub fn apply(&mut self, cmd: &WinchCmd, now_ns: u64) -> Result<(), Refusal> {
+        let max_age = self.winches.timeout_ns().max(1);
+        // Payload, then header (the order tracker advances on the
+        // allocator's own commands, degraded ones too), then the flag.
+        let checked = cmd
+            .validate(&self.ranges)
+            .map_err(Refusal::Payload)
+            .and_then(|()| {
+                self.last_cmd
+                    .check(&cmd.header, now_ns, max_age)
+                    .map_err(Refusal::Header)
+            })
+            .and(match cmd.header.flags & FLAGS_FATAL {
+                0 => Ok(()),
+                _ => Err(Refusal::Flagged),
+            });
+        match checked {
+            Ok(()) => {
+                self.winches.command(&cmd.tension, self.plant.time_ns());
+                self.counters.commands_applied += 1;
+            }
+            Err(_) => {
+                self.winches.refused();
+                self.counters.commands_rejected += 1;
+            }
         }
-        ok
+        checked
     }
 
     /// The raw readings and the truth at the present instant; `now_ns` is the

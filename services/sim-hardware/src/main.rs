@@ -10,7 +10,8 @@
 //! 1. wake at `t_k` (`clock_nanosleep(TIMER_ABSTIME)`), record the tick
 //!    jitter `now − t_k`; a wake at or after `t_{k+1}` is an overrun (the
 //!    schedule stays absolute and no plant time is skipped);
-//! 2. integrate the plant to `k·1 ms`, sample it, publish `hw/raw` and
+//! 2. integrate the plant to `k·1 ms` (nothing to do when the previous
+//!    cycle's command came: see 4), sample it, publish `hw/raw` and
 //!    `hw/truth` (`origin_ns` = the wake-up time);
 //! 3. wait on the `hw/winch-cmd` listener until the command of cycle `k`
 //!    arrives or `t_{k+1}` passes (a timed wait: no busy-waiting). A command
@@ -18,7 +19,11 @@
 //!    (zero-order hold from that moment); for cycle `k` its end-to-end
 //!    latency `t_a − origin_ns` is recorded, a deadline miss counted when it
 //!    exceeds `processes.sim-hardware.deadline_us`; no command for cycle `k`
-//!    by `t_{k+1}` is a missing command and a deadline miss.
+//!    by `t_{k+1}` is a missing command and a deadline miss;
+//! 4. once the command of cycle `k` is applied, integrate the plant on to
+//!    `(k+1)·1 ms` in the slack of the cycle (the drives hold that command
+//!    until the next tick either way), so the next tick samples and
+//!    publishes at once.
 //!
 //! Then it writes its histograms (the four standard ones, `tick_jitter`,
 //! `e2e_latency`) and counters, and exits 0 by itself.
@@ -36,15 +41,14 @@ use runtime::main_support::{
     EXIT_USAGE,
 };
 use runtime::shutdown::shutdown_requested;
-use runtime::{Counters, HistId, Input, InputCounters, IpcError, Output, ProcessKind};
+use runtime::{Counters, HistId, Input, InputCounters, IpcError, Output, ProcessKind, Waited};
 use runtime::{StageTimers, StatsPublisher};
 use serde::{Deserialize, Serialize};
 use shared_types::services::{HW_RAW, HW_STATE, HW_TRUTH, HW_WINCH_CMD};
-use shared_types::{
-    PlantSnapshot, Ranges, RawHw, Truth, Validate, WinchCmd, FLAGS_FATAL, PERIOD_NS,
-};
+use shared_types::{PlantSnapshot, RawHw, Truth, WinchCmd, PERIOD_NS};
 use sim_hardware::{
-    HardwareConfig, HardwareSetup, InitialState, ResumeFile, SimConfig, SimHardware, WinchConfig,
+    HardwareConfig, HardwareSetup, InitialState, Refusal, ResumeFile, SimConfig, SimHardware,
+    WinchConfig,
 };
 
 /// How long to wait for the chain to connect before giving up.
@@ -94,12 +98,11 @@ struct HwCounters {
     commands_applied: u64,
     /// Commands the drives refused (invalid, fatally flagged, out of order).
     rejected: u64,
-    /// The refused commands per reason.
+    /// The commands refused as broken or foreign, per reason (payload and
+    /// header checks); the degraded ones are `rejected_fatal_flag`.
     rejected_by_reason: RejectCounts,
     /// Refused for a fatal flag (`FLAG_DEGRADED`).
     rejected_fatal_flag: u64,
-    /// Refused for their header (order or time stamps).
-    rejected_order_or_stamp: u64,
     /// Commands published that were never acted on.
     lost: u64,
     /// The command port's own counters.
@@ -139,10 +142,6 @@ fn run(proc: &Process) -> anyhow::Result<()> {
         .into());
     }
     let cycles = (d * 1e9 / PERIOD_NS as f64).round() as u64;
-    let ranges = Ranges {
-        tension_max: cfg.platform.tension_max_n,
-        ..Ranges::default()
-    };
     let setup = HardwareSetup {
         platform: cfg.platform,
         waves: cfg.waves,
@@ -238,7 +237,6 @@ fn run(proc: &Process) -> anyhow::Result<()> {
             stats: &mut stats,
             timers: &mut timers,
             hists,
-            ranges,
             deadline_ns: proc.deadline_ns(),
             c: &mut c,
             io_warn: RateLimited::default(),
@@ -329,7 +327,6 @@ struct Clock<'a> {
     stats: &'a mut StatsPublisher,
     timers: &'a mut StageTimers,
     hists: Hists,
-    ranges: Ranges,
     deadline_ns: u64,
     c: &'a mut HwCounters,
     io_warn: RateLimited,
@@ -384,10 +381,18 @@ impl Clock<'_> {
 
         // Wait for the command of cycle k until the next tick.
         let mut got = false;
+        let cmd_in = self.cmd_in;
         loop {
-            match self.cmd_in.drain_latest() {
-                Ok(Some(cmd)) => got |= self.take(cmd, k, t_k),
-                Ok(None) => {}
+            // Every queued command in order: the drives take each valid one
+            // (the last stands) and refuse the rest; only the allocator's
+            // own command of this cycle ends the wait.
+            let drained = cmd_in.drain_each(|cmd| {
+                let ours = self.take(cmd, k, t_k);
+                got |= ours == Some(true);
+                ours.is_some()
+            });
+            match drained {
+                Ok(_) => {}
                 Err(e) => {
                     self.c.receive_errors += 1;
                     if let Some(n) = self.io_warn.hit(monotonic_ns()) {
@@ -402,22 +407,37 @@ impl Clock<'_> {
             if now >= t_next {
                 break;
             }
-            let wait = Duration::from_nanos(t_next - now);
-            if let Err(e) = self.cmd_in.listener().timed_wait(|_| {}, wait) {
-                // Interrupted by a signal, or a listener failure: never spin
-                // on it; the next tick's drain takes what arrived meanwhile.
-                if shutdown_requested() {
+            // A precise wait (not the listener's own timed wait, which the
+            // kernel rounds up to a jiffy): the clock must not be late when
+            // the command does not come.
+            match cmd_in.wait_until(t_next) {
+                Waited::Notified => {}
+                Waited::Deadline => break,
+                Waited::Interrupted => {
+                    if shutdown_requested() {
+                        break;
+                    }
+                }
+                Waited::Failed(errno) => {
+                    // Never spin on it; the next tick's drain takes what
+                    // arrived meanwhile.
+                    self.c.listen_errors += 1;
+                    if let Some(n) = self.io_warn.hit(monotonic_ns()) {
+                        tracing::warn!(count = n, errno, "waiting for the winch command failed");
+                    }
+                    sleep_until_ns(t_next);
                     break;
                 }
-                self.c.listen_errors += 1;
-                if let Some(n) = self.io_warn.hit(monotonic_ns()) {
-                    tracing::warn!(count = n, "listener wait failed: {e:?}");
-                }
-                sleep_until_ns(t_next);
-                break;
             }
         }
-        if !got {
+        if got {
+            // Integrate the rest of cycle k now, in the slack after the
+            // command, not at the next wake-up: the drives hold this command
+            // until then (a later one is taken at the next tick), so the
+            // plant is the same, and the next sample goes out without 1 ms of
+            // RK4 in front of it.
+            self.hw.advance_to((k + 1) * PERIOD_NS);
+        } else {
             self.c.missing_commands += 1;
             self.c.deadline_misses += 1;
         }
@@ -456,41 +476,50 @@ impl Clock<'_> {
         }
     }
 
-    /// Applies a command that arrived during cycle `k`; true if it is the
-    /// command of cycle `k`.
-    fn take(&mut self, cmd: WinchCmd, k: u64, t_k: u64) -> bool {
+    /// Offers a command that arrived during cycle `k` to the drives.
+    /// Returns `Some(is cycle k's)` for the allocator's own command in
+    /// order (applied, or refused only for its degraded flag: the chain
+    /// answered), `None` for one refused as broken or foreign.
+    fn take(&mut self, cmd: WinchCmd, k: u64, t_k: u64) -> Option<bool> {
         let t_a = monotonic_ns();
         self.c.commands_received += 1;
         // The plant's time of the arrival, kept inside cycle k.
         let offset = age_ns(t_a, t_k).min(PERIOD_NS - 1);
         self.hw.advance_to(k * PERIOD_NS + offset);
-        let applied = self.hw.apply(&cmd, t_a);
+        if let Err(r) = self.hw.apply(&cmd, t_a) {
+            if !self.count_refusal(r) {
+                return None;
+            }
+        }
         let age = age_ns(t_a, cmd.header.origin_ns);
         self.timers.record(StageTimers::INPUT_AGE, age);
-        if !applied {
-            self.classify_rejection(&cmd);
-        }
         if cmd.header.cycle == k {
             self.timers.record(self.hists.e2e, age);
             if age > self.deadline_ns {
                 self.c.deadline_misses += 1;
             }
-            true
+            Some(true)
         } else {
             if cmd.header.cycle < k {
                 self.c.late_commands += 1;
             }
-            false
+            Some(false)
         }
     }
 
-    fn classify_rejection(&mut self, cmd: &WinchCmd) {
-        if let Err(r) = cmd.validate(&self.ranges) {
-            self.c.rejected_by_reason.count(&r);
-        } else if cmd.header.flags & FLAGS_FATAL != 0 {
-            self.c.rejected_fatal_flag += 1;
-        } else {
-            self.c.rejected_order_or_stamp += 1;
+    /// Counts a refusal by its reason; true if the command is still the
+    /// allocator's own (refused for its flag, not for being broken or
+    /// foreign), to count it as received in order.
+    fn count_refusal(&mut self, r: Refusal) -> bool {
+        match r {
+            Refusal::Payload(why) | Refusal::Header(why) => {
+                self.c.rejected_by_reason.count(&why);
+                false
+            }
+            Refusal::Flagged => {
+                self.c.rejected_fatal_flag += 1;
+                true
+            }
         }
     }
 

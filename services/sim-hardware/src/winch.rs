@@ -87,6 +87,12 @@ impl WinchDrives {
         }
     }
 
+    /// The command timeout (ns): a command older than this on arrival is
+    /// stale, and none for this long brakes the drives.
+    pub fn timeout_ns(&self) -> u64 {
+        self.timeout_ns
+    }
+
     /// A command that was refused: a braked drive starts counting again.
     pub fn refused(&mut self) {
         self.good_run = 0;

@@ -59,7 +59,7 @@ fn ideal_sensors_read_the_truth() {
         for (measured, truth) in raw.cable_len.iter().zip(&len) {
             assert!((measured - truth).abs() < 1e-15);
         }
-        hw.apply(&pretension_cmd(k, k), t);
+        hw.apply(&pretension_cmd(k, k), t).expect("applied");
     }
 }
 
@@ -127,7 +127,7 @@ fn drives_brake_without_commands_and_release_bumplessly() {
         last = truth.tension;
         let mut cmd = pretension_cmd(k, k);
         cmd.tension = truth.tension;
-        hw.apply(&cmd, t);
+        hw.apply(&cmd, t).expect("applied");
     }
     let released = braked_until.expect("released");
     // 50 commands, then a 100 ms blend
@@ -152,7 +152,7 @@ fn bad_commands_are_refused_and_do_not_release_the_brake() {
             2 => c.header.flags = FLAG_DEGRADED,
             _ => c.tension[0] = -3.0,
         }
-        assert!(!hw.apply(&c, t));
+        assert!(hw.apply(&c, t).is_err());
     }
     assert_eq!(hw.counters().commands_rejected, 100);
     assert!(hw.winches().braked());
@@ -170,7 +170,8 @@ fn snapshot_resumes_the_plant_exactly() {
     for k in 0..500u64 {
         a.advance_to(k * PERIOD_NS);
         a.sample(k * PERIOD_NS);
-        a.apply(&pretension_cmd(k, k), k * PERIOD_NS);
+        a.apply(&pretension_cmd(k, k), k * PERIOD_NS)
+            .expect("applied");
     }
     let snap = a.snapshot();
     let mut b = SimHardware::new(&s, 2).unwrap();
@@ -180,7 +181,8 @@ fn snapshot_resumes_the_plant_exactly() {
         for hw in [&mut a, &mut b] {
             hw.advance_to(k * PERIOD_NS);
             hw.sample(k * PERIOD_NS);
-            hw.apply(&pretension_cmd(k, k), k * PERIOD_NS);
+            hw.apply(&pretension_cmd(k, k), k * PERIOD_NS)
+                .expect("applied");
         }
     }
     let d: Vector3<f64> = a.plant().theta() - b.plant().theta();

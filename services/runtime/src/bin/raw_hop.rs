@@ -31,7 +31,7 @@ use runtime::clock::{age_ns, monotonic_ns, sleep_until_ns, Wake};
 use runtime::cycle::{run_loop, Control, LoopSettings, WakeReason};
 use runtime::rt::RtSettings;
 use runtime::shutdown::shutdown_requested;
-use runtime::{IpcNode, StageTimers};
+use runtime::{IpcNode, StageTimers, Waited};
 use shared_types::services::{CTRL_TORQUE, EST_STATE, HW_RAW, HW_WINCH_CMD, SENSE_SAMPLE};
 use shared_types::{EstState, HasHeader, RawHw, SenseSample, TorqueCmd, WinchCmd, PERIOD_NS};
 
@@ -275,17 +275,15 @@ fn clock(a: &Args, name: &str) -> anyhow::Result<()> {
             if now >= t_next {
                 break;
             }
-            if cmd_in
-                .listener()
-                .timed_wait(|_| {}, Duration::from_nanos(t_next - now))
-                .is_err()
-            {
-                if shutdown_requested() {
+            // The same precise wait as sim-hardware's clock.
+            match cmd_in.wait_until(t_next) {
+                Waited::Notified | Waited::Interrupted => {}
+                Waited::Deadline => break,
+                Waited::Failed(_) => {
+                    errors += 1;
+                    sleep_until_ns(t_next);
                     break;
                 }
-                errors += 1;
-                sleep_until_ns(t_next);
-                break;
             }
         }
         if !got {

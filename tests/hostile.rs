@@ -1,0 +1,294 @@
+//! Hostile publishers on a running stack: a test process joins the run's
+//! iceoryx2 prefix and publishes broken samples (NaN, ±inf, huge values,
+//! old time stamps, repeated sequence numbers, a foreign epoch, stamps that
+//! make no sense) on every input service of the control path, beside the
+//! real publishers, for four seconds.
+//!
+//! What must hold: no process crashes or restarts, every stage counts what
+//! it refused (per reason), the winches never apply a non-finite or
+//! out-of-range tension, and the platform still tracks afterwards. No
+//! latency or timing figure is asserted.
+
+use std::time::{Duration, Instant};
+
+use launch::trace::read_trace;
+use runtime::clock::monotonic_ns;
+use runtime::ipc::{Input, IpcNode, Output};
+use shared_types::services::{CTRL_TORQUE, EST_STATE, HW_RAW, HW_WINCH_CMD, SENSE_SAMPLE};
+use shared_types::{EstState, HasHeader, RawHw, SenseSample, TorqueCmd, WinchCmd};
+use stillwater_tests::{fresh_dir, json, run_prefix, shm_left, spawn_run, wait_for};
+
+const T_MAX_N: f64 = 200.0;
+const DURATION_S: u64 = 9;
+const HOSTILE_FOR: Duration = Duration::from_secs(4);
+
+/// The ways a sample is broken, in turn.
+#[derive(Debug, Clone, Copy)]
+enum Break {
+    Nan,
+    PosInf,
+    NegInf,
+    Huge,
+    /// `origin_ns` a second ago.
+    Old,
+    /// An exact copy of the real sample: its sequence number repeated.
+    Repeat,
+    /// The real payload under another publisher's epoch.
+    ForeignEpoch,
+    /// `stamp_ns` before `origin_ns`.
+    StampBeforeOrigin,
+    /// `origin_ns` in the future.
+    Future,
+}
+
+const BREAKS: [Break; 9] = [
+    Break::Nan,
+    Break::PosInf,
+    Break::NegInf,
+    Break::Huge,
+    Break::Old,
+    Break::Repeat,
+    Break::ForeignEpoch,
+    Break::StampBeforeOrigin,
+    Break::Future,
+];
+
+/// A sample type the test can break: `field` is one its receiver validates.
+trait Target: Copy + HasHeader + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static {
+    fn field(&mut self) -> &mut [f64];
+}
+
+impl Target for RawHw {
+    fn field(&mut self) -> &mut [f64] {
+        &mut self.tension_meas
+    }
+}
+impl Target for SenseSample {
+    fn field(&mut self) -> &mut [f64] {
+        &mut self.gyro_p
+    }
+}
+impl Target for EstState {
+    fn field(&mut self) -> &mut [f64] {
+        &mut self.theta
+    }
+}
+impl Target for TorqueCmd {
+    fn field(&mut self) -> &mut [f64] {
+        &mut self.torque_p
+    }
+}
+impl Target for WinchCmd {
+    fn field(&mut self) -> &mut [f64] {
+        &mut self.tension
+    }
+}
+
+/// `real` broken as `b`. Except for `Repeat`, the header claims to be the
+/// real publisher's next sample, so the payload checks are what refuses it.
+fn broken<T: Target>(real: &T, b: Break) -> T {
+    let mut s = *real;
+    let now = monotonic_ns();
+    {
+        let h = s.header_mut();
+        h.seq += 1;
+        h.stamp_ns = h.stamp_ns.max(h.origin_ns);
+    }
+    match b {
+        Break::Nan => s.field()[0] = f64::NAN,
+        Break::PosInf => s.field()[1] = f64::INFINITY,
+        Break::NegInf => s.field()[0] = f64::NEG_INFINITY,
+        Break::Huge => s.field().iter_mut().for_each(|x| *x = 1e300),
+        Break::Old => {
+            let h = s.header_mut();
+            h.origin_ns = now.saturating_sub(1_000_000_000);
+            h.stamp_ns = h.origin_ns;
+        }
+        Break::Repeat => s = *real,
+        Break::ForeignEpoch => s.header_mut().epoch ^= 0x5a5a_5a5a,
+        Break::StampBeforeOrigin => {
+            let h = s.header_mut();
+            h.stamp_ns = h.origin_ns.saturating_sub(1);
+        }
+        Break::Future => {
+            let h = s.header_mut();
+            h.origin_ns = now + 50_000_000;
+            h.stamp_ns = h.origin_ns;
+        }
+    }
+    s
+}
+
+/// One service under attack: the test's subscriber (to see the real
+/// samples) and its own publisher.
+struct Attack<T: Target> {
+    seen: Input<T>,
+    out: Output<T>,
+    last_seq: Option<u64>,
+    next: usize,
+    sent: u64,
+}
+
+impl<T: Target> Attack<T> {
+    fn new(node: &IpcNode, service: &'static str) -> Self {
+        Attack {
+            seen: node.input::<T>(service).expect("test subscriber"),
+            out: node.output::<T>(service).expect("test publisher"),
+            last_seq: None,
+            next: 0,
+            sent: 0,
+        }
+    }
+
+    /// After each new real sample, one broken copy of it.
+    fn poll(&mut self) {
+        let Ok(Some(real)) = self.seen.drain_latest() else {
+            return;
+        };
+        if self.last_seq == Some(real.header().seq) {
+            return;
+        }
+        self.last_seq = Some(real.header().seq);
+        let b = BREAKS[self.next % BREAKS.len()];
+        self.next += 1;
+        // A notification failure still delivered the sample.
+        let _ = self.out.publish(broken(&real, b));
+        self.sent += 1;
+    }
+}
+
+#[test]
+fn hostile_samples_on_every_input_never_reach_the_winches() {
+    let dir = fresh_dir("hostile");
+    let duration = DURATION_S.to_string();
+    let (mut run, out) = spawn_run(
+        &dir,
+        &[
+            "--duration",
+            &duration,
+            "--set",
+            "sensors.ideal=true",
+            "--no-plots",
+        ],
+    );
+    let prefix = run_prefix(&out);
+
+    let sent = {
+        let node = IpcNode::new("hostile-test", Some(&prefix)).expect("test node");
+        let mut raw = Attack::<RawHw>::new(&node, HW_RAW);
+        let mut sense = Attack::<SenseSample>::new(&node, SENSE_SAMPLE);
+        let mut est = Attack::<EstState>::new(&node, EST_STATE);
+        let mut torque = Attack::<TorqueCmd>::new(&node, CTRL_TORQUE);
+        let mut cmd = Attack::<WinchCmd>::new(&node, HW_WINCH_CMD);
+        // The clock starts once the chain is connected: wait for the first
+        // real winch command, then attack.
+        wait_for("the first winch command", Duration::from_secs(20), || {
+            cmd.poll();
+            cmd.last_seq
+        });
+        let t0 = Instant::now();
+        while t0.elapsed() < HOSTILE_FOR {
+            raw.poll();
+            sense.poll();
+            est.poll();
+            torque.poll();
+            cmd.poll();
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        [raw.sent, sense.sent, est.sent, torque.sent, cmd.sent]
+    };
+    println!("hostile samples sent (raw, sense, est, torque, cmd): {sent:?}");
+    for n in sent {
+        assert!(n > 500, "too few hostile samples sent: {sent:?}");
+    }
+
+    let status = run.wait_timeout(Duration::from_secs(60));
+    let stderr = std::fs::read_to_string(dir.join("stderr.txt")).unwrap_or_default();
+    assert!(status.success(), "exit {status:?}\nstderr:\n{stderr}");
+
+    // No crash, no restart.
+    let r = json(&out.join("report.json"));
+    for (name, n) in r["restarts"].as_object().expect("restarts") {
+        assert_eq!(n, 0, "restarts.{name}: {}", r["restarts"]);
+    }
+    for (name, e) in r["processes"].as_object().expect("processes") {
+        assert_eq!(e["code"], 0, "{name}: {e}");
+    }
+
+    // Every stage refused, for every reason its input was broken for.
+    for stage in ["sensor", "estimator", "controller", "allocator"] {
+        let c = json(&out.join(format!("{stage}.counters.json")));
+        let by = &c["rejected_by_reason"];
+        println!("{stage}: rejected {} {by}", c["rejected"]);
+        let mut reasons = vec![
+            "non-finite",
+            "stale",
+            "out-of-order",
+            "foreign-epoch",
+            "bad-stamp",
+        ];
+        // Raw readings are range-checked per channel by the sensor stage
+        // (flagged, not refused); calibrated samples and later are refused.
+        if stage != "sensor" {
+            reasons.push("out-of-range");
+        }
+        for reason in reasons {
+            assert!(
+                by[reason].as_u64().unwrap_or(0) > 0,
+                "{stage} refused nothing as {reason}: {c}"
+            );
+        }
+    }
+    let hw = json(&out.join("sim-hardware.counters.json"));
+    println!("sim-hardware: {hw}");
+    let by = &hw["rejected_by_reason"];
+    for reason in [
+        "non-finite",
+        "out-of-range",
+        "stale",
+        "out-of-order",
+        "foreign-epoch",
+        "bad-stamp",
+    ] {
+        assert!(
+            by[reason].as_u64().unwrap_or(0) > 0,
+            "the drives refused nothing as {reason}: {hw}"
+        );
+    }
+
+    // The winches never applied a tension that is not a number in [0, T_max],
+    // and the platform tracks at the end as it does without an attacker.
+    let rows = read_trace(&out.join("trace.csv")).expect("trace.csv");
+    assert!(rows.len() > 5000, "{} rows", rows.len());
+    for row in &rows {
+        for t in row.tensions() {
+            assert!(
+                t.is_finite() && (0.0..=T_MAX_N).contains(&t),
+                "tension {t} N at t = {} s",
+                row.t_s
+            );
+        }
+    }
+    let mut last: Vec<f64> = rows
+        .iter()
+        .filter(|r| r.t_s >= DURATION_S as f64 - 2.0)
+        .map(|r| {
+            let (a, d) = (r.actual(), r.desired());
+            (0..3).map(|i| (a[i] - d[i]).abs()).fold(0.0, f64::max)
+        })
+        .collect();
+    assert!(!last.is_empty(), "the trace does not reach the end");
+    last.sort_by(f64::total_cmp);
+    let p90 = last[last.len() * 9 / 10];
+    let max = last[last.len() - 1];
+    // Ideal sensors track within ~0.012° (README); a host stall of this
+    // shared machine makes a short blip, hence p90 plus a loose max.
+    assert!(
+        p90 < 0.1 && max < 1.0,
+        "tracking error in the last 2 s: p90 {p90:.4}°, max {max:.4}°"
+    );
+
+    // Nothing of the run is left in /dev/shm.
+    let left = shm_left(&prefix);
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
+}

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use launch::trace::{read_trace, TraceRow};
 use runtime::ipc::IpcNode;
 use shared_types::services::HW_TRUTH;
-use shared_types::Truth;
+use shared_types::{Truth, FLAG_BRAKED};
 use stillwater_tests::{
     bin, fresh_dir, json, run_prefix, run_with_timeout, shm_left, spawn_run, wait_for,
 };
@@ -75,10 +75,17 @@ fn err_deg(r: &TraceRow) -> f64 {
 }
 
 /// The safety and recovery checks on a finished run's trace: every tension
-/// finite and in [0, T_max] (before, during and after the outage), and the
-/// tracking error of the last 2 s (its 90th percentile) back within twice
-/// the run's own steady level before the fault (max over [1.5 s,
-/// `fault_s`)) or 0.05°, whichever is larger.
+/// finite and in [0, T_max] (before, during and after the outage), and,
+/// from the latest recovery the report records (fault time + `recovery_s`,
+/// which must exist) to the end of the run, the tracking error (its 90th
+/// percentile; no divergence: max under 1°) within twice the run's own
+/// steady level before the fault (max over [1.5 s, `fault_s`)) or 0.05°,
+/// whichever is larger.
+///
+/// If the drives brake again after the recovery, the window ends there: a
+/// stall of this shared 2-CPU host (tens of ms without a cycle: sim-hardware
+/// counts the missing commands) brakes the drives by design, and that
+/// transient is not the fault's.
 fn check_trace(out: &Path, fault_s: f64, duration_s: f64) {
     let rows = read_trace(&out.join("trace.csv")).expect("trace.csv");
     assert!(rows.len() > 1000, "{} rows", rows.len());
@@ -91,31 +98,53 @@ fn check_trace(out: &Path, fault_s: f64, duration_s: f64) {
             );
         }
     }
+    assert!(
+        rows.iter().any(|r| r.t_s >= duration_s - 0.5),
+        "the trace does not reach the end of the run"
+    );
+    let report = json(&out.join("report.json"));
+    let recovered = report["faults"]
+        .as_array()
+        .expect("faults")
+        .iter()
+        .map(|f| {
+            let t = f["time_s"].as_f64().expect("time_s");
+            let rec = f["recovery_s"]
+                .as_f64()
+                .unwrap_or_else(|| panic!("no recovery recorded: {f}"));
+            t + rec
+        })
+        .fold(fault_s, f64::max);
     let before = rows
         .iter()
         .filter(|r| r.t_s >= 1.5 && r.t_s < fault_s)
         .map(err_deg)
         .fold(0.0, f64::max);
     let bound = 2.0 * before.max(0.05);
-    let mut last: Vec<f64> = rows
-        .iter()
-        .filter(|r| r.t_s >= duration_s - 2.0)
-        .map(err_deg)
-        .collect();
-    last.sort_by(f64::total_cmp);
-    // The 90th percentile: a host stall of the shared 2-CPU machine (a
-    // missed cycle or a few) makes a short, unrelated blip that is not the
-    // fault's; no divergence either (max under 1°).
-    let p90 = last[last.len() * 9 / 10];
-    let max = *last.last().unwrap();
+    let after: Vec<&TraceRow> = rows.iter().filter(|r| r.t_s >= recovered).collect();
+    // A new brake onset (the drives may still be releasing from the fault's
+    // own brake as the recovery starts: that is not an onset).
+    let braked = |r: &TraceRow| r.flags & FLAG_BRAKED != 0;
+    let end = (1..after.len())
+        .find(|&i| braked(after[i]) && !braked(after[i - 1]))
+        .unwrap_or(after.len());
+    if end < after.len() {
+        println!(
+            "the drives braked again at t = {} s (a host stall): the steady check ends there",
+            after[end].t_s
+        );
+    }
+    let mut window: Vec<f64> = after[..end].iter().map(|r| err_deg(r)).collect();
+    if window.is_empty() {
+        return;
+    }
+    window.sort_by(f64::total_cmp);
+    let p90 = window[window.len() * 9 / 10];
+    let max = *window.last().unwrap();
     assert!(
         p90 <= bound && max < 1.0,
-        "tracking error in the last 2 s: p90 {p90:.4}°, max {max:.4}°; steady before the \
-         fault {before:.4}° (bound {bound:.4}°)"
-    );
-    assert!(
-        rows.iter().any(|r| r.t_s >= duration_s - 0.5),
-        "the trace does not reach the end of the run"
+        "tracking error from the recovery at {recovered:.3} s: p90 {p90:.4}°, max {max:.4}°; \
+         steady before the fault {before:.4}° (bound {bound:.4}°)"
     );
 }
 

@@ -84,6 +84,11 @@ impl Target for WinchCmd {
     }
 }
 
+/// Set on every hostile sample, so that the test's own subscriber can tell
+/// the real publisher's samples from its own (the stack ignores the bit:
+/// it refuses these samples for what they are).
+const MARK: u32 = 1 << 31;
+
 /// `real` broken as `b`. Except for `Repeat`, the header claims to be the
 /// real publisher's next sample, so the payload checks are what refuses it.
 fn broken<T: Target>(real: &T, b: Break) -> T {
@@ -116,6 +121,7 @@ fn broken<T: Target>(real: &T, b: Break) -> T {
             h.stamp_ns = h.origin_ns;
         }
     }
+    s.header_mut().flags |= MARK;
     s
 }
 
@@ -142,7 +148,7 @@ impl<T: Target> Attack<T> {
 
     /// After each new real sample, one broken copy of it.
     fn poll(&mut self) {
-        let Ok(Some(real)) = self.seen.drain_latest() else {
+        let Ok(Some(real)) = self.seen.drain_valid(|s| s.header().flags & MARK == 0) else {
             return;
         };
         if self.last_seq == Some(real.header().seq) {

@@ -3,7 +3,7 @@
 //! and the step response with and without shaping.
 
 use launch::config::LaunchConfig;
-use launch::metrics::{self, Metrics, MetricsOpts};
+use launch::metrics::{self, Metrics};
 use launch::sim;
 use launch::trace::TraceRow;
 
@@ -16,21 +16,7 @@ fn run(sets: &[&str]) -> (LaunchConfig, Vec<TraceRow>, Metrics) {
         counters.commands_rejected, 0,
         "the hardware refused a command"
     );
-    let opts = MetricsOpts {
-        step_time_s: cfg.reference.step_time_s,
-        step_from_deg: cfg.reference.step_from_deg,
-        step_to_deg: cfg.reference.step_to_deg,
-        world_target_deg: cfg.reference.hold_deg,
-        wall_s: 0.0,
-        cycles: Some(counters.cycles),
-        ..MetricsOpts::default()
-    };
-    let m = metrics::compute(
-        &rows,
-        cfg.reference.scenario.name(),
-        cfg.controller.kind.name(),
-        &opts,
-    );
+    let m = metrics::of_launch(&rows, &cfg, 0.0, counters.cycles);
     (cfg, rows, m)
 }
 

@@ -7,7 +7,7 @@ use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 
 use crate::config::{ConfigError, LaunchConfig, DEFAULT_TOML};
-use crate::metrics::{self, Metrics, MetricsOpts};
+use crate::metrics::{self, Metrics};
 use crate::progress::Progress;
 use crate::trace::{TraceRow, TraceWriter};
 use crate::{plots, report, sim, supervisor};
@@ -184,18 +184,6 @@ pub struct SimOutcome {
     pub counters: sim::SimCounters,
 }
 
-fn metrics_opts(cfg: &LaunchConfig, wall_s: f64, cycles: u64) -> MetricsOpts {
-    MetricsOpts {
-        step_time_s: cfg.reference.step_time_s,
-        step_from_deg: cfg.reference.step_from_deg,
-        step_to_deg: cfg.reference.step_to_deg,
-        world_target_deg: cfg.reference.hold_deg,
-        wall_s,
-        cycles: Some(cycles),
-        ..MetricsOpts::default()
-    }
-}
-
 /// Run one lockstep scenario of `cfg` and write its outputs into `out`.
 pub fn sim_once(cfg: &LaunchConfig, out: &Path, progress: bool) -> anyhow::Result<SimOutcome> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
@@ -209,12 +197,7 @@ pub fn sim_once(cfg: &LaunchConfig, out: &Path, progress: bool) -> anyhow::Resul
         w.push(r)?;
     }
     w.finish()?;
-    let m = metrics::compute(
-        &rows,
-        cfg.reference.scenario.name(),
-        cfg.controller.kind.name(),
-        &metrics_opts(cfg, wall_s, counters.cycles),
-    );
+    let m = metrics::of_launch(&rows, cfg, wall_s, counters.cycles);
     let mut json = serde_json::to_value(&m)?;
     json["counters"] = serde_json::to_value(counters)?;
     std::fs::write(

@@ -9,6 +9,7 @@ use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 
+use crate::config::LaunchConfig;
 use crate::trace::TraceRow;
 
 /// Parameters of the metrics.
@@ -185,6 +186,28 @@ fn diff(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 /// Whether `scenario` is a step scenario (its name contains "step").
 pub fn is_step_scenario(scenario: &str) -> bool {
     scenario.to_ascii_lowercase().contains("step")
+}
+
+/// The metrics of a run of `cfg`: its scenario, controller and step or
+/// world-hold targets; `wall_s` the run's wall-clock time, `cycles` the
+/// cycles it ran. The one place `sim`, `run`/`report` and the tests build
+/// their [`MetricsOpts`].
+pub fn of_launch(rows: &[TraceRow], cfg: &LaunchConfig, wall_s: f64, cycles: u64) -> Metrics {
+    let opts = MetricsOpts {
+        step_time_s: cfg.reference.step_time_s,
+        step_from_deg: cfg.reference.step_from_deg,
+        step_to_deg: cfg.reference.step_to_deg,
+        world_target_deg: cfg.reference.hold_deg,
+        wall_s,
+        cycles: Some(cycles),
+        ..MetricsOpts::default()
+    };
+    compute(
+        rows,
+        cfg.reference.scenario.name(),
+        cfg.controller.kind.name(),
+        &opts,
+    )
 }
 
 /// Compute the metrics of one run from its trace.

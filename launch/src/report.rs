@@ -16,7 +16,7 @@ use runtime::timing::Summary;
 use serde::{Deserialize, Serialize};
 
 use crate::config::LaunchConfig;
-use crate::metrics::{self, MetricsOpts};
+use crate::metrics;
 use crate::plots;
 use crate::trace;
 
@@ -217,21 +217,7 @@ pub fn collect(
 
     let tracking = match trace::read_trace(&dir.join("trace.csv")) {
         Ok(rows) => {
-            let opts = MetricsOpts {
-                step_time_s: cfg.reference.step_time_s,
-                step_from_deg: cfg.reference.step_from_deg,
-                step_to_deg: cfg.reference.step_to_deg,
-                world_target_deg: cfg.reference.hold_deg,
-                wall_s: cfg.run.duration_s,
-                cycles: Some(rows.len() as u64),
-                ..MetricsOpts::default()
-            };
-            let m = metrics::compute(
-                &rows,
-                cfg.reference.scenario.name(),
-                cfg.controller.kind.name(),
-                &opts,
-            );
+            let m = metrics::of_launch(&rows, cfg, cfg.run.duration_s, rows.len() as u64);
             serde_json::to_value(m).unwrap_or(serde_json::Value::Null)
         }
         Err(e) => {

@@ -493,9 +493,9 @@ impl Ipc {
     fn new(prefix: &str) -> Result<Self, IpcError> {
         let node = IpcNode::new("supervisor", Some(prefix))?;
         Ok(Ipc {
-            stats: node.input_with_buffer(DIAG_STATS, 64)?,
-            state: node.input_with_buffer(HW_STATE, 16)?,
-            cmds: node.input_with_buffer(HW_WINCH_CMD, 256)?,
+            stats: node.input_polled(DIAG_STATS, 64)?,
+            state: node.input_polled(HW_STATE, 16)?,
+            cmds: node.input_polled(HW_WINCH_CMD, 256)?,
             _node: node,
         })
     }

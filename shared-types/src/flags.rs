@@ -31,6 +31,9 @@ pub const FLAG_BRAKED: Flags = 1 << 9;
 pub const FLAG_STALE_INPUT: Flags = 1 << 10;
 /// The stage restarted recently and runs its bumpless start.
 pub const FLAG_RESTARTED: Flags = 1 << 11;
+/// The last cycle of the scenario: the clock stops after it, so the silence
+/// that follows is the end of the run, not a fault.
+pub const FLAG_LAST_CYCLE: Flags = 1 << 12;
 
 /// Flags that make a sample unusable for control: a command carrying any of
 /// these must never reach the winches. A stage that cannot produce a sound
@@ -40,7 +43,7 @@ pub const FLAG_RESTARTED: Flags = 1 << 11;
 pub const FLAGS_FATAL: Flags = FLAG_DEGRADED;
 
 /// Human names of the flag bits, for logs and reports.
-pub const FLAG_NAMES: [(Flags, &str); 12] = [
+pub const FLAG_NAMES: [(Flags, &str); 13] = [
     (FLAG_NON_FINITE, "non-finite"),
     (FLAG_OUT_OF_RANGE, "out-of-range"),
     (FLAG_STUCK, "stuck"),
@@ -53,6 +56,7 @@ pub const FLAG_NAMES: [(Flags, &str); 12] = [
     (FLAG_BRAKED, "braked"),
     (FLAG_STALE_INPUT, "stale-input"),
     (FLAG_RESTARTED, "restarted"),
+    (FLAG_LAST_CYCLE, "last-cycle"),
 ];
 
 /// Per-channel validity bits of a [`crate::SenseSample`] (`valid` field).

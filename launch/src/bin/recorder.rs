@@ -3,8 +3,9 @@
 //!
 //! It only subscribes (`hw/truth`, `est/state`, `ctrl/torque`,
 //! `hw/winch-cmd`, each with the recorder buffer depth; the services
-//! overflow safely), so it can never block a publisher: when it falls
-//! behind, its own buffers overwrite their oldest samples and it counts
+//! overflow safely), so it can never block a publisher, and it polls them
+//! every 5 ms without a listener, so no publisher spends a notification on
+//! it either. When it falls behind, its own buffers overwrite their oldest samples and it counts
 //! them as lost. Like every process it trusts no input: a sample that is
 //! not a number, or out of order, or from a foreign publisher (see
 //! `shared_types::SeqTracker`) is counted and left out of the trace, which
@@ -12,17 +13,16 @@
 
 use std::path::Path;
 use std::process::ExitCode;
-use std::time::Duration;
 
 use anyhow::Context;
 use clap::Parser;
 use launch::config::LaunchConfig;
 use launch::recorder::{JoinCounters, Joiner, Part};
 use launch::trace::TraceWriter;
-use runtime::clock::{age_ns, monotonic_ns};
-use runtime::cycle::{run_loop, Control, LoopSettings, WakeReason};
+use runtime::clock::{age_ns, monotonic_ns, sleep_until_ns, Wake};
 use runtime::ipc::{Input, InputCounters, IpcNode};
 use runtime::main_support::{init_logging, ExitError, ProcessArgs, EXIT_FAILURE, EXIT_USAGE};
+use runtime::shutdown::shutdown_requested;
 use runtime::timing::StageTimers;
 use serde::Serialize;
 use shared_types::services::{
@@ -57,6 +57,10 @@ struct Rejected {
     torque: u64,
     cmd: u64,
 }
+
+/// The recorder drains its inputs this often (ns): 5 samples per input at
+/// 1 kHz, far inside its buffers of 256.
+const POLL_NS: u64 = 5_000_000;
 
 /// Older samples than this are refused (ns): the recorder may lag, but its
 /// buffers hold 256 ms at 1 kHz, so anything older is not the stack's.
@@ -153,12 +157,13 @@ fn run(args: &ProcessArgs) -> anyhow::Result<()> {
     write_json(dir, "rt.json", &rt)?;
 
     // 2. Node, ports, trace file, then ready.
+    // Polled inputs: no publisher on the control path spends a notification
+    // on the recorder.
     let node = IpcNode::new(NAME, Some(&args.prefix))?;
-    let truth: Input<Truth> = node.input_with_buffer(HW_TRUTH, RECORDER_SUBSCRIBER_BUFFER)?;
-    let est: Input<EstState> = node.input_with_buffer(EST_STATE, RECORDER_SUBSCRIBER_BUFFER)?;
-    let torque: Input<TorqueCmd> =
-        node.input_with_buffer(CTRL_TORQUE, RECORDER_SUBSCRIBER_BUFFER)?;
-    let cmd: Input<WinchCmd> = node.input_with_buffer(HW_WINCH_CMD, RECORDER_SUBSCRIBER_BUFFER)?;
+    let truth: Input<Truth> = node.input_polled(HW_TRUTH, RECORDER_SUBSCRIBER_BUFFER)?;
+    let est: Input<EstState> = node.input_polled(EST_STATE, RECORDER_SUBSCRIBER_BUFFER)?;
+    let torque: Input<TorqueCmd> = node.input_polled(CTRL_TORQUE, RECORDER_SUBSCRIBER_BUFFER)?;
+    let cmd: Input<WinchCmd> = node.input_polled(HW_WINCH_CMD, RECORDER_SUBSCRIBER_BUFFER)?;
     // A restart (the supervisor removed trace.csv before the first start)
     // goes on with the trace of the earlier instance.
     let mut writer = TraceWriter::append_or_create(&dir.join("trace.csv"))?;
@@ -170,7 +175,7 @@ fn run(args: &ProcessArgs) -> anyhow::Result<()> {
     write_whole(dir, "ready", format!("{}\n", std::process::id()).as_bytes())?;
     tracing::info!(prefix = %args.prefix, "ready");
 
-    // 3. The loop: wake on any input, take every queued sample of it.
+    // 3. The loop: every POLL_NS, every queued sample of each input.
     let mut failure: Option<anyhow::Error> = None;
     let mut receive_errors = 0u64;
     let mut drain = |i: usize,
@@ -238,19 +243,19 @@ fn run(args: &ProcessArgs) -> anyhow::Result<()> {
         }
         Ok(n)
     };
-    let settings = LoopSettings {
-        deadline: Duration::from_secs(1),
-        housekeeping: None,
-    };
-    let exit = run_loop(&[&truth, &est, &torque, &cmd], settings, |reason| {
-        if let WakeReason::Input(i) = reason {
+    let mut next = monotonic_ns() + POLL_NS;
+    while failure.is_none() && !shutdown_requested() {
+        if sleep_until_ns(next) == Wake::Interrupted {
+            continue; // a signal: check for shutdown, then sleep on
+        }
+        next = (next + POLL_NS).max(monotonic_ns());
+        for i in 0..4 {
             if let Err(e) = drain(i, &mut joiner, &mut writer, &mut timers) {
                 failure = Some(e);
-                return Control::Stop;
+                break;
             }
         }
-        Control::Continue
-    });
+    }
 
     // 4. Shutdown: take what is still queued, close the join, write everything.
     if failure.is_none() {
@@ -299,7 +304,6 @@ fn run(args: &ProcessArgs) -> anyhow::Result<()> {
     timers.write_histograms(dir, NAME)?;
     write_json(dir, "counters.json", &counters)?;
     let rows = rows?;
-    exit?;
     if let Some(e) = failure {
         return Err(e);
     }

@@ -76,6 +76,15 @@ pub struct Switch {
 }
 
 impl Switch {
+    /// A boundary layer φ = scale·gain·dt on every axis (GFTSMC, SMC and the
+    /// attitude loop of DIGFTSMC).
+    pub fn uniform(mode: Switching, scale: f64, gain: f64, dt: f64) -> Self {
+        Switch {
+            mode,
+            phi: Vector3::repeat(scale * gain * dt),
+        }
+    }
+
     pub fn apply(&self, s: &Vector3<f64>) -> Vector3<f64> {
         match self.mode {
             Switching::Sign => s.map(|v| {
@@ -120,11 +129,10 @@ impl Digftsmc {
         dt: f64,
         inertia: &Vector3<f64>,
     ) -> Self {
-        let phi1 = Vector3::repeat(scale * g.h2 * dt);
         let phi2 = inertia.map(|i| scale * g.h4 * dt / i);
         Digftsmc {
             g: g.clone(),
-            sw1: Switch { mode, phi: phi1 },
+            sw1: Switch::uniform(mode, scale, g.h2, dt),
             sw2: Switch { mode, phi: phi2 },
             int1: Vector3::zeros(),
             int2: Vector3::zeros(),
@@ -190,10 +198,31 @@ impl ControlLaw for Digftsmc {
     }
 }
 
-/// ω_d and ω̇_d of a reference (PAPER-NOTES §12): J_p(θ_d)⁻¹ θ̇_d and its
-/// exact derivative.
-fn reference_rates(r: &Ref) -> (Vector3<f64>, Vector3<f64>) {
-    body_rate_and_accel(&r.theta_d, &r.theta_d_dot, &r.theta_d_ddot)
+/// What the single-loop laws (GFTSMC, SMC) start from: the reference's
+/// body rate ω_d and its derivative (PAPER-NOTES §12: J_p(θ_d)⁻¹ θ̇_d and
+/// its exact derivative), the attitude error θ_e and its rate θ̇_e.
+struct Errors {
+    omega_d: Vector3<f64>,
+    omega_d_dot: Vector3<f64>,
+    e: Vector3<f64>,
+    e_dot: Vector3<f64>,
+}
+
+fn errors(p: &Plant, r: &Ref) -> Errors {
+    let (omega_d, omega_d_dot) = body_rate_and_accel(&r.theta_d, &r.theta_d_dot, &r.theta_d_ddot);
+    Errors {
+        omega_d,
+        omega_d_dot,
+        e: r.theta_d - p.theta,
+        e_dot: r.theta_d_dot - jp(&p.theta) * p.omega_p,
+    }
+}
+
+/// The torque of the single-loop laws (Eqs. 57, 60): the commanded angular
+/// acceleration `inner` times I, plus the gyroscopic, gravity and carrier
+/// compensation.
+fn single_loop_torque(inner: Vector3<f64>, p: &Plant) -> Vector3<f64> {
+    inner.component_mul(&p.inertia) + p.gyroscopic - p.m_g + p.m_ca
 }
 
 /// GFTSMC (Eqs. 55–57), in radians, with Eq. 57's −M_e read as −M_g.
@@ -207,10 +236,7 @@ impl Gftsmc {
     pub fn new(g: &GftsmcGains, mode: Switching, scale: f64, dt: f64) -> Self {
         Gftsmc {
             g: g.clone(),
-            sw: Switch {
-                mode,
-                phi: Vector3::repeat(scale * g.h6 * dt),
-            },
+            sw: Switch::uniform(mode, scale, g.h6, dt),
             s: Vector3::zeros(),
         }
     }
@@ -219,19 +245,20 @@ impl Gftsmc {
 impl ControlLaw for Gftsmc {
     fn step(&mut self, p: &Plant, r: &Ref, _dt: f64) -> LawOutput {
         let g = &self.g;
-        let (omega_d, omega_d_dot) = reference_rates(r);
-        let e = r.theta_d - p.theta;
-        let e_dot = r.theta_d_dot - jp(&p.theta) * p.omega_p;
-        let we = omega_d - p.omega_p;
-        self.s = we + sig(&e, g.a5) * g.k5 + sig(&e, g.a6) * g.k6; // Eq. 55
+        let Errors {
+            omega_d,
+            omega_d_dot,
+            e,
+            e_dot,
+        } = errors(p, r);
+        self.s = (omega_d - p.omega_p) + sig(&e, g.a5) * g.k5 + sig(&e, g.a6) * g.k6; // Eq. 55
         let inner = e_dot
             .component_mul(&(dsig(&e, g.a5, FLOOR) * g.k5 + dsig(&e, g.a6, FLOOR) * g.k6))
             + omega_d_dot
             + self.s * g.h5
             + self.sw.apply(&self.s) * g.h6;
-        let torque = inner.component_mul(&p.inertia) + p.gyroscopic - p.m_g + p.m_ca; // Eq. 57
         LawOutput {
-            torque_p: torque,
+            torque_p: single_loop_torque(inner, p), // Eq. 57
             omega_d,
         }
     }
@@ -255,10 +282,7 @@ impl Smc {
     pub fn new(g: &SmcGains, mode: Switching, scale: f64, dt: f64) -> Self {
         Smc {
             g: g.clone(),
-            sw: Switch {
-                mode,
-                phi: Vector3::repeat(scale * g.h8 * dt),
-            },
+            sw: Switch::uniform(mode, scale, g.h8, dt),
             s: Vector3::zeros(),
         }
     }
@@ -267,14 +291,16 @@ impl Smc {
 impl ControlLaw for Smc {
     fn step(&mut self, p: &Plant, r: &Ref, _dt: f64) -> LawOutput {
         let g = &self.g;
-        let (omega_d, omega_d_dot) = reference_rates(r);
-        let e = r.theta_d - p.theta;
-        let e_dot = r.theta_d_dot - jp(&p.theta) * p.omega_p;
+        let Errors {
+            omega_d,
+            omega_d_dot,
+            e,
+            e_dot,
+        } = errors(p, r);
         self.s = (omega_d - p.omega_p) + e * g.k7; // Eq. 58
         let inner = omega_d_dot + e_dot * g.k7 + self.s * g.h7 + self.sw.apply(&self.s) * g.h8;
-        let torque = inner.component_mul(&p.inertia) + p.gyroscopic - p.m_g + p.m_ca; // Eq. 60
         LawOutput {
-            torque_p: torque,
+            torque_p: single_loop_torque(inner, p), // Eq. 60
             omega_d,
         }
     }

@@ -12,6 +12,7 @@
 
 use std::time::Duration;
 
+use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::{ipc, CallbackProgression, WaitSetAttachmentId, WaitSetBuilder};
 use iceoryx2::waitset::{WaitSetGuard, WaitSetRunResult};
 
@@ -128,7 +129,7 @@ where
     let mut guards: Vec<WaitSetGuard<'_, '_, ipc::Service>> = Vec::with_capacity(inputs.len());
     for input in inputs {
         let guard = waitset
-            .attach_deadline(input.wake_listener(), settings.deadline)
+            .attach_deadline(listener_of(*input)?, settings.deadline)
             .map_err(|e| CycleError::Attach {
                 what: input.wake_service(),
                 reason: format!("{e:?}"),
@@ -220,7 +221,7 @@ where
     use crate::clock::monotonic_ns;
     use iceoryx2::port::listener::ListenerWaitError;
 
-    let listener = input.wake_listener();
+    let listener = listener_of(input)?;
     let deadline_ns = (settings.deadline.as_nanos() as u64).max(MIN_WAIT_NS);
     let tick_ns = settings
         .housekeeping
@@ -276,6 +277,14 @@ where
             }
         }
     }
+}
+
+/// The listener to wait on; a polled input has none.
+fn listener_of(input: &dyn Wakeable) -> Result<&Listener<ipc::Service>, CycleError> {
+    input.wake_listener().ok_or_else(|| CycleError::Attach {
+        what: input.wake_service(),
+        reason: "a polled input (no listener) cannot be waited on".into(),
+    })
 }
 
 fn classify(

@@ -376,18 +376,7 @@ impl IpcNode {
     where
         T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
     {
-        let name = service_name(service)?;
-        let pubsub = self
-            .node
-            .service_builder(&name)
-            .publish_subscribe::<T>()
-            .history_size(HISTORY_SIZE)
-            .subscriber_max_buffer_size(RECORDER_SUBSCRIBER_BUFFER)
-            .enable_safe_overflow(true)
-            .max_publishers(max_publishers(service))
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .open_or_create()
-            .map_err(|e| service_err(service, e))?;
+        let (name, pubsub) = self.pubsub_service::<T>(service)?;
         let publisher = pubsub
             .publisher_builder()
             .max_loaned_samples(MAX_LOANS)
@@ -431,18 +420,35 @@ impl IpcNode {
     where
         T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
     {
-        let name = service_name(service)?;
-        let pubsub = self
-            .node
-            .service_builder(&name)
-            .publish_subscribe::<T>()
-            .history_size(HISTORY_SIZE)
-            .subscriber_max_buffer_size(RECORDER_SUBSCRIBER_BUFFER)
-            .enable_safe_overflow(true)
-            .max_publishers(max_publishers(service))
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .open_or_create()
-            .map_err(|e| service_err(service, e))?;
+        self.make_input(service, buffer, true)
+    }
+
+    /// Creates an [`Input`] without a listener, for a consumer that drains
+    /// on its own schedule (the recorder, the supervisor): publishers then
+    /// never spend a notification on it, which on the control path is one
+    /// `sendto(2)` per listener and sample. `buffer` as for
+    /// [`Self::input_with_buffer`]. It cannot be waited on.
+    pub fn input_polled<T>(
+        &self,
+        service: &'static str,
+        buffer: usize,
+    ) -> Result<Input<T>, IpcError>
+    where
+        T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+    {
+        self.make_input(service, buffer, false)
+    }
+
+    fn make_input<T>(
+        &self,
+        service: &'static str,
+        buffer: usize,
+        listen: bool,
+    ) -> Result<Input<T>, IpcError>
+    where
+        T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+    {
+        let (name, pubsub) = self.pubsub_service::<T>(service)?;
         let buffer = buffer.clamp(1, RECORDER_SUBSCRIBER_BUFFER);
         let subscriber = pubsub
             .subscriber_builder()
@@ -450,10 +456,15 @@ impl IpcNode {
             .create()
             .map_err(|e| port_err("subscriber", service, e))?;
         let event = self.event_service(service, &name)?;
-        let listener = event
-            .listener_builder()
-            .create()
-            .map_err(|e| port_err("listener", service, e))?;
+        let listener = if listen {
+            let l = event
+                .listener_builder()
+                .create()
+                .map_err(|e| port_err("listener", service, e))?;
+            Some(l)
+        } else {
+            None
+        };
         Ok(Input {
             service,
             subscriber,
@@ -466,11 +477,35 @@ impl IpcNode {
         })
     }
 
+    /// The publish-subscribe service `service` with the limits every
+    /// opener must ask for (`shared_types::services`).
+    fn pubsub_service<T>(
+        &self,
+        service: &'static str,
+    ) -> Result<(ServiceName, PubSubFactory<ipc::Service, T, ()>), IpcError>
+    where
+        T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+    {
+        let name = service_name(service)?;
+        let pubsub = self
+            .node
+            .service_builder(&name)
+            .publish_subscribe::<T>()
+            .history_size(HISTORY_SIZE)
+            .subscriber_max_buffer_size(RECORDER_SUBSCRIBER_BUFFER)
+            .enable_safe_overflow(true)
+            .max_publishers(max_publishers(service))
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .open_or_create()
+            .map_err(|e| service_err(service, e))?;
+        Ok((name, pubsub))
+    }
+
     fn event_service(
         &self,
         service: &'static str,
         name: &ServiceName,
-    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
+    ) -> Result<EventFactory<ipc::Service>, IpcError> {
         self.node
             .service_builder(name)
             .event()
@@ -667,7 +702,8 @@ where
 {
     service: &'static str,
     subscriber: Subscriber<ipc::Service, T, ()>,
-    listener: Listener<ipc::Service>,
+    /// None for a polled input ([`IpcNode::input_polled`]).
+    listener: Option<Listener<ipc::Service>>,
     pubsub: PubSubFactory<ipc::Service, T, ()>,
     event: EventFactory<ipc::Service>,
     max_per_drain: usize,
@@ -799,7 +835,10 @@ where
     /// unconsumed (a busy loop), so [`crate::cycle::run_loop`] calls this on
     /// every wake of this input before calling back.
     pub fn consume_events(&self) -> Result<(), IpcError> {
-        self.listener
+        let Some(listener) = &self.listener else {
+            return Ok(());
+        };
+        listener
             .try_wait(|_| {})
             .map(|_| ())
             .map_err(|e| IpcError::Listen {
@@ -818,9 +857,10 @@ where
         self.service
     }
 
-    /// The listener, to attach to a WaitSet of one's own.
-    pub fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
+    /// The listener, to attach to a WaitSet of one's own (None for a polled
+    /// input).
+    pub fn listener(&self) -> Option<&Listener<ipc::Service>> {
+        self.listener.as_ref()
     }
 
     /// Blocks until a notification is pending on this input or
@@ -839,10 +879,17 @@ where
         if now >= deadline_ns {
             return Waited::Deadline;
         }
+        let Some(listener) = &self.listener else {
+            // Nothing can notify a polled input: just the deadline.
+            return match crate::clock::sleep_until_ns(deadline_ns) {
+                crate::clock::Wake::Interrupted => Waited::Interrupted,
+                _ => Waited::Deadline,
+            };
+        };
         let left = deadline_ns - now;
         // SAFETY: the descriptor is the listener's own and lives as long as
         // `self`; it is only polled, never closed or read here.
-        let fd = unsafe { self.listener.file_descriptor().native_handle() };
+        let fd = unsafe { listener.file_descriptor().native_handle() };
         let mut pfd = libc::pollfd {
             fd,
             events: libc::POLLIN,
@@ -879,8 +926,9 @@ where
 /// Anything [`crate::cycle::run_loop`] can wait on: an [`Input`] of any
 /// payload type.
 pub trait Wakeable {
-    /// The listener to attach.
-    fn wake_listener(&self) -> &Listener<ipc::Service>;
+    /// The listener to attach (None: a polled input, which cannot be
+    /// waited on).
+    fn wake_listener(&self) -> Option<&Listener<ipc::Service>>;
     /// Consume the pending events of that listener.
     fn consume_wake_events(&self) -> Result<(), IpcError>;
     /// The service name, for messages.
@@ -891,8 +939,8 @@ impl<T> Wakeable for Input<T>
 where
     T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
 {
-    fn wake_listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
+    fn wake_listener(&self) -> Option<&Listener<ipc::Service>> {
+        self.listener.as_ref()
     }
     fn consume_wake_events(&self) -> Result<(), IpcError> {
         self.consume_events()

@@ -40,7 +40,7 @@ use clap::Parser;
 use iceoryx2::prelude::ZeroCopySend;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
-use shared_types::{HasHeader, Ranges, Reject, SeqTracker, Validate, PERIOD_NS};
+use shared_types::{HasHeader, Ranges, Reject, SeqTracker, Validate, FLAG_LAST_CYCLE, PERIOD_NS};
 
 use crate::clock::{age_ns, monotonic_ns};
 use crate::cycle::{run_loop, Control, LoopSettings, WakeReason};
@@ -559,6 +559,7 @@ where
         stage: serde_json::Value::Null,
     };
     let mut live = false;
+    let mut ended = false;
     let mut reject_warn = RateLimited::default();
     let mut silent_warn = RateLimited::default();
     let mut io_warn = RateLimited::default();
@@ -604,6 +605,7 @@ where
                 };
                 let now = monotonic_ns();
                 live = true;
+                ended |= sample.header().flags & FLAG_LAST_CYCLE != 0;
                 timers.record_arrival(now);
                 timers.record(
                     StageTimers::INPUT_AGE,
@@ -630,6 +632,14 @@ where
                 timers.record(StageTimers::OUTPUT_AGE, out_age);
                 if out_age > deadline_ns {
                     c.deadline_misses += 1;
+                }
+            }
+            WakeReason::Deadline(_) if ended => {
+                // The scenario's last cycle went by: the silence is the end
+                // of the run (the supervisor stops this process next).
+                if live {
+                    live = false;
+                    tracing::info!(service = input_service, "input ended after the last cycle");
                 }
             }
             WakeReason::Deadline(_) => {

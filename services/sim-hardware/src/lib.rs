@@ -203,6 +203,14 @@ impl SimHardware {
     /// time stamp they carry (CLOCK_MONOTONIC in the process, simulated time
     /// in the lockstep simulator).
     pub fn sample(&mut self, now_ns: u64) -> (RawHw, Truth) {
+        let raw = self.sample_raw(now_ns);
+        (raw, self.truth(raw.header))
+    }
+
+    /// The raw readings of the present instant alone (what the process
+    /// publishes first); [`Self::truth`] with its header then gives the
+    /// truth of the same instant, as long as the plant has not moved.
+    pub fn sample_raw(&mut self, now_ns: u64) -> RawHw {
         let header = Header {
             seq: self.seq,
             cycle: self.cycle(),
@@ -218,9 +226,12 @@ impl SimHardware {
         self.seq += 1;
         self.counters.samples += 1;
         let dt = self.period_ns as f64 * 1e-9;
-        let raw = self.imus.read(&self.plant, &self.winches, header, dt);
-        let truth = self.plant.truth(header, &self.winches);
-        (raw, truth)
+        self.imus.read(&self.plant, &self.winches, header, dt)
+    }
+
+    /// The truth of the present instant under `header`.
+    pub fn truth(&mut self, header: Header) -> Truth {
+        self.plant.truth(header, &self.winches)
     }
 
     /// The plant.

@@ -11,8 +11,9 @@
 //!    jitter `now − t_k`; a wake at or after `t_{k+1}` is an overrun (the
 //!    schedule stays absolute and no plant time is skipped);
 //! 2. integrate the plant to `k·1 ms` (nothing to do when the previous
-//!    cycle's command came: see 4), sample it, publish `hw/raw` and
-//!    `hw/truth` (`origin_ns` = the wake-up time);
+//!    cycle's command came: see 4), sample it, publish `hw/raw`
+//!    (`origin_ns` = the wake-up time); `hw/truth` of the same instant goes
+//!    out after the command (off the control path);
 //! 3. wait on the `hw/winch-cmd` listener until the command of cycle `k`
 //!    arrives or `t_{k+1}` passes (a timed wait: no busy-waiting). A command
 //!    arriving at `t_a` is applied at plant time `k·1 ms + (t_a − t_k)`
@@ -45,7 +46,7 @@ use runtime::{Counters, HistId, Input, InputCounters, IpcError, Output, ProcessK
 use runtime::{StageTimers, StatsPublisher};
 use serde::{Deserialize, Serialize};
 use shared_types::services::{HW_RAW, HW_STATE, HW_TRUTH, HW_WINCH_CMD};
-use shared_types::{PlantSnapshot, RawHw, Truth, WinchCmd, PERIOD_NS};
+use shared_types::{PlantSnapshot, RawHw, Truth, WinchCmd, FLAG_LAST_CYCLE, PERIOD_NS};
 use sim_hardware::{
     HardwareConfig, HardwareSetup, InitialState, Refusal, ResumeFile, SimConfig, SimHardware,
     WinchConfig,
@@ -348,13 +349,14 @@ impl Clock<'_> {
             if sleep_until_ns(t_k) == Wake::Interrupted {
                 continue; // a signal: check for shutdown, then sleep on
             }
-            self.tick(k, t_k);
+            self.tick(k, t_k, k + 1 == cycles);
             k += 1;
         }
         "end of scenario"
     }
 
-    fn tick(&mut self, k: u64, t_k: u64) {
+    /// Cycle `k`, woken for `t_k`; `last`: the last cycle of the scenario.
+    fn tick(&mut self, k: u64, t_k: u64, last: bool) {
         let now = monotonic_ns();
         let t_next = t_k + PERIOD_NS;
         self.timers.record(self.hists.jitter, age_ns(now, t_k));
@@ -365,18 +367,25 @@ impl Clock<'_> {
 
         // Sample the plant at exactly k·1 ms and publish.
         self.hw.advance_to(k * PERIOD_NS);
-        let (raw, truth) = self.hw.sample(now);
-        if raw.header.flags & shared_types::FLAG_BRAKED != 0 {
-            self.c.braked_cycles += 1;
+        let mut raw = self.hw.sample_raw(now);
+        if last {
+            // Downstream then knows the silence after it is the end.
+            raw.header.flags |= FLAG_LAST_CYCLE;
         }
         let stamp = monotonic_ns();
         self.publish_raw(raw, stamp);
         let published = monotonic_ns();
+        // The truth of the same instant (the plant moves only when a command
+        // is taken), published after the command: the recorder is not on
+        // the control path, and the sensor runs as soon as this blocks.
+        let truth = self.hw.truth(raw.header);
         self.timers
             .record(StageTimers::OUTPUT_AGE, age_ns(stamp, now));
         self.timers
             .record(StageTimers::COMPUTE, age_ns(published, now));
-        self.publish_truth(truth, published);
+        if raw.header.flags & shared_types::FLAG_BRAKED != 0 {
+            self.c.braked_cycles += 1;
+        }
         self.c.cycles += 1;
 
         // Wait for the command of cycle k until the next tick.
@@ -441,6 +450,8 @@ impl Clock<'_> {
             self.c.missing_commands += 1;
             self.c.deadline_misses += 1;
         }
+
+        self.publish_truth(truth, published);
 
         // The plant after this cycle, for a restart of this process.
         let snap = self.hw.snapshot_sample(k, monotonic_ns());

@@ -185,8 +185,10 @@ impl Plant {
             let t1 = next_grid.min(t_end_ns);
             let h_ns = t1 - self.t_ns;
             let h = h_ns as f64 * 1e-9;
-            let (len, ldot) = self.cable_state(&self.theta, &self.omega_p);
-            winches.watchdog(self.t_ns, &len, &ldot);
+            if winches.timed_out(self.t_ns) {
+                let (len, ldot) = self.cable_state(&self.theta, &self.omega_p);
+                winches.engage(&len, &ldot);
+            }
             winches.advance(h);
             let w = &*winches;
             let t0 = self.t_ns;

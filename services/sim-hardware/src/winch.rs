@@ -98,13 +98,11 @@ impl WinchDrives {
         self.good_run = 0;
     }
 
-    /// Brake now if the last good command is older than the timeout at
-    /// plant time `t_ns`; `lengths` are the present cable lengths.
-    pub fn watchdog(&mut self, t_ns: u64, lengths: &[f64; 4], rates: &[f64; 4]) {
-        if self.mode != WinchMode::Braked && t_ns.saturating_sub(self.last_cmd_ns) > self.timeout_ns
-        {
-            self.engage(lengths, rates);
-        }
+    /// True if the drives must brake at plant time `t_ns`: not braked, and
+    /// the last good command older than the timeout (then [`Self::engage`]
+    /// them at the present cable state).
+    pub fn timed_out(&self, t_ns: u64) -> bool {
+        self.mode != WinchMode::Braked && t_ns.saturating_sub(self.last_cmd_ns) > self.timeout_ns
     }
 
     /// Engage the brake at the present lengths, keeping the present tensions.

@@ -888,7 +888,11 @@ mod tests {
         assert_eq!(c.processes.sim_hardware.cpus, vec![0]);
         assert_eq!(c.processes.sensor.cpus, vec![0]);
         assert_eq!(c.processes.allocator.cpus, vec![1]);
-        assert!(c.processes.recorder.cpus.is_empty());
+        // The recorder keeps the launch file's CPUs.
+        assert_eq!(
+            c.processes.recorder.cpus,
+            LaunchConfig::default().processes.recorder.cpus
+        );
         let before = c.clone();
         apply_placement(&mut c, Placement::Auto, 2);
         assert_eq!(c, before);

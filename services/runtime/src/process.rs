@@ -136,13 +136,12 @@ impl Default for ProcessesConfig {
     fn default() -> Self {
         // The clock highest, then the chain in data-path order, so a stage
         // that becomes ready pre-empts the one that fed it only when that
-        // one is done with its cycle. Unpinned by default: pinning the
-        // chain to one CPU halves the end-to-end median on this 2-core
-        // machine (docs/BENCHMARKS.md), but in the fault tests a killed stage
-        // then starved its neighbours on that CPU into the hang detector, so
-        // same-core stays an option (`cpus = [1]`) until that is understood.
+        // one is done with its cycle. The chain on one CPU (the second), the
+        // recorder on the first: on a 2-CPU machine the lowest latency by far
+        // (docs/BENCHMARKS.md), and `launch/default.toml` says the same.
         let chain = |priority| ProcessSettings {
             priority,
+            cpus: vec![1],
             ..Default::default()
         };
         ProcessesConfig {
@@ -154,6 +153,7 @@ impl Default for ProcessesConfig {
             recorder: ProcessSettings {
                 realtime: false,
                 priority: 1,
+                cpus: vec![0],
                 mlockall: false,
                 ..Default::default()
             },

@@ -22,6 +22,17 @@ const T_MAX_N: f64 = 200.0;
 const DURATION_S: u64 = 9;
 const HOSTILE_FOR: Duration = Duration::from_secs(4);
 
+/// Every reason a receiver refuses a sample for (`rejected_by_reason`):
+/// the attack provokes each of them at every receiver.
+const REASONS: [&str; 6] = [
+    "non-finite",
+    "out-of-range",
+    "stale",
+    "out-of-order",
+    "foreign-epoch",
+    "bad-stamp",
+];
+
 /// The ways a sample is broken, in turn.
 #[derive(Debug, Clone, Copy)]
 enum Break {
@@ -226,18 +237,11 @@ fn hostile_samples_on_every_input_never_reach_the_winches() {
         let c = json(&out.join(format!("{stage}.counters.json")));
         let by = &c["rejected_by_reason"];
         println!("{stage}: rejected {} {by}", c["rejected"]);
-        let mut reasons = vec![
-            "non-finite",
-            "stale",
-            "out-of-order",
-            "foreign-epoch",
-            "bad-stamp",
-        ];
         // Raw readings are range-checked per channel by the sensor stage
         // (flagged, not refused); calibrated samples and later are refused.
-        if stage != "sensor" {
-            reasons.push("out-of-range");
-        }
+        let reasons = REASONS
+            .iter()
+            .filter(|&&r| stage != "sensor" || r != "out-of-range");
         for reason in reasons {
             assert!(
                 by[reason].as_u64().unwrap_or(0) > 0,
@@ -248,14 +252,7 @@ fn hostile_samples_on_every_input_never_reach_the_winches() {
     let hw = json(&out.join("sim-hardware.counters.json"));
     println!("sim-hardware: {hw}");
     let by = &hw["rejected_by_reason"];
-    for reason in [
-        "non-finite",
-        "out-of-range",
-        "stale",
-        "out-of-order",
-        "foreign-epoch",
-        "bad-stamp",
-    ] {
+    for reason in REASONS {
         assert!(
             by[reason].as_u64().unwrap_or(0) > 0,
             "the drives refused nothing as {reason}: {hw}"

@@ -4,8 +4,11 @@
 //!   socket is named with a per-run prefix (from `STILLWATER_IOX_PREFIX` or an
 //!   explicit argument), so runs and tests never see each other.
 //! - [`Output<T>`]: publisher + notifier on the service of the same name.
-//! - [`Input<T>`]: subscriber + listener; [`Input::drain_latest`] returns the
-//!   newest sample and counts what the consumer did not act on.
+//! - [`Input<T>`]: subscriber + listener (none for a polled input:
+//!   [`IpcNode::input_polled`]); [`Input::drain_valid`] returns the newest
+//!   sample a check accepts and counts what the consumer did not act on;
+//!   [`Input::wait_until`] waits for a notification to an absolute deadline
+//!   with a high-resolution timer.
 //!
 //! Every service is created with the constants of
 //! [`shared_types::services`]: history 0, safe overflow, the publisher and

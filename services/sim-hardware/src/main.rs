@@ -15,7 +15,10 @@
 //!    (`origin_ns` = the wake-up time); `hw/truth` of the same instant goes
 //!    out after the command (off the control path);
 //! 3. wait on the `hw/winch-cmd` listener until the command of cycle `k`
-//!    arrives or `t_{k+1}` passes (a timed wait: no busy-waiting). A command
+//!    arrives or `t_{k+1}` passes (`ppoll` on its socket with a
+//!    high-resolution timeout: no busy-waiting, no jiffy rounding); every
+//!    queued command is offered to the drives, which refuse the broken and
+//!    foreign ones (counted per reason). A command
 //!    arriving at `t_a` is applied at plant time `k·1 ms + (t_a − t_k)`
 //!    (zero-order hold from that moment); for cycle `k` its end-to-end
 //!    latency `t_a − origin_ns` is recorded, a deadline miss counted when it

@@ -202,12 +202,11 @@ pub const RESYNC_AFTER: u32 = 3;
 /// Tracks the order and freshness of one input stream.
 ///
 /// Within an epoch the sequence number and the cycle must both increase
-/// (sequence gaps are counted as lost samples). Another epoch is the publisher's restart, and becomes the
-/// current one, only once the current epoch has been silent for
-/// [`EPOCH_TAKEOVER_NS`] (by `origin_ns`); before that it is
-/// [`Reject::ForeignEpoch`]. A run
-/// of [`RESYNC_AFTER`] increasing samples rejected as out of order
-/// resynchronises the stream (see there).
+/// (sequence gaps are counted as lost samples). Another epoch is the
+/// publisher's restart, and becomes the current one, only once the current
+/// epoch has been silent for [`EPOCH_TAKEOVER_NS`] (by `origin_ns`); before
+/// that it is [`Reject::ForeignEpoch`]. A run of [`RESYNC_AFTER`] increasing
+/// samples rejected as out of order resynchronises the stream (see there).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct SeqTracker {
     epoch: Option<u32>,

@@ -5,8 +5,9 @@
 //! `hw/winch-cmd`, each with the recorder buffer depth; the services
 //! overflow safely), so it can never block a publisher, and it polls them
 //! every 5 ms without a listener, so no publisher spends a notification on
-//! it either. When it falls behind, its own buffers overwrite their oldest samples and it counts
-//! them as lost. Like every process it trusts no input: a sample that is
+//! it either. When it falls behind, its own buffers overwrite their oldest
+//! samples and it counts them as lost. Like every process it trusts no
+//! input: a sample that is
 //! not a number, or out of order, or from a foreign publisher (see
 //! `shared_types::SeqTracker`) is counted and left out of the trace, which
 //! records what the stack acted on. See `docs/process-contract.md`.

@@ -59,7 +59,11 @@ pub fn run_with_timeout(cmd: &mut Command, timeout: Duration) -> Output {
 }
 
 /// A fresh, empty directory under the system temp dir, unique to this test.
+/// The directories of earlier runs of the same tag whose test process has
+/// ended are removed first, so that what a run leaves for inspection (the
+/// last one, failed or not) does not pile up in the temp dir.
 pub fn fresh_dir(tag: &str) -> PathBuf {
+    remove_ended_runs(tag);
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.subsec_nanos())
@@ -151,4 +155,33 @@ pub fn shm_left(prefix: &str) -> Vec<String> {
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .filter(|n| n.starts_with(prefix))
         .collect()
+}
+
+/// Removes `stillwater-test-TAG-PID-*` directories whose PID is not alive.
+fn remove_ended_runs(tag: &str) {
+    let stem = format!("stillwater-test-{tag}-");
+    let Ok(entries) = std::fs::read_dir(std::env::temp_dir()) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(rest) = name.strip_prefix(&stem) else {
+            continue;
+        };
+        // PID-NANOS: a tag that is a prefix of another (`fault` of
+        // `fault-inject`) leaves a non-numeric part, and is skipped.
+        let mut parts = rest.splitn(2, '-');
+        let (Some(pid), Some(nanos)) = (parts.next(), parts.next()) else {
+            continue;
+        };
+        let (Ok(pid), true) = (
+            pid.parse::<u32>(),
+            nanos.chars().all(|c| c.is_ascii_digit()),
+        ) else {
+            continue;
+        };
+        if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
 }

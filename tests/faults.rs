@@ -180,6 +180,18 @@ fn one_fault(process: &str, fault: &str, kind: &str) {
     for (name, e) in r["processes"].as_object().unwrap() {
         assert_eq!(e["code"], 0, "{name}: {e}");
     }
+    // A stage's outage leaves the drives without commands: they brake (and
+    // the trace's rows carry FLAG_BRAKED) within the fault's first second
+    // and a half. A sim-hardware fault freezes the simulated plant instead.
+    if process != "sim-hardware" {
+        let rows = read_trace(&out.join("trace.csv")).expect("trace.csv");
+        let t0 = f["time_s"].as_f64().unwrap();
+        assert!(
+            rows.iter()
+                .any(|r| r.t_s >= t0 && r.t_s < t0 + 1.5 && r.flags & FLAG_BRAKED != 0),
+            "the drives did not brake after the {process} fault at {t0} s"
+        );
+    }
     check_trace(&out, 3.0, 8.0);
 }
 

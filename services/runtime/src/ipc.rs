@@ -668,6 +668,20 @@ pub enum Waited {
     Failed(i32),
 }
 
+/// How [`Input::serve_until`] ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Served {
+    /// The drain reported that it got what it waited for.
+    Done,
+    /// The deadline came first.
+    Deadline,
+    /// Shutdown was requested.
+    Shutdown,
+    /// `ppoll` failed with this errno; the call slept to the deadline
+    /// instead of spinning on it.
+    WaitFailed(i32),
+}
+
 /// What an [`Input`] has seen so far.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 pub struct InputCounters {
@@ -864,6 +878,30 @@ where
     /// input).
     pub fn listener(&self) -> Option<&Listener<ipc::Service>> {
         self.listener.as_ref()
+    }
+
+    /// Calls `drain` at once and after every notification until it returns
+    /// true (it drains this input and says whether it got what it waits
+    /// for), CLOCK_MONOTONIC reaches `deadline_ns`, or shutdown is
+    /// requested; waits with [`Self::wait_until`] in between. The clock's
+    /// wait for its command: never busy, never late by a jiffy.
+    pub fn serve_until(&self, deadline_ns: u64, mut drain: impl FnMut() -> bool) -> Served {
+        loop {
+            if drain() {
+                return Served::Done;
+            }
+            if crate::shutdown::shutdown_requested() {
+                return Served::Shutdown;
+            }
+            match self.wait_until(deadline_ns) {
+                Waited::Notified | Waited::Interrupted => {}
+                Waited::Deadline => return Served::Deadline,
+                Waited::Failed(errno) => {
+                    crate::clock::sleep_until_ns(deadline_ns);
+                    return Served::WaitFailed(errno);
+                }
+            }
+        }
     }
 
     /// Blocks until a notification is pending on this input or

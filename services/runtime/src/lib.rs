@@ -43,7 +43,7 @@ pub mod stats;
 pub mod timing;
 
 pub use cycle::{run_loop, Control, LoopExit, LoopSettings, WakeReason};
-pub use ipc::{Input, InputCounters, IpcError, IpcNode, Output, Waited};
+pub use ipc::{Input, InputCounters, IpcError, IpcNode, Output, Served, Waited};
 pub use rt::{RtReport, RtSettings};
 pub use stats::{Counters, ProcessKind, StatsPublisher};
 pub use timing::{HistId, StageTimers, Summary};

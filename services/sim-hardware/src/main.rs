@@ -45,7 +45,7 @@ use runtime::main_support::{
     EXIT_USAGE,
 };
 use runtime::shutdown::shutdown_requested;
-use runtime::{Counters, HistId, Input, InputCounters, IpcError, Output, ProcessKind, Waited};
+use runtime::{Counters, HistId, Input, InputCounters, IpcError, Output, ProcessKind, Served};
 use runtime::{StageTimers, StatsPublisher};
 use serde::{Deserialize, Serialize};
 use shared_types::services::{HW_RAW, HW_STATE, HW_TRUTH, HW_WINCH_CMD};
@@ -394,7 +394,7 @@ impl Clock<'_> {
         // Wait for the command of cycle k until the next tick.
         let mut got = false;
         let cmd_in = self.cmd_in;
-        loop {
+        let end = cmd_in.serve_until(t_next, || {
             // Every queued command in order: the drives take each valid one
             // (the last stands) and refuse the rest; only the allocator's
             // own command of this cycle ends the wait.
@@ -403,43 +403,19 @@ impl Clock<'_> {
                 got |= ours == Some(true);
                 ours.is_some()
             });
-            match drained {
-                Ok(_) => {}
-                Err(e) => {
-                    self.c.receive_errors += 1;
-                    if let Some(n) = self.io_warn.hit(monotonic_ns()) {
-                        tracing::warn!(count = n, "receive failed: {e}");
-                    }
+            if let Err(e) = drained {
+                self.c.receive_errors += 1;
+                if let Some(n) = self.io_warn.hit(monotonic_ns()) {
+                    tracing::warn!(count = n, "receive failed: {e}");
                 }
             }
-            if got || shutdown_requested() {
-                break;
-            }
-            let now = monotonic_ns();
-            if now >= t_next {
-                break;
-            }
-            // A precise wait (not the listener's own timed wait, which the
-            // kernel rounds up to a jiffy): the clock must not be late when
-            // the command does not come.
-            match cmd_in.wait_until(t_next) {
-                Waited::Notified => {}
-                Waited::Deadline => break,
-                Waited::Interrupted => {
-                    if shutdown_requested() {
-                        break;
-                    }
-                }
-                Waited::Failed(errno) => {
-                    // Never spin on it; the next tick's drain takes what
-                    // arrived meanwhile.
-                    self.c.listen_errors += 1;
-                    if let Some(n) = self.io_warn.hit(monotonic_ns()) {
-                        tracing::warn!(count = n, errno, "waiting for the winch command failed");
-                    }
-                    sleep_until_ns(t_next);
-                    break;
-                }
+            got
+        });
+        if let Served::WaitFailed(errno) = end {
+            // The next tick's drain takes what arrived meanwhile.
+            self.c.listen_errors += 1;
+            if let Some(n) = self.io_warn.hit(monotonic_ns()) {
+                tracing::warn!(count = n, errno, "waiting for the winch command failed");
             }
         }
         if got {

@@ -31,7 +31,7 @@ use runtime::clock::{age_ns, monotonic_ns, sleep_until_ns, Wake};
 use runtime::cycle::{run_loop, Control, LoopSettings, WakeReason};
 use runtime::rt::RtSettings;
 use runtime::shutdown::shutdown_requested;
-use runtime::{IpcNode, StageTimers, Waited};
+use runtime::{IpcNode, Served, StageTimers};
 use shared_types::services::{CTRL_TORQUE, EST_STATE, HW_RAW, HW_WINCH_CMD, SENSE_SAMPLE};
 use shared_types::{EstState, HasHeader, RawHw, SenseSample, TorqueCmd, WinchCmd, PERIOD_NS};
 
@@ -251,7 +251,8 @@ fn clock(a: &Args, name: &str) -> anyhow::Result<()> {
         timers.record(StageTimers::OUTPUT_AGE, age_ns(stamp, now));
         cycles += 1;
         let mut got = false;
-        loop {
+        // The same precise wait as sim-hardware's clock.
+        let end = cmd_in.serve_until(t_next, || {
             match cmd_in.drain_latest() {
                 Ok(Some(cmd)) => {
                     let t_a = monotonic_ns();
@@ -268,23 +269,10 @@ fn clock(a: &Args, name: &str) -> anyhow::Result<()> {
                 Ok(None) => {}
                 Err(_) => errors += 1,
             }
-            if got || shutdown_requested() {
-                break;
-            }
-            let now = monotonic_ns();
-            if now >= t_next {
-                break;
-            }
-            // The same precise wait as sim-hardware's clock.
-            match cmd_in.wait_until(t_next) {
-                Waited::Notified | Waited::Interrupted => {}
-                Waited::Deadline => break,
-                Waited::Failed(_) => {
-                    errors += 1;
-                    sleep_until_ns(t_next);
-                    break;
-                }
-            }
+            got
+        });
+        if let Served::WaitFailed(_) = end {
+            errors += 1;
         }
         if !got {
             missing += 1;

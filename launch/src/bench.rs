@@ -477,14 +477,27 @@ fn run_floor(bin: &Path, dir: &Path, cfg: &LaunchConfig, cycles: u64) -> anyhow:
     std::fs::create_dir_all(dir)?;
     let mut extra = raw_args(&cfg.processes.sim_hardware);
     extra.push(format!("--cycles={cycles}"));
-    let mut c = spawn_raw(bin, dir, "floor", "swfloor_", &extra)?;
+    run_raw_to_end(bin, dir, "floor", "swfloor_", &extra, cycles)
+}
+
+/// Spawns `stillwater-raw-hop` as `role` and waits for it to finish its
+/// `cycles` by itself (30 s of grace); a failure names its log.
+fn run_raw_to_end(
+    bin: &Path,
+    dir: &Path,
+    role: &str,
+    prefix: &str,
+    extra: &[String],
+    cycles: u64,
+) -> anyhow::Result<()> {
+    let mut c = spawn_raw(bin, dir, role, prefix, extra)?;
     let ok = wait_exit(
         &mut c,
         Duration::from_millis(cycles) + Duration::from_secs(30),
     )?;
     anyhow::ensure!(
         ok,
-        "the floor run failed: see {}/raw-floor.log",
+        "the raw {role} run failed: see {}/raw-{role}.log",
         dir.display()
     );
     Ok(())
@@ -528,18 +541,7 @@ fn run_raw_chain(
         let mut extra = raw_args(hw);
         extra.push(format!("--cycles={cycles}"));
         extra.push(format!("--deadline-us={}", hw.deadline_us));
-        result = spawn_raw(bin, dir, "clock", &prefix, &extra).and_then(|mut c| {
-            let ok = wait_exit(
-                &mut c,
-                Duration::from_millis(cycles) + Duration::from_secs(30),
-            )?;
-            anyhow::ensure!(
-                ok,
-                "the raw clock failed: see {}/raw-clock.log",
-                dir.display()
-            );
-            Ok(())
-        });
+        result = run_raw_to_end(bin, dir, "clock", &prefix, &extra, cycles);
     }
     std::thread::sleep(supervisor::DRAIN_GRACE);
     for c in relays.iter_mut() {

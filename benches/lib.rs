@@ -1,8 +1,8 @@
 //! Fixtures of the benches: a warmed-up chain of the embedded default, and
 //! one cycle's samples to feed each stage on its own.
 
-use launch::config::LaunchConfig;
-use launch::sim::Chain;
+use launch_config::LaunchConfig;
+use launch_lockstep::Chain;
 use shared_types::{EstState, RawHw, SenseSample, TorqueCmd};
 
 /// The samples of one cycle of a warmed-up chain.

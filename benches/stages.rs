@@ -101,8 +101,8 @@ fn lockstep(c: &mut Criterion) {
     let mut g = c.benchmark_group("scenario");
     g.sample_size(10);
     g.bench_function("lockstep: 15 s scenario end to end", |b| {
-        let cfg = launch::config::LaunchConfig::load(None, &[]).unwrap();
-        b.iter(|| black_box(launch::sim::run(&cfg, |_| {}).unwrap()))
+        let cfg = launch_config::LaunchConfig::load(None, &[]).unwrap();
+        b.iter(|| black_box(launch_lockstep::run(&cfg, |_| {}).unwrap()))
     });
     g.finish();
 }

@@ -6,8 +6,8 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use launch::config::LaunchConfig;
-use launch::sim::Chain;
+use launch_config::LaunchConfig;
+use launch_lockstep::Chain;
 
 struct Counting;
 

@@ -18,8 +18,8 @@
 //! Needs the release binaries (`cargo build --release --workspace --bins`),
 //! or `STILLWATER_BIN_DIR`.
 
-use launch::config::LaunchConfig;
-use launch::supervisor::{run, RunOpts};
+use launch_config::LaunchConfig;
+use launch_supervisor::{run, RunOpts};
 use stillwater_tests::{bin_dir, fresh_dir};
 
 #[test]

@@ -13,7 +13,7 @@ use std::process::{Command, Output};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use launch::trace::{read_trace, TraceRow};
+use recorder::trace::{read_trace, TraceRow};
 use runtime::ipc::IpcNode;
 use shared_types::services::HW_TRUTH;
 use shared_types::{Truth, FLAG_BRAKED};

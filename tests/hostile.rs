@@ -11,7 +11,7 @@
 
 use std::time::{Duration, Instant};
 
-use launch::trace::{read_trace, TraceRow};
+use recorder::trace::{read_trace, TraceRow};
 use runtime::clock::monotonic_ns;
 use runtime::ipc::{Input, IpcNode, Output};
 use shared_types::services::{CTRL_TORQUE, EST_STATE, HW_RAW, HW_WINCH_CMD, SENSE_SAMPLE};

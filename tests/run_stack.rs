@@ -10,7 +10,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
-use launch::trace::{read_trace, TraceRow};
+use recorder::trace::{read_trace, TraceRow};
 use stillwater_tests::{bin, fresh_dir, run_with_timeout};
 
 fn stillwater() -> Command {

@@ -2,10 +2,10 @@
 //! comparison of the three controllers, the tension bounds, determinism,
 //! and the step response with and without shaping.
 
-use launch::config::LaunchConfig;
-use launch::metrics::{self, Metrics};
-use launch::sim;
-use launch::trace::TraceRow;
+use launch_config::LaunchConfig;
+use launch_lockstep as sim;
+use launch_report::metrics::{self, Metrics};
+use recorder::trace::TraceRow;
 
 fn run(sets: &[&str]) -> (LaunchConfig, Vec<TraceRow>, Metrics) {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();

@@ -8,10 +8,18 @@
 //! Units are SI and radians throughout. Vectors carry the frame they are
 //! expressed in in their name: `_p` for the platform frame {P}, `_o` for the
 //! catamaran frame {O}, `_s` for the inertial frame {S}.
+//!
+//! Beside the samples: [`topology`], the one table of the stack's processes
+//! and their services, and [`hardware`], the seam between the control stack
+//! and the winch drives and IMUs. iceoryx2's `ZeroCopySend` is derived on
+//! every sample only with the `ipc` feature (the processes turn it on through
+//! `runtime`), so a stage library never links iceoryx2.
 
 pub mod flags;
+pub mod hardware;
 pub mod samples;
 pub mod services;
+pub mod topology;
 pub mod validate;
 
 pub use flags::*;

@@ -2,12 +2,14 @@
 //! contain no pointers and derive `ZeroCopySend`, so they can live in
 //! iceoryx2 shared memory as they are.
 
+#[cfg(feature = "ipc")]
 use iceoryx2::prelude::ZeroCopySend;
 
 use crate::flags::Flags;
 
 /// The common header of every sample.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct Header {
     /// The publisher's own sequence number: +1 per published sample, restarts
@@ -44,7 +46,8 @@ impl Header {
 
 /// `hw/raw`: what the hardware reports every cycle, in sensor units before
 /// calibration (SI, but with each sensor's scale error and offset).
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct RawHw {
     pub header: Header,
@@ -64,7 +67,8 @@ pub struct RawHw {
 
 /// `hw/truth`: the simulated plant's true state, for the recorder and the
 /// tests only. No control stage subscribes to it.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct Truth {
     pub header: Header,
@@ -88,7 +92,8 @@ pub struct Truth {
 }
 
 /// `sense/sample`: calibrated, validated sensor readings in SI units.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct SenseSample {
     pub header: Header,
@@ -108,7 +113,8 @@ pub struct SenseSample {
 }
 
 /// `est/state`: the estimated state the controller acts on.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct EstState {
     pub header: Header,
@@ -136,7 +142,8 @@ pub struct EstState {
 }
 
 /// `ctrl/torque`: the torque the controller wants on the end-effector.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct TorqueCmd {
     pub header: Header,
@@ -155,7 +162,8 @@ pub struct TorqueCmd {
 }
 
 /// `hw/winch-cmd`: the four tension set-points for the winch drives.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct WinchCmd {
     pub header: Header,
@@ -170,8 +178,11 @@ pub struct WinchCmd {
 /// `hw/state`: the plant's state after each cycle, published by
 /// sim-hardware for the supervisor, which keeps the latest so that a
 /// restarted sim-hardware resumes the plant where it was (the fields of
-/// `sim_hardware::PlantState`; `header.cycle` is the cycle it closes).
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+/// `sim_hardware::PlantState`; `header.cycle` is the cycle it closes). A
+/// restarted hardware process resumes from it (`--resume FILE`, this sample
+/// as JSON).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct PlantSnapshot {
     pub header: Header,
@@ -194,8 +205,23 @@ pub struct PlantSnapshot {
     pub _pad: u32,
 }
 
+impl PlantSnapshot {
+    /// True if every number is finite (a snapshot to resume from).
+    pub fn is_finite(&self) -> bool {
+        self.theta
+            .iter()
+            .chain(&self.omega_p)
+            .chain(&self.setpoint)
+            .chain(&self.applied)
+            .chain(&self.hold_len)
+            .chain(&self.hold_tension)
+            .all(|x| x.is_finite())
+    }
+}
+
 /// `ctrl/setpoint`: an operator's attitude set-point (optional input).
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct Setpoint {
     pub header: Header,
@@ -258,7 +284,8 @@ mod tests {
 
 /// `diag/stats`: per-process statistics, published at 10 Hz by every
 /// process (see `runtime::stats`). Latencies are cumulative since start.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct Stats {
     pub header: Header,

@@ -3,8 +3,10 @@
 //! P-M waves, the catamaran's motion, the platform IMU, the carrier IMU and
 //! the winch encoders.
 //!
-//! [`SimHardware`] is the clock and the physics. Its process main (and the
-//! lockstep simulator) drives it with three calls:
+//! [`SimHardware`] is the clock and the physics. It implements the hardware
+//! seam, [`shared_types::hardware::Hardware`] ([`seam`]), through which its
+//! process's tick loop and the lockstep simulator drive it; underneath are
+//! three calls:
 //! - [`SimHardware::sample`] at each tick: the raw readings of this instant;
 //! - [`SimHardware::apply`] when a winch command arrives: the drives take it
 //!   at once (zero-order hold);
@@ -12,56 +14,15 @@
 
 pub mod config;
 pub mod plant;
+pub mod seam;
 pub mod sensors;
+pub mod state;
 pub mod winch;
 
 pub use config::{HardwareConfig, InitialState, SimConfig, WinchConfig};
 pub use plant::{Plant, PlantState};
+pub use shared_types::hardware::Refusal;
 pub use winch::WinchDrives;
-
-/// The file a restarted sim-hardware resumes from (`--resume FILE`): the
-/// plant's state after `cycle`, written by the supervisor from the latest
-/// `hw/state` sample.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct ResumeFile {
-    /// The last cycle the plant was integrated through; the clock goes on
-    /// with `cycle + 1`.
-    pub cycle: u64,
-    /// The plant and the drives.
-    pub state: PlantState,
-}
-
-impl ResumeFile {
-    /// From an `hw/state` sample.
-    pub fn from_snapshot(s: &PlantSnapshot) -> Self {
-        ResumeFile {
-            cycle: s.header.cycle,
-            state: PlantState {
-                t_ns: s.t_ns,
-                theta: s.theta,
-                omega_p: s.omega_p,
-                setpoint: s.setpoint,
-                applied: s.applied,
-                braked: s.braked != 0,
-                hold_len: s.hold_len,
-                hold_tension: s.hold_tension,
-            },
-        }
-    }
-
-    /// True if every number is finite (a file to trust).
-    pub fn is_finite(&self) -> bool {
-        let s = &self.state;
-        s.theta
-            .iter()
-            .chain(&s.omega_p)
-            .chain(&s.setpoint)
-            .chain(&s.applied)
-            .chain(&s.hold_len)
-            .chain(&s.hold_tension)
-            .all(|x| x.is_finite())
-    }
-}
 
 use platform::catamaran::CatamaranParams;
 use platform::params::{ParamError, PlatformParams};
@@ -90,17 +51,6 @@ impl HardwareSetup {
         self.sensors.validate()?;
         self.hardware.validate()
     }
-}
-
-/// Why the drives refused a winch command.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Refusal {
-    /// A tension (or another field) is not a number, or out of `[0, T_max]`.
-    Payload(Reject),
-    /// The allocator flagged it degraded (`FLAGS_FATAL`).
-    Flagged,
-    /// Its header: stale, out of order, a foreign epoch, bad stamps.
-    Header(Reject),
 }
 
 /// Counters of the hardware stage.

@@ -11,21 +11,9 @@ use platform::waves::{hermite, Waves};
 use platform::{a3, v3};
 use shared_types::{Header, Truth, PERIOD_NS};
 
+pub use crate::state::PlantState;
 use crate::winch::WinchDrives;
 use crate::HardwareSetup;
-
-/// Everything needed to resume the plant where it was.
-#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
-pub struct PlantState {
-    pub t_ns: u64,
-    pub theta: [f64; 3],
-    pub omega_p: [f64; 3],
-    pub setpoint: [f64; 4],
-    pub applied: [f64; 4],
-    pub braked: bool,
-    pub hold_len: [f64; 4],
-    pub hold_tension: [f64; 4],
-}
 
 /// Wave torque and its derivative at the two ends of one period.
 #[derive(Debug, Clone, Copy)]

@@ -12,7 +12,7 @@
 use platform::params::PlatformParams;
 
 use crate::config::WinchConfig;
-use crate::plant::PlantState;
+use crate::state::PlantState;
 
 /// What the drives are doing.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,0 +1,334 @@
+//! `stillwater-raw-hop`: the baselines of `stillwater bench`.
+//!
+//! - `--role clock|sensor|estimator|controller|allocator`: a raw iceoryx2
+//!   chain with the stack's processes, hops, services and sample types
+//!   (`RawHw` → `SenseSample` → `EstState` → `TorqueCmd` → `WinchCmd` →
+//!   back to the clock), event-driven the same way ([`runtime::ipc`]
+//!   ports, [`runtime::run_loop`] in the relays), doing no work: a relay
+//!   copies its input's header into a default output sample and publishes.
+//!   The clock is the stack's own tick loop (`runtime::tick`) over a
+//!   hardware that does nothing: it ticks on absolute 1 kHz deadlines,
+//!   publishes `RawHw` (`origin_ns` = its wake-up) and records
+//!   `e2e_latency` on the arrival of the `WinchCmd` of that cycle, and its
+//!   `tick_jitter`.
+//! - `--role floor`: the scheduling floor, an absolute-deadline 1 kHz
+//!   sleeper (what cyclictest measures): `wakeup` = actual minus ideal
+//!   wake-up.
+//!
+//! Each role applies its RT settings (`--priority`, `--cpus`,
+//! `--mlockall`; `RUN_DIR/raw-ROLE.rt.json`), writes `RUN_DIR/raw-ROLE.ready`
+//! (its pid) once its ports exist, and at the end `raw-ROLE.<hist>.hgrm`,
+//! `raw-ROLE.hist.json` and `raw-ROLE.counters.json` (with
+//! `allocations_after_warmup`). The clock and the floor end by themselves
+//! after `--cycles`; relays on SIGTERM/SIGINT.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::{Parser, ValueEnum};
+use iceoryx2::prelude::ZeroCopySend;
+use runtime::clock::{age_ns, monotonic_ns, sleep_until_ns, Wake};
+use runtime::cycle::{run_loop, Control, LoopSettings, WakeReason};
+use runtime::process::RateLimited;
+use runtime::rt::RtSettings;
+use runtime::shutdown::shutdown_requested;
+use runtime::tick::{wait_connected, ClockHists, HwPorts, TickCounters, TickLoop};
+use runtime::{IpcNode, StageTimers};
+use shared_types::hardware::{Arrival, Hardware, Refusal, ResumeError, Tick};
+use shared_types::services::{CTRL_TORQUE, EST_STATE, HW_RAW, HW_WINCH_CMD, SENSE_SAMPLE};
+use shared_types::{
+    EstState, HasHeader, Header, PlantSnapshot, RawHw, SenseSample, TorqueCmd, Truth, WinchCmd,
+    PERIOD_NS,
+};
+
+runtime::count_allocations!();
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Role {
+    Clock,
+    Sensor,
+    Estimator,
+    Controller,
+    Allocator,
+    Floor,
+}
+
+impl Role {
+    fn name(self) -> &'static str {
+        match self {
+            Role::Clock => "clock",
+            Role::Sensor => "sensor",
+            Role::Estimator => "estimator",
+            Role::Controller => "controller",
+            Role::Allocator => "allocator",
+            Role::Floor => "floor",
+        }
+    }
+}
+
+/// A baseline process of `stillwater bench` (a raw iceoryx2 chain, or the
+/// scheduling floor); normally started by the bench.
+#[derive(Debug, Parser)]
+#[command(name = "stillwater-raw-hop")]
+struct Args {
+    /// What this process is.
+    #[arg(long, value_enum)]
+    role: Role,
+    /// Where ready, RT report, histograms and counters go.
+    #[arg(long)]
+    run_dir: PathBuf,
+    /// The iceoryx2 prefix (chain roles).
+    #[arg(long, env = runtime::ipc::PREFIX_ENV, default_value = "swraw_")]
+    prefix: String,
+    /// Cycles to tick (clock, floor).
+    #[arg(long, default_value_t = 10_000)]
+    cycles: u64,
+    /// SCHED_FIFO priority; 0: SCHED_OTHER.
+    #[arg(long, default_value_t = 0)]
+    priority: u8,
+    /// CPUs to run on, comma-separated; empty: any.
+    #[arg(long, value_delimiter = ',')]
+    cpus: Vec<usize>,
+    /// mlockall(MCL_CURRENT|MCL_FUTURE).
+    #[arg(long)]
+    mlockall: bool,
+    /// End-to-end deadline (µs) for the clock's deadline misses.
+    #[arg(long, default_value_t = 800)]
+    deadline_us: u64,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    runtime::process::init_logging();
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("stillwater-raw-hop ({}): error: {e:#}", args.role.name());
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn file(dir: &Path, role: Role, suffix: &str) -> PathBuf {
+    dir.join(format!("raw-{}.{suffix}", role.name()))
+}
+
+fn write_json(dir: &Path, role: Role, suffix: &str, v: &serde_json::Value) -> anyhow::Result<()> {
+    std::fs::write(
+        file(dir, role, suffix),
+        serde_json::to_string_pretty(v)? + "\n",
+    )?;
+    Ok(())
+}
+
+fn run(a: &Args) -> anyhow::Result<()> {
+    if let Err(e) = runtime::parent::die_with_parent() {
+        if matches!(e, runtime::parent::ParentError::Orphaned { .. }) {
+            anyhow::bail!("{e}");
+        }
+    }
+    std::fs::create_dir_all(&a.run_dir)?;
+    let rt = runtime::rt::apply(&RtSettings {
+        priority: (a.priority > 0).then_some(a.priority),
+        cpus: a.cpus.clone(),
+        mlockall: a.mlockall,
+        prefault_stack_kib: 256,
+    });
+    write_json(&a.run_dir, a.role, "rt.json", &serde_json::to_value(&rt)?)?;
+    runtime::shutdown::install();
+    let name = format!("raw-{}", a.role.name());
+    match a.role {
+        Role::Floor => floor(a, &name),
+        Role::Clock => clock(a, &name),
+        Role::Sensor => relay::<RawHw, SenseSample>(a, &name, HW_RAW, SENSE_SAMPLE),
+        Role::Estimator => relay::<SenseSample, EstState>(a, &name, SENSE_SAMPLE, EST_STATE),
+        Role::Controller => relay::<EstState, TorqueCmd>(a, &name, EST_STATE, CTRL_TORQUE),
+        Role::Allocator => relay::<TorqueCmd, WinchCmd>(a, &name, CTRL_TORQUE, HW_WINCH_CMD),
+    }
+}
+
+fn ready(a: &Args) -> anyhow::Result<()> {
+    let p = file(&a.run_dir, a.role, "ready");
+    let tmp = a.run_dir.join(format!(".raw-{}.ready.tmp", a.role.name()));
+    std::fs::write(&tmp, format!("{}\n", std::process::id()))?;
+    std::fs::rename(tmp, p)?;
+    Ok(())
+}
+
+fn finish(
+    a: &Args,
+    name: &str,
+    timers: &StageTimers,
+    counters: serde_json::Value,
+) -> anyhow::Result<()> {
+    runtime::alloc_count::freeze();
+    timers.write_histograms(&a.run_dir, name)?;
+    let mut c = counters;
+    runtime::alloc_count::annotate(&mut c);
+    write_json(&a.run_dir, a.role, "counters.json", &c)
+}
+
+/// The scheduling floor: wake-up latency of an absolute-deadline sleeper.
+fn floor(a: &Args, name: &str) -> anyhow::Result<()> {
+    let mut timers = StageTimers::new()?;
+    let wakeup = timers.add("wakeup")?;
+    ready(a)?;
+    let start = monotonic_ns() + PERIOD_NS;
+    let mut k = 0u64;
+    let mut overruns = 0u64;
+    while k < a.cycles && !shutdown_requested() {
+        let t_k = start + k * PERIOD_NS;
+        if sleep_until_ns(t_k) == Wake::Interrupted {
+            continue;
+        }
+        let now = monotonic_ns();
+        timers.record(wakeup, age_ns(now, t_k));
+        timers.record_arrival(now);
+        if now >= t_k + PERIOD_NS {
+            overruns += 1;
+        }
+        k += 1;
+    }
+    finish(
+        a,
+        name,
+        &timers,
+        serde_json::json!({ "cycles": k, "overruns": overruns }),
+    )
+}
+
+/// The raw chain's hardware: reads nothing (a default sample), takes every
+/// command, has no truth and nothing to resume. The baseline of the stack's
+/// clock with the hardware's work taken out.
+struct NoHardware {
+    seq: u64,
+    epoch: u32,
+}
+
+impl Hardware for NoHardware {
+    fn read(&mut self, tick: Tick) -> RawHw {
+        let mut raw = RawHw::default();
+        raw.header.seq = self.seq;
+        raw.header.cycle = tick.cycle;
+        raw.header.origin_ns = tick.now_ns;
+        raw.header.stamp_ns = tick.now_ns;
+        raw.header.epoch = self.epoch;
+        self.seq += 1;
+        raw
+    }
+
+    fn truth(&mut self, _header: Header) -> Option<Truth> {
+        None
+    }
+
+    fn write(&mut self, _cmd: &WinchCmd, _at: Arrival) -> Result<(), Refusal> {
+        Ok(())
+    }
+
+    fn hold_until(&mut self, _t_ns: u64) {}
+
+    fn enter_safe_state(&mut self) -> bool {
+        false
+    }
+
+    fn snapshot(&self, cycle: u64, now_ns: u64) -> PlantSnapshot {
+        let mut s = PlantSnapshot::default();
+        s.header.cycle = cycle;
+        s.header.origin_ns = now_ns;
+        s.header.stamp_ns = now_ns;
+        s
+    }
+
+    fn resume(&mut self, _snapshot: &PlantSnapshot) -> Result<(), ResumeError> {
+        Err(ResumeError::Unsupported(
+            "the raw chain's clock starts afresh",
+        ))
+    }
+}
+
+/// The raw chain's clock: the stack's own tick loop
+/// ([`runtime::tick::TickLoop`]) over [`NoHardware`], with the two
+/// control-path ports alone (no truth, no snapshot, no stats).
+fn clock(a: &Args, name: &str) -> anyhow::Result<()> {
+    let node = IpcNode::new(name, Some(&a.prefix))?;
+    let epoch = runtime::ipc::new_epoch();
+    let mut ports = HwPorts::control(&node, epoch)?;
+    let mut timers = StageTimers::new()?;
+    let hists = ClockHists::add(&mut timers)?;
+    ready(a)?;
+    let mut c = TickCounters {
+        process: "raw-clock",
+        epoch,
+        cycles_planned: a.cycles,
+        stopped_by: "not connected",
+        ..TickCounters::default()
+    };
+    if wait_connected(&ports)? {
+        let mut hw = NoHardware { seq: 0, epoch };
+        let mut clock = TickLoop {
+            hw: &mut hw,
+            ports: &mut ports,
+            timers: &mut timers,
+            hists,
+            deadline_ns: a.deadline_us * 1_000,
+            c: &mut c,
+            io_warn: RateLimited::default(),
+        };
+        c.stopped_by = clock.run(0, a.cycles);
+    }
+    c.input = ports.cmd.counters();
+    c.lost = c.input.lost();
+    let counters = serde_json::to_value(&c)?;
+    finish(a, name, &timers, counters)
+}
+
+/// A relay: the input's header into a default output sample, published.
+fn relay<In, Out>(
+    a: &Args,
+    name: &str,
+    input: &'static str,
+    output: &'static str,
+) -> anyhow::Result<()>
+where
+    In: std::fmt::Debug + Copy + ZeroCopySend + HasHeader + 'static,
+    Out: std::fmt::Debug + Copy + ZeroCopySend + HasHeader + Default + 'static,
+{
+    let node = IpcNode::new(name, Some(&a.prefix))?;
+    let input = node.input::<In>(input)?;
+    let mut out = node.output::<Out>(output)?;
+    out.set_epoch(runtime::ipc::new_epoch());
+    let mut timers = StageTimers::new()?;
+    ready(a)?;
+    let (mut cycles, mut errors) = (0u64, 0u64);
+    let settings = LoopSettings::new(Duration::from_nanos(5 * PERIOD_NS));
+    let exit = run_loop(&[&input], settings, |why| {
+        if let WakeReason::Input(_) = why {
+            match input.drain_latest() {
+                Ok(Some(s)) => {
+                    let now = monotonic_ns();
+                    timers.record_arrival(now);
+                    timers.record(StageTimers::INPUT_AGE, age_ns(now, s.header().origin_ns));
+                    let mut o = Out::default();
+                    *o.header_mut() = *s.header();
+                    if out.publish_stamped(o, monotonic_ns()).is_err() {
+                        errors += 1;
+                    }
+                    cycles += 1;
+                }
+                Ok(None) => {}
+                Err(_) => errors += 1,
+            }
+        }
+        Control::Continue
+    });
+    let counters = serde_json::json!({
+        "cycles": cycles,
+        "errors": errors,
+        "lost": input.counters().lost(),
+        "input": input.counters(),
+    });
+    finish(a, name, &timers, counters)?;
+    exit?;
+    Ok(())
+}

@@ -1,0 +1,274 @@
+//! Fault plans of `stillwater run`: the schema of `[[faults]]` and
+//! `--fault`, checked before anything starts.
+//!
+//! A fault plan comes from `[[faults]]` entries of the launch file and from
+//! `stillwater run --fault "..."` (appended to them), e.g.
+//! `kill controller @5s`, `stop estimator @8s for 300ms`,
+//! `kill-supervisor @6s`. Times are *scenario* time (sim-hardware's cycle ×
+//! 1 ms, as in the trace); `for` is wall time. Everything is checked before
+//! anything starts ([`plan`]); a refused entry names its key.
+
+use serde::{Deserialize, Serialize};
+
+use shared_types::topology;
+
+/// One `[[faults]]` entry (also what `--fault` is parsed into).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultEntry {
+    /// Scenario time of the fault (s).
+    pub at_s: f64,
+    /// "kill" (SIGKILL), "stop" (SIGSTOP, then SIGCONT after `for_ms`),
+    /// "kill-supervisor" (the supervisor SIGKILLs itself).
+    pub kind: String,
+    /// The process ("sim-hardware", "sensor", ..., "recorder"); none for
+    /// "kill-supervisor".
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub process: Option<String>,
+    /// How long a "stop" lasts (ms, wall time).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub for_ms: Option<u64>,
+}
+
+/// What a planned fault does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FaultKind {
+    /// SIGKILL to the process.
+    Kill,
+    /// SIGSTOP, SIGCONT after `for_ms`.
+    Stop,
+    /// The supervisor SIGKILLs itself.
+    KillSupervisor,
+}
+
+/// A checked planned fault.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannedFault {
+    /// Scenario time (s).
+    pub at_s: f64,
+    /// What.
+    pub kind: FaultKind,
+    /// To whom (not for [`FaultKind::KillSupervisor`]).
+    pub process: Option<&'static str>,
+    /// For [`FaultKind::Stop`]: how long (ms).
+    pub for_ms: u64,
+    /// The entry as written, for logs.
+    pub text: String,
+}
+
+/// A refused fault plan entry.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{key}: {message}")]
+pub struct PlanError {
+    /// `faults[i].field` or `--fault[i]`.
+    pub key: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+fn parse_time_ms(s: &str) -> Option<f64> {
+    let s = s.trim();
+    let (num, scale) = if let Some(n) = s.strip_suffix("ms") {
+        (n, 1.0)
+    } else if let Some(n) = s.strip_suffix('s') {
+        (n, 1000.0)
+    } else {
+        return None;
+    };
+    let v: f64 = num.trim().parse().ok()?;
+    Some(v * scale)
+}
+
+/// Parses one `--fault` text: `KIND [PROCESS] @TIME [for DURATION]`,
+/// TIME and DURATION with a unit (`s` or `ms`).
+pub fn parse_cli(text: &str) -> Result<FaultEntry, String> {
+    let words: Vec<&str> = text.split_whitespace().collect();
+    let usage = "expected `kill NAME @3s`, `stop NAME @3s for 400ms` or `kill-supervisor @3s`";
+    let Some((&kind, rest)) = words.split_first() else {
+        return Err(format!("empty; {usage}"));
+    };
+    let (process, rest) = match rest.split_first() {
+        Some((w, r)) if !w.starts_with('@') => (Some(w.to_string()), r),
+        _ => (None, rest),
+    };
+    let Some((at, rest)) = rest.split_first() else {
+        return Err(format!("no time (`@3s`); {usage}"));
+    };
+    let at_ms = at
+        .strip_prefix('@')
+        .and_then(parse_time_ms)
+        .ok_or_else(|| format!("bad time {at:?} (e.g. `@3s`, `@2500ms`); {usage}"))?;
+    let for_ms = match rest {
+        [] => None,
+        ["for", d] => {
+            let ms = parse_time_ms(d)
+                .ok_or_else(|| format!("bad duration {d:?} (e.g. `400ms`, `1s`); {usage}"))?;
+            if !(ms.is_finite() && ms >= 0.0) {
+                return Err(format!("bad duration {d:?}: must be >= 0"));
+            }
+            Some(ms.round() as u64)
+        }
+        _ => return Err(format!("unexpected {:?}; {usage}", rest.join(" "))),
+    };
+    Ok(FaultEntry {
+        at_s: at_ms / 1000.0,
+        kind: kind.to_string(),
+        process,
+        for_ms,
+    })
+}
+
+/// Checks the fault plan of a run lasting `duration_s`: every entry of
+/// `entries` (keys `faults[i].…`, or `--fault[i]` for the last `n_cli`,
+/// which came from the command line). Sorted by time.
+pub fn plan(
+    entries: &[FaultEntry],
+    n_cli: usize,
+    duration_s: f64,
+) -> Result<Vec<PlannedFault>, PlanError> {
+    let names: Vec<&str> = topology::start_order().iter().map(|p| p.name).collect();
+    let n_file = entries.len().saturating_sub(n_cli);
+    let mut out = Vec::new();
+    for (i, e) in entries.iter().enumerate() {
+        let key = |field: &str| {
+            if i >= n_file {
+                format!("--fault[{}] ({field})", i - n_file)
+            } else {
+                format!("faults[{i}].{field}")
+            }
+        };
+        let err = |field: &str, message: String| PlanError {
+            key: key(field),
+            message,
+        };
+        if !(e.at_s.is_finite() && e.at_s >= 0.0) {
+            return Err(err(
+                "at_s",
+                format!("must be a time >= 0 s, got {}", e.at_s),
+            ));
+        }
+        if e.at_s >= duration_s {
+            return Err(err(
+                "at_s",
+                format!(
+                    "{} s is not before the end of the run (run.duration_s = {duration_s})",
+                    e.at_s
+                ),
+            ));
+        }
+        let kind = match e.kind.as_str() {
+            "kill" => FaultKind::Kill,
+            "stop" => FaultKind::Stop,
+            "kill-supervisor" => FaultKind::KillSupervisor,
+            k => {
+                return Err(err(
+                    "kind",
+                    format!("unknown kind {k:?}: one of \"kill\", \"stop\", \"kill-supervisor\""),
+                ))
+            }
+        };
+        let process = match (kind, &e.process) {
+            (FaultKind::KillSupervisor, None) => None,
+            (FaultKind::KillSupervisor, Some(p)) => {
+                return Err(err(
+                    "process",
+                    format!("kill-supervisor takes no process, got {p:?}"),
+                ))
+            }
+            (_, None) => return Err(err("process", "missing: which process".into())),
+            (_, Some(p)) => match names.iter().find(|n| **n == p.as_str()) {
+                Some(n) => Some(*n),
+                None => {
+                    return Err(err(
+                        "process",
+                        format!("unknown process {p:?}: one of {}", names.join(", ")),
+                    ))
+                }
+            },
+        };
+        let for_ms = match (kind, e.for_ms) {
+            (FaultKind::Stop, Some(ms)) if ms > 0 && ms <= 600_000 => ms,
+            (FaultKind::Stop, Some(ms)) => {
+                return Err(err("for_ms", format!("must be in 1..=600000 ms, got {ms}")))
+            }
+            (FaultKind::Stop, None) => {
+                return Err(err("for_ms", "missing: how long the stop lasts".into()))
+            }
+            (_, Some(_)) => {
+                return Err(err(
+                    "for_ms",
+                    format!("only for \"stop\", not {:?}", e.kind),
+                ))
+            }
+            (_, None) => 0,
+        };
+        let text = match (process, kind) {
+            (None, _) => format!("kill-supervisor @{}s", e.at_s),
+            (Some(p), FaultKind::Stop) => format!("stop {p} @{}s for {for_ms}ms", e.at_s),
+            (Some(p), _) => format!("kill {p} @{}s", e.at_s),
+        };
+        out.push(PlannedFault {
+            at_s: e.at_s,
+            kind,
+            process,
+            for_ms,
+            text,
+        });
+    }
+    out.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cli_faults_parse() {
+        let e = parse_cli("kill controller @5s").unwrap();
+        assert_eq!(e.kind, "kill");
+        assert_eq!(e.process.as_deref(), Some("controller"));
+        assert_eq!(e.at_s, 5.0);
+        let e = parse_cli("stop estimator @8s for 300ms").unwrap();
+        assert_eq!(e.for_ms, Some(300));
+        let e = parse_cli("kill-supervisor @2500ms").unwrap();
+        assert_eq!(e.process, None);
+        assert_eq!(e.at_s, 2.5);
+        assert!(parse_cli("kill controller 5s").is_err());
+        assert!(parse_cli("stop estimator @8s for").is_err());
+        assert!(parse_cli("").is_err());
+    }
+
+    #[test]
+    fn plans_are_checked_with_their_key() {
+        let ok = |s: &str| parse_cli(s).unwrap();
+        let p = plan(
+            &[
+                ok("stop estimator @2s for 300ms"),
+                ok("kill controller @1s"),
+            ],
+            1,
+            5.0,
+        )
+        .unwrap();
+        assert_eq!(p[0].process, Some("controller"));
+        assert_eq!(p[1].kind, FaultKind::Stop);
+        let e = plan(&[ok("kill nobody @1s")], 0, 5.0).unwrap_err();
+        assert_eq!(e.key, "faults[0].process");
+        let mut neg = ok("kill sensor @1s");
+        neg.at_s = -1.0;
+        let e = plan(&[neg], 1, 5.0).unwrap_err();
+        assert!(e.key.starts_with("--fault[0]"), "{e}");
+        let e = plan(&[ok("kill sensor @6s")], 0, 5.0).unwrap_err();
+        assert_eq!(e.key, "faults[0].at_s");
+        let e = plan(&[ok("stop sensor @1s")], 0, 5.0).unwrap_err();
+        assert_eq!(e.key, "faults[0].for_ms");
+        let e = plan(&[ok("kill sensor @1s for 3ms")], 0, 5.0).unwrap_err();
+        assert_eq!(e.key, "faults[0].for_ms");
+        let e = plan(&[ok("kill-supervisor sensor @1s")], 0, 5.0).unwrap_err();
+        assert_eq!(e.key, "faults[0].process");
+        let e = plan(&[ok("explode sensor @1s")], 0, 5.0).unwrap_err();
+        assert_eq!(e.key, "faults[0].kind");
+    }
+}

@@ -1,0 +1,253 @@
+//! The launch-file schema of stillwater (`[[faults]]` plans in [`faults`],
+//! the layering of files and `--set` in [`overlay`]).
+//!
+//! The launch file: one TOML document with a section per part of the
+//! stack, deserialised into typed parameter sets. Every key has a default
+//! (`launch/default.toml`, embedded in the binary); a user's launch file and
+//! `--set KEY=VALUE` override keys of it, and an unknown key is an error.
+
+pub mod faults;
+pub mod overlay;
+
+use allocator::AllocatorConfig;
+use controller::{ControllerConfig, ReferenceConfig};
+use estimator::EstimatorConfig;
+use platform::catamaran::CatamaranParams;
+use platform::params::{ParamError, PlatformParams};
+use platform::sensors::SensorSpecs;
+use platform::waves::WaveParams;
+use sensor::SensorConfig;
+use serde::{Deserialize, Serialize};
+use shared_types::topology::ProcessesConfig;
+use sim_hardware::{HardwareConfig, HardwareSetup, InitialState, SimConfig, WinchConfig};
+
+use crate::overlay::OverlayError;
+
+/// The embedded default launch file: the paper's Section V set-up with waves
+/// and catamaran motion on.
+pub const DEFAULT_TOML: &str = include_str!("../../default.toml");
+
+/// Launch-file tables whose contents are free-form (lists of entries).
+pub const OPEN_TABLES: &[&str] = &["faults"];
+
+/// `[run]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    /// Length of the scenario (s).
+    pub duration_s: f64,
+    /// Seed of the waves and the sensor errors.
+    pub seed: u64,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        RunConfig {
+            duration_s: 15.0,
+            seed: 1,
+        }
+    }
+}
+
+/// `[supervisor]`: how `stillwater run` watches and restarts the processes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SupervisorConfig {
+    /// A process whose `diag/stats` heartbeat has not progressed for this
+    /// long is hung: SIGKILLed and restarted (ms).
+    pub hang_timeout_ms: u64,
+    /// Restarts allowed per process; one more failure stops the stack.
+    pub restart_budget: u32,
+    /// Delay before the first restart of a process (ms); doubled at each
+    /// further restart of it.
+    pub backoff_initial_ms: u64,
+    /// The longest delay before a restart (ms).
+    pub backoff_max_ms: u64,
+}
+
+impl Default for SupervisorConfig {
+    fn default() -> Self {
+        SupervisorConfig {
+            hang_timeout_ms: 200,
+            restart_budget: 5,
+            backoff_initial_ms: 20,
+            backoff_max_ms: 1000,
+        }
+    }
+}
+
+impl SupervisorConfig {
+    /// Refuse values that cannot work, naming the key.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        if !(50..=60_000).contains(&self.hang_timeout_ms) {
+            return Err(ParamError::new(
+                "supervisor.hang_timeout_ms",
+                "must be in 50..=60000 ms (diag/stats comes at 10 Hz)",
+            ));
+        }
+        if self.backoff_initial_ms > 60_000 {
+            return Err(ParamError::new(
+                "supervisor.backoff_initial_ms",
+                "must be at most 60000 ms",
+            ));
+        }
+        if self.backoff_max_ms < self.backoff_initial_ms || self.backoff_max_ms > 600_000 {
+            return Err(ParamError::new(
+                "supervisor.backoff_max_ms",
+                "must be in backoff_initial_ms..=600000 ms",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The whole launch file.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LaunchConfig {
+    pub run: RunConfig,
+    pub platform: PlatformParams,
+    pub waves: WaveParams,
+    pub catamaran: CatamaranParams,
+    pub sensors: SensorSpecs,
+    pub sim: SimConfig,
+    pub winch: WinchConfig,
+    pub initial: InitialState,
+    pub sensor: SensorConfig,
+    pub estimator: EstimatorConfig,
+    pub controller: ControllerConfig,
+    pub reference: ReferenceConfig,
+    pub allocator: AllocatorConfig,
+    pub processes: ProcessesConfig,
+    pub supervisor: SupervisorConfig,
+    /// `[[faults]]`: the fault plan of `stillwater run` (see
+    /// [`crate::faults`]); checked by [`crate::faults::plan`].
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<crate::faults::FaultEntry>,
+}
+
+/// Why a launch configuration was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error(transparent)]
+    Overlay(#[from] OverlayError),
+    #[error("invalid value: {0}")]
+    Param(#[from] ParamError),
+    #[error("invalid value: {0}")]
+    Process(#[from] shared_types::topology::SettingError),
+}
+
+impl ConfigError {
+    /// Exit code for a refused configuration: 2, nothing run.
+    pub fn exit_code(&self) -> i32 {
+        2
+    }
+}
+
+impl LaunchConfig {
+    /// Load the default, overlay the user's file (`path` and its text) and
+    /// the `--set` overrides, deserialise and validate everything.
+    pub fn load(
+        user: Option<(&std::path::Path, &str)>,
+        sets: &[String],
+    ) -> Result<Self, ConfigError> {
+        let value = overlay::load_layers(DEFAULT_TOML, user, sets, OPEN_TABLES)?;
+        let cfg: LaunchConfig = overlay::to_typed(value)?;
+        cfg.validate()?;
+        cfg.processes
+            .validate(shared_types::topology::cpu_count())?;
+        Ok(cfg)
+    }
+
+    /// Refuse values that make no sense, naming the key.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let d = self.run.duration_s;
+        if !(d.is_finite() && d > 0.0 && d <= 86_400.0) {
+            return Err(ParamError::new("run.duration_s", "must be in (0, 86400] s"));
+        }
+        self.hardware().validate()?;
+        self.sensor_validate()?;
+        self.estimator.validate()?;
+        self.controller.validate()?;
+        self.reference.validate()?;
+        self.allocator.validate()?;
+        self.supervisor.validate()?;
+        Ok(())
+    }
+
+    fn sensor_validate(&self) -> Result<(), ParamError> {
+        self.sensor.validate()
+    }
+
+    /// The hardware stage's set-up.
+    pub fn hardware(&self) -> HardwareSetup {
+        HardwareSetup {
+            platform: self.platform.clone(),
+            waves: self.waves.clone(),
+            catamaran: self.catamaran.clone(),
+            sensors: self.sensors.clone(),
+            hardware: HardwareConfig {
+                sim: self.sim.clone(),
+                winch: self.winch.clone(),
+                initial: self.initial.clone(),
+            },
+            seed: self.run.seed,
+        }
+    }
+
+    /// Number of 1 ms cycles of the scenario.
+    pub fn cycles(&self) -> u64 {
+        (self.run.duration_s * 1e9 / shared_types::PERIOD_NS as f64).round() as u64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The embedded file is the typed default: every key documented there
+    /// is the one the code uses, and no key of the code is missing there.
+    #[test]
+    fn embedded_default_is_the_typed_default() {
+        let cfg = LaunchConfig::load(None, &[]).expect("the embedded default loads");
+        assert_eq!(cfg, LaunchConfig::default());
+        let file: toml::Value = toml::from_str(DEFAULT_TOML).unwrap();
+        let typed = toml::Value::try_from(LaunchConfig::default()).unwrap();
+        fn keys(v: &toml::Value, prefix: &str, out: &mut Vec<String>) {
+            if let toml::Value::Table(t) = v {
+                for (k, v) in t {
+                    let p = if prefix.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{prefix}.{k}")
+                    };
+                    out.push(p.clone());
+                    keys(v, &p, out);
+                }
+            }
+        }
+        let (mut a, mut b) = (vec![], vec![]);
+        keys(&file, "", &mut a);
+        keys(&typed, "", &mut b);
+        a.retain(|k| !OPEN_TABLES.iter().any(|o| k.starts_with(o)));
+        a.sort();
+        b.sort();
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn bad_values_name_their_key() {
+        let e = LaunchConfig::load(None, &["controller.digftsmc.a1=0.5".into()]).unwrap_err();
+        assert!(e.to_string().contains("controller.digftsmc.a1"), "{e}");
+        let e = LaunchConfig::load(None, &["waves.gian=1".into()]).unwrap_err();
+        assert!(e.to_string().contains("waves.gian"), "{e}");
+        let e = LaunchConfig::load(None, &["run.duration_s=-1".into()]).unwrap_err();
+        assert!(e.to_string().contains("run.duration_s"), "{e}");
+        let e = LaunchConfig::load(None, &["reference.scenario=circle".into()]).unwrap_err();
+        assert!(e.to_string().contains("reference.scenario"), "{e}");
+        let ok = LaunchConfig::load(None, &["waves.gain=0".into(), "sensors.ideal=true".into()])
+            .unwrap();
+        assert_eq!(ok.waves.gain, 0.0);
+        assert!(ok.sensors.ideal);
+    }
+}

@@ -1,0 +1,114 @@
+//! The lockstep simulator: the five stage structs chained in one thread, in
+//! the same order and with the same sample types as the processes, on a
+//! simulated clock. Deterministic: the same configuration gives a
+//! bit-identical trace. The simulated hardware is driven through the
+//! hardware seam ([`Hardware`]), as the hardware process's tick loop drives
+//! it.
+
+use allocator::AllocatorStage;
+use controller::ControllerStage;
+use estimator::EstimatorStage;
+use sensor::SensorStage;
+use shared_types::hardware::{Arrival, Hardware, Tick};
+use shared_types::PERIOD_NS;
+use sim_hardware::SimHardware;
+
+use launch_config::LaunchConfig;
+use recorder::record;
+use recorder::trace::TraceRow;
+
+/// The five stages of one run.
+pub struct Chain {
+    pub hw: SimHardware,
+    pub sensor: SensorStage,
+    pub estimator: EstimatorStage,
+    pub controller: ControllerStage,
+    pub allocator: AllocatorStage,
+    delay_ns: u64,
+}
+
+/// Counters of a lockstep run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct SimCounters {
+    pub cycles: u64,
+    pub commands_rejected: u64,
+    pub tension_saturated: u64,
+    pub controller_rejected: u64,
+}
+
+impl Chain {
+    /// Build every stage of `cfg` (epoch 1 for all: one lockstep run).
+    pub fn new(cfg: &LaunchConfig) -> anyhow::Result<Self> {
+        let epoch = 1;
+        Ok(Chain {
+            hw: SimHardware::new(&cfg.hardware(), epoch)?,
+            sensor: SensorStage::new(&cfg.sensor, &cfg.sensors, epoch)?,
+            estimator: EstimatorStage::new(&cfg.estimator, &cfg.platform, &cfg.sensors, epoch)?,
+            controller: ControllerStage::new(
+                &cfg.controller,
+                &cfg.reference,
+                &cfg.platform,
+                epoch,
+            )?,
+            allocator: AllocatorStage::new(&cfg.allocator, &cfg.platform, epoch)?,
+            delay_ns: u64::from(cfg.sim.command_delay_us) * 1000,
+        })
+    }
+
+    /// One 1 ms cycle: sample, sense, estimate, control, allocate, apply
+    /// (after the configured transport delay), integrate to the next tick.
+    pub fn cycle(&mut self) -> TraceRow {
+        // The hardware seam, as the process's tick loop drives it, on the
+        // simulated clock: scenario time and header time are one.
+        let t = self.hw.time_ns();
+        let raw = self.hw.read(Tick {
+            cycle: t / PERIOD_NS,
+            now_ns: t,
+        });
+        // The ground truth, which only a simulation has, for the trace.
+        let truth = self.hw.truth(raw.header);
+        let sense = self.sensor.step(&raw, t);
+        let est = self.estimator.step(&sense, t);
+        let torque = self.controller.step(&est, t);
+        let cmd = self.allocator.step(&torque, t);
+        let t_apply = t + self.delay_ns;
+        // A refused command leaves the drives as they were (and is counted).
+        let _ = self.hw.write(
+            &cmd,
+            Arrival {
+                t_ns: t_apply,
+                now_ns: t_apply,
+            },
+        );
+        self.hw.hold_until(t + PERIOD_NS);
+        record::row(&truth, &est, &torque, &cmd)
+    }
+
+    /// The counters so far.
+    pub fn counters(&self, cycles: u64) -> SimCounters {
+        SimCounters {
+            cycles,
+            commands_rejected: self.hw.counters().commands_rejected,
+            tension_saturated: self.allocator.saturated_count(),
+            controller_rejected: self.controller.rejected(),
+        }
+    }
+}
+
+/// Run the scenario of `cfg` to its end; `on_progress` is called every
+/// 1000 cycles with the cycles done.
+pub fn run(
+    cfg: &LaunchConfig,
+    mut on_progress: impl FnMut(u64),
+) -> anyhow::Result<(Vec<TraceRow>, SimCounters)> {
+    let mut chain = Chain::new(cfg)?;
+    let n = cfg.cycles();
+    let mut rows = Vec::with_capacity(n as usize);
+    for k in 0..n {
+        rows.push(chain.cycle());
+        if (k + 1) % 1000 == 0 {
+            on_progress(1000);
+        }
+    }
+    Ok((rows, chain.counters(n)))
+}

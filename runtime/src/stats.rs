@@ -1,0 +1,110 @@
+//! The 10 Hz `diag/stats` publisher.
+//!
+//! Each process keeps its [`Counters`] (plain integers it increments in its
+//! loop) and its [`StageTimers`]; on every housekeeping tick it calls
+//! [`StatsPublisher::publish`], which fills one [`shared_types::Stats`]
+//! sample and publishes it. Computing the percentiles scans the histograms
+//! (tens of µs): that is why it happens at 10 Hz on the tick, not per cycle.
+
+use shared_types::services::DIAG_STATS;
+use shared_types::topology::ProcessSpec;
+use shared_types::{Header, Stats};
+
+use crate::ipc::{IpcError, IpcNode, Output};
+use crate::timing::StageTimers;
+
+/// The rate of `diag/stats`.
+pub const STATS_PERIOD: std::time::Duration = std::time::Duration::from_millis(100);
+
+/// The counters a process loop keeps, all since start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct Counters {
+    /// Cycles computed.
+    pub cycles: u64,
+    /// Input samples rejected by validation.
+    pub rejected: u64,
+    /// Input samples lost (e.g. the sum of the inputs' `InputCounters::lost`).
+    pub lost: u64,
+    /// Deadline misses.
+    pub deadline_misses: u64,
+}
+
+/// Publishes one [`Stats`] sample per call on `diag/stats`.
+#[derive(Debug)]
+pub struct StatsPublisher {
+    output: Output<Stats>,
+    process: &'static ProcessSpec,
+    pid: u32,
+    heartbeat: u64,
+    last_publish_ns: Option<u64>,
+}
+
+impl StatsPublisher {
+    /// Creates the `diag/stats` output of `process` on `node`.
+    pub fn new(node: &IpcNode, process: &'static ProcessSpec) -> Result<Self, IpcError> {
+        Ok(StatsPublisher {
+            output: node.output::<Stats>(DIAG_STATS)?,
+            process,
+            pid: std::process::id(),
+            heartbeat: 0,
+            last_publish_ns: None,
+        })
+    }
+
+    /// The sample [`Self::publish`] would send now (for tests and logs).
+    pub fn sample(&self, counters: &Counters, timers: &StageTimers, now_ns: u64) -> Stats {
+        Stats {
+            header: Header {
+                origin_ns: now_ns,
+                ..Header::default()
+            },
+            process: self.process.code,
+            pid: self.pid,
+            cycles: counters.cycles,
+            rejected: counters.rejected,
+            lost: counters.lost,
+            deadline_misses: counters.deadline_misses,
+            input_age_p99_ns: timers.value_at_quantile_ns(StageTimers::INPUT_AGE, 0.99),
+            compute_p99_ns: timers.value_at_quantile_ns(StageTimers::COMPUTE, 0.99),
+            compute_max_ns: timers.max_ns(StageTimers::COMPUTE),
+            heartbeat: self.heartbeat + 1,
+        }
+    }
+
+    /// Publishes the stats now (header stamped with `now_ns`, own sequence
+    /// and epoch), heartbeat +1.
+    pub fn publish(
+        &mut self,
+        counters: &Counters,
+        timers: &StageTimers,
+        now_ns: u64,
+    ) -> Result<(), IpcError> {
+        let sample = self.sample(counters, timers, now_ns);
+        self.heartbeat += 1;
+        self.last_publish_ns = Some(now_ns);
+        self.output.publish_stamped(sample, now_ns)
+    }
+
+    /// Publishes if [`STATS_PERIOD`] has passed since the last publication
+    /// (for loops without a housekeeping tick). Returns whether it published.
+    pub fn publish_if_due(
+        &mut self,
+        counters: &Counters,
+        timers: &StageTimers,
+        now_ns: u64,
+    ) -> Result<bool, IpcError> {
+        let due = match self.last_publish_ns {
+            Some(t) => now_ns.saturating_sub(t) >= STATS_PERIOD.as_nanos() as u64,
+            None => true,
+        };
+        if due {
+            self.publish(counters, timers, now_ns)?;
+        }
+        Ok(due)
+    }
+
+    /// Stats samples published so far.
+    pub fn heartbeat(&self) -> u64 {
+        self.heartbeat
+    }
+}

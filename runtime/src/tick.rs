@@ -1,0 +1,567 @@
+//! The tick loop of the hardware process, written once, generic over the
+//! hardware seam ([`shared_types::hardware::Hardware`]): the simulated
+//! hardware and any real driver run the same loop, and so does the raw
+//! chain's clock of `stillwater bench`.
+//!
+//! After its ports exist the loop waits (at most [`CONNECT_TIMEOUT`]) until
+//! the chain is connected: `hw/raw` has a subscriber and a listener (the
+//! sensor) and `hw/winch-cmd` a publisher and a notifier (the allocator).
+//! It then ticks on absolute CLOCK_MONOTONIC deadlines
+//! `t_k = start + k·1 ms`. At each tick:
+//!
+//! 1. wake at `t_k` (`clock_nanosleep(TIMER_ABSTIME)`), record the tick
+//!    jitter `now − t_k`; a wake at or after `t_{k+1}` is an overrun (the
+//!    schedule stays absolute and no cycle is skipped);
+//! 2. read the sensors ([`Hardware::read`]) and publish `hw/raw`
+//!    (`origin_ns` = the wake-up time); the ground truth of the same
+//!    instant, where the hardware has one, goes out after the command (off
+//!    the control path);
+//! 3. wait on the `hw/winch-cmd` listener until the command of cycle `k`
+//!    arrives or `t_{k+1}` passes (`ppoll` on its socket with a
+//!    high-resolution timeout: no busy-waiting, no jiffy rounding); every
+//!    queued command is offered to the drives ([`Hardware::write`]), which
+//!    refuse the broken and foreign ones (counted per reason). A command
+//!    arriving at `t_a` is applied at scenario time `k·1 ms + (t_a − t_k)`;
+//!    for cycle `k` its end-to-end latency `t_a − origin_ns` is recorded, a
+//!    deadline miss counted when it exceeds the deadline; no command for
+//!    cycle `k` by `t_{k+1}` is a missing command and a deadline miss;
+//! 4. once the command of cycle `k` is in, [`Hardware::hold_until`] the
+//!    next tick (a simulation integrates ahead in the slack of the cycle),
+//!    then the truth, the `hw/state` snapshot and, at 10 Hz, `diag/stats`.
+//!
+//! [`run_hardware`] is the whole life of a hardware process around that
+//! loop; a hardware main builds its [`Hardware`] and calls it.
+
+use std::path::Path;
+use std::time::Duration;
+
+use serde::Serialize;
+use shared_types::hardware::{Arrival, Hardware, Refusal, Tick};
+use shared_types::services::{HW_RAW, HW_STATE, HW_TRUTH, HW_WINCH_CMD};
+use shared_types::{
+    PlantSnapshot, RawHw, Truth, WinchCmd, FLAG_BRAKED, FLAG_LAST_CYCLE, PERIOD_NS,
+};
+
+use crate::clock::{age_ns, monotonic_ns, sleep_until_ns, Wake};
+use crate::ipc::{Input, InputCounters, IpcError, IpcNode, Output, Served};
+use crate::process::{
+    ExitError, Process, RateLimited, RejectCounts, EXIT_NOT_CONNECTED, EXIT_USAGE,
+};
+use crate::shutdown::shutdown_requested;
+use crate::stats::{Counters, StatsPublisher};
+use crate::timing::{HistId, StageTimers};
+
+/// How long to wait for the chain to connect before giving up.
+pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// The longest scenario a run may ask for (s).
+pub const MAX_DURATION_S: f64 = 86_400.0;
+
+/// `NAME.counters.json` of the hardware process.
+#[derive(Debug, Default, Serialize)]
+pub struct TickCounters {
+    /// The process name.
+    pub process: &'static str,
+    /// The publisher epoch of this start.
+    pub epoch: u32,
+    /// Cycles ticked (raw samples published).
+    pub cycles: u64,
+    /// Cycles of the scenario (`round(run.duration_s / 1 ms)`).
+    pub cycles_planned: u64,
+    /// Cycles whose command was later than `deadline_us`, or missing.
+    pub deadline_misses: u64,
+    /// Cycles that got no command at all by the next tick.
+    pub missing_commands: u64,
+    /// Commands of an earlier cycle that arrived (after their own cycle ended).
+    pub late_commands: u64,
+    /// Ticks that woke at or after the next tick's deadline.
+    pub overruns: u64,
+    /// Commands received.
+    pub commands_received: u64,
+    /// Commands the drives took.
+    pub commands_applied: u64,
+    /// Commands the drives refused (invalid, fatally flagged, out of order).
+    pub rejected: u64,
+    /// The commands refused as broken or foreign, per reason (payload and
+    /// header checks); the degraded ones are `rejected_fatal_flag`.
+    pub rejected_by_reason: RejectCounts,
+    /// Refused for a fatal flag (`FLAG_DEGRADED`).
+    pub rejected_fatal_flag: u64,
+    /// Commands published that were never acted on.
+    pub lost: u64,
+    /// The command port's own counters.
+    pub input: InputCounters,
+    /// Cycles in which the drives were braked (command timeout).
+    pub braked_cycles: u64,
+    /// Publications that failed.
+    pub publish_errors: u64,
+    /// Notifications that failed (their samples were delivered).
+    pub notify_failures: u64,
+    /// Receive errors on the command input.
+    pub receive_errors: u64,
+    /// Waits for the command that failed.
+    pub listen_errors: u64,
+    /// `diag/stats` samples published.
+    pub stats_published: u64,
+    /// `--resume`: the cycle this start resumed after (`cycles` then counts
+    /// from there: the cycle the clock reached).
+    pub resumed_after_cycle: Option<u64>,
+    /// The drives were in their safe state when the process exited (it
+    /// enters it itself before it exits, e.g. on SIGTERM when its
+    /// supervisor died).
+    pub braked_at_exit: bool,
+    /// Why the clock stopped: "end of scenario", "signal", "not connected".
+    pub stopped_by: &'static str,
+}
+
+/// The ports of the hardware process. The raw chain's clock has the two
+/// control-path ports alone.
+pub struct HwPorts {
+    /// `hw/raw`.
+    pub raw: Output<RawHw>,
+    /// `hw/winch-cmd`.
+    pub cmd: Input<WinchCmd>,
+    /// `hw/truth`, for hardware that knows its ground truth.
+    pub truth: Option<Output<Truth>>,
+    /// `hw/state`, the snapshot a restart resumes from.
+    pub state: Option<Output<PlantSnapshot>>,
+    /// `diag/stats`.
+    pub stats: Option<StatsPublisher>,
+}
+
+impl HwPorts {
+    /// The two control-path ports on `node`, publishing with `epoch`.
+    pub fn control(node: &IpcNode, epoch: u32) -> Result<Self, IpcError> {
+        let mut raw = node.output::<RawHw>(HW_RAW)?;
+        raw.set_epoch(epoch);
+        Ok(HwPorts {
+            raw,
+            cmd: node.input::<WinchCmd>(HW_WINCH_CMD)?,
+            truth: None,
+            state: None,
+            stats: None,
+        })
+    }
+
+    /// Every port of the hardware process `proc`.
+    pub fn all(node: &IpcNode, proc: &Process) -> Result<Self, IpcError> {
+        let mut p = Self::control(node, proc.epoch())?;
+        let mut truth = node.output::<Truth>(HW_TRUTH)?;
+        truth.set_epoch(proc.epoch());
+        let mut state = node.output::<PlantSnapshot>(HW_STATE)?;
+        state.set_epoch(proc.epoch());
+        p.truth = Some(truth);
+        p.state = Some(state);
+        p.stats = Some(StatsPublisher::new(node, proc.spec())?);
+        Ok(p)
+    }
+
+    /// Notifications that failed, on every output.
+    pub fn notify_failures(&self) -> u64 {
+        self.raw.notify_failures()
+            + self.truth.as_ref().map_or(0, Output::notify_failures)
+            + self.state.as_ref().map_or(0, Output::notify_failures)
+    }
+}
+
+/// Waits until the sensor subscribes to `hw/raw` and the allocator
+/// publishes on `hw/winch-cmd`. `Ok(false)`: shutdown was requested first.
+pub fn wait_connected(ports: &HwPorts) -> Result<bool, ExitError> {
+    let start = monotonic_ns();
+    loop {
+        let subscribers = ports.raw.number_of_subscribers();
+        let listeners = ports.raw.number_of_listeners();
+        let publishers = ports.cmd.number_of_publishers();
+        let notifiers = ports.cmd.number_of_notifiers();
+        if subscribers > 0 && listeners > 0 && publishers > 0 && notifiers > 0 {
+            return Ok(true);
+        }
+        if shutdown_requested() {
+            tracing::warn!("shutdown requested before the chain connected");
+            return Ok(false);
+        }
+        if age_ns(monotonic_ns(), start) > CONNECT_TIMEOUT.as_nanos() as u64 {
+            return Err(ExitError::new(
+                EXIT_NOT_CONNECTED,
+                anyhow::anyhow!(
+                    "the chain did not connect within {CONNECT_TIMEOUT:?}: {HW_RAW} has \
+                     {subscribers} subscriber(s) and {listeners} listener(s), {HW_WINCH_CMD} \
+                     has {publishers} publisher(s) and {notifiers} notifier(s) (each needs >= 1)"
+                ),
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// The two histograms of the clock beside the standard four.
+#[derive(Debug, Clone, Copy)]
+pub struct ClockHists {
+    /// `tick_jitter`: actual minus ideal wake-up.
+    pub jitter: HistId,
+    /// `e2e_latency`: `origin_ns` of a sample to the arrival of its command.
+    pub e2e: HistId,
+}
+
+impl ClockHists {
+    /// Adds `tick_jitter` and `e2e_latency` to `timers`.
+    pub fn add(timers: &mut StageTimers) -> Result<Self, crate::timing::TimingError> {
+        Ok(ClockHists {
+            jitter: timers.add("tick_jitter")?,
+            e2e: timers.add("e2e_latency")?,
+        })
+    }
+}
+
+/// The tick loop and everything it touches.
+pub struct TickLoop<'a, H: Hardware> {
+    /// The hardware.
+    pub hw: &'a mut H,
+    /// Its ports.
+    pub ports: &'a mut HwPorts,
+    /// The histograms.
+    pub timers: &'a mut StageTimers,
+    /// `tick_jitter` and `e2e_latency` in `timers`.
+    pub hists: ClockHists,
+    /// The end-to-end deadline (ns from `origin_ns`).
+    pub deadline_ns: u64,
+    /// The counters.
+    pub c: &'a mut TickCounters,
+    /// Rate limit of the I/O warnings.
+    pub io_warn: RateLimited,
+}
+
+impl<H: Hardware> TickLoop<'_, H> {
+    /// Ticks cycles `from..cycles` (fewer on shutdown); returns why it
+    /// stopped. Never allocates.
+    pub fn run(&mut self, from: u64, cycles: u64) -> &'static str {
+        // The first tick one period from now: a clean phase for cycle `from`.
+        let start = monotonic_ns() + PERIOD_NS;
+        let mut k = from;
+        while k < cycles {
+            if shutdown_requested() {
+                tracing::info!(cycle = k, "shutdown requested; stopping the clock");
+                return "signal";
+            }
+            let t_k = start + (k - from) * PERIOD_NS;
+            if sleep_until_ns(t_k) == Wake::Interrupted {
+                continue; // a signal: check for shutdown, then sleep on
+            }
+            self.tick(k, t_k, k + 1 == cycles);
+            k += 1;
+        }
+        "end of scenario"
+    }
+
+    /// Cycle `k`, woken for `t_k`; `last`: the last cycle of the scenario.
+    fn tick(&mut self, k: u64, t_k: u64, last: bool) {
+        let now = monotonic_ns();
+        let t_next = t_k + PERIOD_NS;
+        self.timers.record(self.hists.jitter, age_ns(now, t_k));
+        self.timers.record_arrival(now);
+        if now >= t_next {
+            self.c.overruns += 1;
+        }
+
+        // Read the sensors at exactly k·1 ms and publish.
+        let mut raw = self.hw.read(Tick {
+            cycle: k,
+            now_ns: now,
+        });
+        if last {
+            // Downstream then knows the silence after it is the end.
+            raw.header.flags |= FLAG_LAST_CYCLE;
+        }
+        let stamp = monotonic_ns();
+        let result = self.ports.raw.publish_stamped(raw, stamp);
+        self.published(result, stamp);
+        let published = monotonic_ns();
+        // The truth of the same instant (a simulated plant moves only when
+        // a command is taken), published after the command: the recorder is
+        // not on the control path, and the sensor runs as soon as this
+        // blocks.
+        let truth = self.hw.truth(raw.header);
+        self.timers
+            .record(StageTimers::OUTPUT_AGE, age_ns(stamp, now));
+        self.timers
+            .record(StageTimers::COMPUTE, age_ns(published, now));
+        if raw.header.flags & FLAG_BRAKED != 0 {
+            self.c.braked_cycles += 1;
+        }
+        self.c.cycles += 1;
+
+        if self.serve_commands(k, t_k, t_next) {
+            // The rest of cycle k in the slack after the command, not at the
+            // next wake-up: the drives hold this command until then (a later
+            // one is taken at the next tick), and the next sample goes out
+            // at once.
+            self.hw.hold_until((k + 1) * PERIOD_NS);
+        } else {
+            self.c.missing_commands += 1;
+            self.c.deadline_misses += 1;
+        }
+
+        if let (Some(t), Some(out)) = (truth, self.ports.truth.as_mut()) {
+            let result = out.publish_stamped(t, published);
+            self.published(result, published);
+        }
+        self.housekeeping(k);
+    }
+
+    /// Offers every command that arrives until `t_next` to the drives;
+    /// true once the command of cycle `k` came.
+    fn serve_commands(&mut self, k: u64, t_k: u64, t_next: u64) -> bool {
+        let mut got = false;
+        let ports = &*self.ports;
+        let cmd_in = &ports.cmd;
+        let (hw, timers, c, io_warn, hists, deadline_ns) = (
+            &mut *self.hw,
+            &mut *self.timers,
+            &mut *self.c,
+            &mut self.io_warn,
+            self.hists,
+            self.deadline_ns,
+        );
+        let end = cmd_in.serve_until(t_next, || {
+            // Every queued command in order: the drives take each valid one
+            // (the last stands) and refuse the rest; only the allocator's
+            // own command of this cycle ends the wait.
+            let drained = cmd_in.drain_each(|cmd| {
+                let ours = take(hw, timers, c, hists, deadline_ns, cmd, k, t_k);
+                got |= ours == Some(true);
+                ours.is_some()
+            });
+            if let Err(e) = drained {
+                c.receive_errors += 1;
+                if let Some(n) = io_warn.hit(monotonic_ns()) {
+                    tracing::warn!(count = n, "receive failed: {e}");
+                }
+            }
+            got
+        });
+        if let Served::WaitFailed(errno) = end {
+            // The next tick's drain takes what arrived meanwhile.
+            self.c.listen_errors += 1;
+            if let Some(n) = self.io_warn.hit(monotonic_ns()) {
+                tracing::warn!(count = n, errno, "waiting for the winch command failed");
+            }
+        }
+        got
+    }
+
+    /// The snapshot for a restart, and the stats when due.
+    fn housekeeping(&mut self, k: u64) {
+        if let Some(out) = self.ports.state.as_mut() {
+            let snap = self.hw.snapshot(k, monotonic_ns());
+            let result = out.publish_stamped(snap, snap.header.stamp_ns);
+            self.published(result, snap.header.stamp_ns);
+        }
+        let Some(stats) = self.ports.stats.as_mut() else {
+            return;
+        };
+        let counters = Counters {
+            cycles: self.c.cycles,
+            rejected: self.c.rejected,
+            lost: self.ports.cmd.counters().lost(),
+            deadline_misses: self.c.deadline_misses,
+        };
+        match stats.publish_if_due(&counters, self.timers, monotonic_ns()) {
+            Ok(true) => self.c.stats_published += 1,
+            Ok(false) => {}
+            Err(IpcError::Notify { .. }) => self.c.stats_published += 1,
+            Err(e) => {
+                if let Some(n) = self.io_warn.hit(monotonic_ns()) {
+                    tracing::warn!(count = n, "stats publish failed: {e}");
+                }
+            }
+        }
+    }
+
+    /// Counts a failed publication (a failed notification delivered its
+    /// sample and is counted by the port).
+    fn published(&mut self, result: Result<(), IpcError>, now_ns: u64) {
+        match result {
+            Ok(()) | Err(IpcError::Notify { .. }) => {}
+            Err(e) => {
+                self.c.publish_errors += 1;
+                if let Some(n) = self.io_warn.hit(now_ns) {
+                    tracing::warn!(count = n, "publish failed: {e}");
+                }
+            }
+        }
+    }
+}
+
+/// Offers a command that arrived during cycle `k` to the drives. Returns
+/// `Some(is cycle k's)` for the allocator's own command in order (applied,
+/// or refused only for its degraded flag: the chain answered), `None` for
+/// one refused as broken or foreign.
+#[allow(clippy::too_many_arguments)]
+fn take<H: Hardware>(
+    hw: &mut H,
+    timers: &mut StageTimers,
+    c: &mut TickCounters,
+    hists: ClockHists,
+    deadline_ns: u64,
+    cmd: WinchCmd,
+    k: u64,
+    t_k: u64,
+) -> Option<bool> {
+    let t_a = monotonic_ns();
+    c.commands_received += 1;
+    // The scenario time of the arrival, kept inside cycle k.
+    let offset = age_ns(t_a, t_k).min(PERIOD_NS - 1);
+    let at = Arrival {
+        t_ns: k * PERIOD_NS + offset,
+        now_ns: t_a,
+    };
+    match hw.write(&cmd, at) {
+        Ok(()) => c.commands_applied += 1,
+        Err(r) => {
+            c.rejected += 1;
+            match r {
+                Refusal::Payload(why) | Refusal::Header(why) => {
+                    c.rejected_by_reason.count(&why);
+                    return None;
+                }
+                Refusal::Flagged => c.rejected_fatal_flag += 1,
+            }
+        }
+    }
+    let age = age_ns(t_a, cmd.header.origin_ns);
+    timers.record(StageTimers::INPUT_AGE, age);
+    if cmd.header.cycle == k {
+        timers.record(hists.e2e, age);
+        if age > deadline_ns {
+            c.deadline_misses += 1;
+        }
+        Some(true)
+    } else {
+        if cmd.header.cycle < k {
+            c.late_commands += 1;
+        }
+        Some(false)
+    }
+}
+
+/// The cycles of a scenario of `duration_s` seconds; refuses a duration
+/// outside `(0, MAX_DURATION_S]`.
+pub fn scenario_cycles(duration_s: f64) -> Result<u64, ExitError> {
+    if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= MAX_DURATION_S) {
+        return Err(ExitError::new(
+            EXIT_USAGE,
+            anyhow::anyhow!("run.duration_s: must be in (0, {MAX_DURATION_S}] s, got {duration_s}"),
+        ));
+    }
+    Ok((duration_s * 1e9 / PERIOD_NS as f64).round() as u64)
+}
+
+/// Reads a `--resume FILE` (an `hw/state` sample as JSON, written by the
+/// supervisor) and checks that it is usable for a scenario of `cycles`.
+pub fn read_resume(path: &Path, cycles: u64) -> Result<PlantSnapshot, ExitError> {
+    let usage = |m: String| ExitError::new(EXIT_USAGE, anyhow::anyhow!(m));
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| usage(format!("--resume {}: cannot read: {e}", path.display())))?;
+    let snap: PlantSnapshot = serde_json::from_str(&text)
+        .map_err(|e| usage(format!("--resume {}: {e}", path.display())))?;
+    if !snap.is_finite() || snap.header.cycle >= cycles {
+        return Err(usage(format!(
+            "--resume {}: not a usable snapshot (non-finite, or cycle {} not before the \
+             scenario's {cycles})",
+            path.display(),
+            snap.header.cycle
+        )));
+    }
+    Ok(snap)
+}
+
+/// The whole life of a hardware process around [`TickLoop`]: `--resume`,
+/// real-time settings, every port, `NAME.ready`, the wait for the chain,
+/// `cycles` ticks (from the cycle after the snapshot when resumed), the
+/// safe state, then the histograms (the standard four, `tick_jitter`,
+/// `e2e_latency`) and `NAME.counters.json`.
+pub fn run_hardware<H: Hardware>(proc: &Process, hw: &mut H, cycles: u64) -> anyhow::Result<()> {
+    let resume = match &proc.args().resume {
+        Some(path) => {
+            let snap = read_resume(path, cycles)?;
+            hw.resume(&snap).map_err(|e| {
+                ExitError::new(
+                    EXIT_USAGE,
+                    anyhow::anyhow!("--resume {}: {e}", path.display()),
+                )
+            })?;
+            Some(snap.header.cycle)
+        }
+        None => None,
+    };
+
+    proc.apply_rt()?;
+    let node = proc.node()?;
+    let mut ports = HwPorts::all(&node, proc)?;
+    let mut timers = StageTimers::new()?;
+    let hists = ClockHists::add(&mut timers)?;
+    proc.write_ready()?;
+
+    let mut c = TickCounters {
+        process: proc.name(),
+        epoch: proc.epoch(),
+        cycles_planned: cycles,
+        resumed_after_cycle: resume,
+        stopped_by: "not connected",
+        ..TickCounters::default()
+    };
+    // A resumed start does not wait: the others are running already.
+    let connected = match resume {
+        Some(k) => {
+            tracing::info!(
+                after_cycle = k,
+                epoch = proc.epoch(),
+                "resumed from the supervisor's snapshot; ticking"
+            );
+            c.cycles = k + 1;
+            true
+        }
+        None => wait_connected(&ports)?,
+    };
+    if connected {
+        tracing::info!(cycles, epoch = proc.epoch(), "chain connected; ticking");
+        let from = resume.map_or(0, |k| k + 1);
+        let mut clock = TickLoop {
+            hw: &mut *hw,
+            ports: &mut ports,
+            timers: &mut timers,
+            hists,
+            deadline_ns: proc.deadline_ns(),
+            c: &mut c,
+            io_warn: RateLimited::default(),
+        };
+        c.stopped_by = clock.run(from, cycles);
+    } else if shutdown_requested() {
+        c.stopped_by = "signal";
+    }
+    // The drives' safe state: braked when nothing commands them any more.
+    c.braked_at_exit = hw.enter_safe_state();
+
+    c.input = ports.cmd.counters();
+    c.lost = c.input.lost();
+    c.notify_failures = ports.notify_failures();
+    proc.write_histograms(&timers)?;
+    proc.write_counters(&c)?;
+    let e2e = timers.summary(hists.e2e);
+    let jitter = timers.summary(hists.jitter);
+    tracing::info!(
+        cycles = c.cycles,
+        deadline_misses = c.deadline_misses,
+        missing_commands = c.missing_commands,
+        overruns = c.overruns,
+        e2e_p50_us = e2e.p50,
+        e2e_p99_us = e2e.p99,
+        e2e_max_us = e2e.max,
+        jitter_p99_us = jitter.p99,
+        jitter_max_us = jitter.max,
+        "done"
+    );
+    drop(ports);
+    drop(node);
+    Ok(())
+}

@@ -1,0 +1,58 @@
+//! The simulated hardware behind the hardware seam: [`SimHardware`] as a
+//! [`Hardware`], for the tick loop of its process and for the lockstep
+//! simulator.
+//!
+//! The simulation's time is the scenario time of the seam: a read at the
+//! tick of cycle `k` first integrates the plant to `k · PERIOD_NS`, a write
+//! integrates it to the command's arrival, `hold_until` integrates on with
+//! the drives holding their set-points.
+
+use shared_types::hardware::{Arrival, Hardware, Refusal, ResumeError, Tick};
+use shared_types::{Header, PlantSnapshot, RawHw, Truth, WinchCmd, PERIOD_NS};
+
+use crate::{PlantState, SimHardware};
+
+impl Hardware for SimHardware {
+    fn read(&mut self, tick: Tick) -> RawHw {
+        self.advance_to(tick.cycle * PERIOD_NS);
+        self.sample_raw(tick.now_ns)
+    }
+
+    fn truth(&mut self, header: Header) -> Option<Truth> {
+        Some(SimHardware::truth(self, header))
+    }
+
+    fn write(&mut self, cmd: &WinchCmd, at: Arrival) -> Result<(), Refusal> {
+        self.advance_to(at.t_ns);
+        self.apply(cmd, at.now_ns)
+    }
+
+    fn hold_until(&mut self, t_ns: u64) {
+        self.advance_to(t_ns);
+    }
+
+    fn enter_safe_state(&mut self) -> bool {
+        self.brake_now()
+    }
+
+    fn snapshot(&self, cycle: u64, now_ns: u64) -> PlantSnapshot {
+        self.snapshot_sample(cycle, now_ns)
+    }
+
+    fn resume(&mut self, s: &PlantSnapshot) -> Result<(), ResumeError> {
+        if !s.is_finite() {
+            return Err(ResumeError::NotFinite);
+        }
+        self.restore(&PlantState {
+            t_ns: s.t_ns,
+            theta: s.theta,
+            omega_p: s.omega_p,
+            setpoint: s.setpoint,
+            applied: s.applied,
+            braked: s.braked != 0,
+            hold_len: s.hold_len,
+            hold_tension: s.hold_tension,
+        });
+        Ok(())
+    }
+}

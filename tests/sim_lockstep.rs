@@ -102,7 +102,7 @@ fn lockstep_is_deterministic() {
 }
 
 /// The paper's step design, started as printed (integrals from 0), overshoots
-/// far more than the paper's 0.64-0.75 % (PAPER-NOTES §13); the documented
+/// far more than the paper's 0.64-0.75 % (`docs/model.md` R13); the documented
 /// option `reference.shaping = "min-jerk"` gives a step under 1 % overshoot
 /// and 2 % settling under 0.6 s on every axis.
 #[test]

@@ -1,4 +1,4 @@
-//! The catamaran's motion in waves (PAPER-NOTES §6): roll, pitch and heave
+//! The catamaran's motion in waves (`docs/model.md` R6): roll, pitch and heave
 //! as sinusoids, with exact rates and accelerations.
 
 use nalgebra::{Matrix3, Vector3};

@@ -1,5 +1,5 @@
 //! Rigid-body dynamics of the end-effector on its spherical joint, whose
-//! centre is fixed in the moving catamaran (Eq. 30 with PAPER-NOTES §7).
+//! centre is fixed in the moving catamaran (Eq. 30 with `docs/model.md` R7).
 //!
 //! The exact equation, about the joint centre P, in {P}, with the absolute
 //! rate Ω = ω_p + Rᵀ ω_o:
@@ -98,7 +98,7 @@ impl Body {
     }
 
     /// M_s: everything the carrier's motion adds to the level, fixed-carrier
-    /// equation I ω̇_p + ω_p × I ω_p = M_p + M_g + M_e (PAPER-NOTES §7).
+    /// equation I ω̇_p + ω_p × I ω_p = M_p + M_g + M_e (`docs/model.md` R7).
     pub fn carrier_torque_p(
         &self,
         r: &Matrix3<f64>,
@@ -167,7 +167,7 @@ mod tests {
         )
     }
 
-    /// PAPER-NOTES §7's check: with ᵖr = 0 and only M_s acting, a body at
+    /// `docs/model.md` R7's check: with ᵖr = 0 and only M_s acting, a body at
     /// rest in {S} stays at rest in {S} while the carrier rolls and pitches.
     /// Equivalently: with M_ca = −M_s applied, it follows the level,
     /// fixed-carrier equation exactly.

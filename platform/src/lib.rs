@@ -3,7 +3,7 @@
 //!
 //! Frames (as in the paper): {S} inertial, {O} catamaran, {P} platform.
 //! Euler angles are Z-Y-X: θ = [α, β, γ] about X, Y, Z, and
-//! `R = Rz(γ) Ry(β) Rx(α)` maps {P} to {O} (PAPER-NOTES §1–2).
+//! `R = Rz(γ) Ry(β) Rx(α)` maps {P} to {O} (`docs/model.md` R1–2).
 //!
 //! Nothing here allocates after construction or panics on any input; a
 //! non-finite input gives a non-finite output, which the callers validate.

@@ -2,7 +2,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-/// `R = Rz(γ) Ry(β) Rx(α)` for θ = [α, β, γ] (Eq. 1, PAPER-NOTES §1).
+/// `R = Rz(γ) Ry(β) Rx(α)` for θ = [α, β, γ] (Eq. 1, `docs/model.md` R1).
 pub fn rotation(theta: &Vector3<f64>) -> Matrix3<f64> {
     let (sa, ca) = theta.x.sin_cos();
     let (sb, cb) = theta.y.sin_cos();
@@ -63,7 +63,7 @@ pub fn jp_inv_dot(theta: &Vector3<f64>, theta_dot: &Vector3<f64>) -> Matrix3<f64
 }
 
 /// Body rate and body angular acceleration from Euler rates:
-/// ω = J_p⁻¹ θ̇ and ω̇ = J̇_p⁻¹ θ̇ + J_p⁻¹ θ̈ (PAPER-NOTES §12).
+/// ω = J_p⁻¹ θ̇ and ω̇ = J̇_p⁻¹ θ̇ + J_p⁻¹ θ̈ (`docs/model.md` R12).
 pub fn body_rate_and_accel(
     theta: &Vector3<f64>,
     theta_dot: &Vector3<f64>,

@@ -1,5 +1,5 @@
 //! Random waves from the Pierson-Moskowitz spectrum (Eqs. 21–23,
-//! PAPER-NOTES §5), and the wave torque on the end-effector.
+//! `docs/model.md` R5), and the wave torque on the end-effector.
 //!
 //! ζ(t) = Σ ζ_i cos(ω_i t + ε_i) with ζ_i = √(2 S(ω_i) Δω), S(ω) = A/ω⁵
 //! exp(−B/ω⁴), A = 8.11·10⁻³ g², B = 3.11/h²₁/₃, N equal intervals of

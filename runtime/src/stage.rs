@@ -9,8 +9,8 @@ use serde::Serialize;
 use shared_types::{HasHeader, Ranges, SeqTracker, Validate, FLAG_LAST_CYCLE, PERIOD_NS};
 
 use crate::clock::{age_ns, monotonic_ns};
-use crate::cycle::{run_loop, Control, LoopSettings, WakeReason};
-use crate::ipc::{InputCounters, IpcError};
+use crate::cycle::{run_loop, Control, CycleError, LoopExit, LoopSettings, WakeReason};
+use crate::ipc::{Input, InputCounters, IpcError, IpcNode, Output};
 use crate::process::{Process, RateLimited, RejectCounts};
 use crate::stats::{Counters, StatsPublisher};
 use crate::timing::StageTimers;
@@ -83,7 +83,7 @@ pub struct StageCounters {
 pub fn run_stage<S, In, Out, F, C>(
     proc: &Process,
     stage: &mut S,
-    mut step: F,
+    step: F,
     own_counters: C,
 ) -> anyhow::Result<()>
 where
@@ -92,6 +92,25 @@ where
     F: FnMut(&mut S, &In, u64) -> Out,
     C: FnOnce(&S) -> serde_json::Value,
 {
+    let (input_service, output_service) = stage_services(proc)?;
+    proc.apply_rt()?;
+
+    let node = proc.node()?;
+    let input = node.input::<In>(input_service)?;
+    let mut stage_loop = StageLoop::new(proc, &node, &input, output_service, stage, step)?;
+
+    let settings = LoopSettings::new(Duration::from_nanos(SILENCE_PERIODS * PERIOD_NS));
+    let exit = run_loop(&[&input], settings, |reason| stage_loop.on_wake(reason));
+
+    stage_loop.finish(proc, exit, own_counters)?;
+    drop(input);
+    drop(node);
+    Ok(())
+}
+
+/// The process's input service and its first output service, from the
+/// topology table.
+fn stage_services(proc: &Process) -> anyhow::Result<(&'static str, &'static str)> {
     let (Some(&input_service), Some(&output_service)) =
         (proc.spec().inputs.first(), proc.spec().outputs.first())
     else {
@@ -100,183 +119,293 @@ where
             proc.name()
         );
     };
-    proc.apply_rt()?;
+    Ok((input_service, output_service))
+}
 
-    let node = proc.node()?;
-    let input = node.input::<In>(input_service)?;
-    let mut output = node.output::<Out>(output_service)?;
-    output.set_epoch(proc.epoch());
-    let mut stats = StatsPublisher::new(&node, proc.spec())?;
-    let mut timers = StageTimers::new()?;
-    proc.write_ready()?;
-    tracing::info!(
-        input = input_service,
-        output = output_service,
-        epoch = proc.epoch(),
-        "ready"
-    );
+impl StageCounters {
+    /// All zero, for process `process` started with `epoch`.
+    fn new(process: &'static str, epoch: u32) -> Self {
+        StageCounters {
+            process,
+            epoch,
+            cycles: 0,
+            rejected: 0,
+            rejected_by_reason: RejectCounts::default(),
+            lost: 0,
+            input: InputCounters::default(),
+            input_silent: 0,
+            input_silent_deadlines: 0,
+            deadline_misses: 0,
+            overruns: 0,
+            publish_errors: 0,
+            notify_failures: 0,
+            receive_errors: 0,
+            stats_published: 0,
+            stage: serde_json::Value::Null,
+        }
+    }
+}
 
-    let ranges = Ranges::default();
-    let deadline_ns = proc.deadline_ns();
-    let mut tracker = SeqTracker::default();
-    let mut c = StageCounters {
-        process: proc.name(),
-        epoch: proc.epoch(),
-        cycles: 0,
-        rejected: 0,
-        rejected_by_reason: RejectCounts::default(),
-        lost: 0,
-        input: InputCounters::default(),
-        input_silent: 0,
-        input_silent_deadlines: 0,
-        deadline_misses: 0,
-        overruns: 0,
-        publish_errors: 0,
-        notify_failures: 0,
-        receive_errors: 0,
-        stats_published: 0,
-        stage: serde_json::Value::Null,
-    };
-    let mut live = false;
-    let mut ended = false;
-    let mut reject_warn = RateLimited::default();
-    let mut silent_warn = RateLimited::default();
-    let mut io_warn = RateLimited::default();
+/// What [`run_stage`]'s loop works with from wake to wake: the ports, the
+/// stage and its `step`, the checks of the input, the counters and the rate
+/// limits of the warning lines.
+struct StageLoop<'a, S, In, Out, F>
+where
+    In: Debug + Copy + ZeroCopySend + HasHeader + Validate + 'static,
+    Out: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+{
+    input_service: &'static str,
+    input: &'a Input<In>,
+    output: Output<Out>,
+    stats: StatsPublisher,
+    timers: StageTimers,
+    stage: &'a mut S,
+    step: F,
+    ranges: Ranges,
+    deadline_ns: u64,
+    tracker: SeqTracker,
+    c: StageCounters,
+    /// A sample came since the input last went silent.
+    live: bool,
+    /// A sample flagged as the scenario's last cycle came.
+    ended: bool,
+    reject_warn: RateLimited,
+    silent_warn: RateLimited,
+    io_warn: RateLimited,
+}
 
-    let settings = LoopSettings::new(Duration::from_nanos(SILENCE_PERIODS * PERIOD_NS));
-    let exit = run_loop(&[&input], settings, |reason| {
+impl<'a, S, In, Out, F> StageLoop<'a, S, In, Out, F>
+where
+    In: Debug + Copy + ZeroCopySend + HasHeader + Validate + 'static,
+    Out: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+    F: FnMut(&mut S, &In, u64) -> Out,
+{
+    /// Opens the output on `output_service` (with this start's epoch) and
+    /// `diag/stats`, writes `NAME.ready` and says so.
+    fn new(
+        proc: &Process,
+        node: &IpcNode,
+        input: &'a Input<In>,
+        output_service: &'static str,
+        stage: &'a mut S,
+        step: F,
+    ) -> anyhow::Result<Self> {
+        let input_service = input.service();
+        let mut output = node.output::<Out>(output_service)?;
+        output.set_epoch(proc.epoch());
+        let stats = StatsPublisher::new(node, proc.spec())?;
+        let timers = StageTimers::new()?;
+        proc.write_ready()?;
+        tracing::info!(
+            input = input_service,
+            output = output_service,
+            epoch = proc.epoch(),
+            "ready"
+        );
+        Ok(StageLoop {
+            input_service,
+            input,
+            output,
+            stats,
+            timers,
+            stage,
+            step,
+            ranges: Ranges::default(),
+            deadline_ns: proc.deadline_ns(),
+            tracker: SeqTracker::default(),
+            c: StageCounters::new(proc.name(), proc.epoch()),
+            live: false,
+            ended: false,
+            reject_warn: RateLimited::default(),
+            silent_warn: RateLimited::default(),
+            io_warn: RateLimited::default(),
+        })
+    }
+
+    /// [`run_loop`]'s callback: one wake, whatever its reason.
+    fn on_wake(&mut self, reason: WakeReason) -> Control {
         match reason {
-            WakeReason::Input(_) => {
-                let t_wake = monotonic_ns();
-                // Every queued sample is validated, oldest first; the newest
-                // valid one is stepped on (a bad sample, e.g. a foreign
-                // publisher's, never hides a good one queued before it).
-                let drained = input.drain_valid(|sample| {
-                    let h = *sample.header();
-                    let checked = sample
-                        .validate(&ranges)
-                        .and_then(|()| tracker.check(&h, t_wake, STALE_AFTER_NS));
-                    let Err(r) = checked else { return true };
-                    c.rejected_by_reason.count(&r);
-                    c.rejected += 1;
-                    if let Some(n) = reject_warn.hit(t_wake) {
-                        tracing::warn!(
-                            service = input_service,
-                            reason = r.name(),
-                            field = r.field(),
-                            count = n,
-                            total = c.rejected,
-                            "input samples rejected (at most one line per second)"
-                        );
-                    }
-                    false
-                });
-                let sample = match drained {
-                    Ok(Some(s)) => s,
-                    Ok(None) => return Control::Continue,
-                    Err(e) => {
-                        c.receive_errors += 1;
-                        if let Some(n) = io_warn.hit(monotonic_ns()) {
-                            tracing::warn!(count = n, "receive failed: {e}");
-                        }
-                        return Control::Continue;
-                    }
-                };
-                let now = monotonic_ns();
-                live = true;
-                ended |= sample.header().flags & FLAG_LAST_CYCLE != 0;
-                timers.record_arrival(now);
-                timers.record(
-                    StageTimers::INPUT_AGE,
-                    age_ns(now, sample.header().origin_ns),
-                );
-                let out = step(stage, &sample, now);
-                let t_out = monotonic_ns();
-                let compute = t_out.saturating_sub(now);
-                timers.record(StageTimers::COMPUTE, compute);
-                if compute > PERIOD_NS {
-                    c.overruns += 1;
+            WakeReason::Input(_) => self.on_input(),
+            WakeReason::Deadline(_) => self.on_silence(),
+            WakeReason::Tick => self.on_tick(),
+        }
+        Control::Continue
+    }
+
+    /// The input was notified: drain it, step on the newest valid sample,
+    /// publish the output stamped and record the timing.
+    fn on_input(&mut self) {
+        let t_wake = monotonic_ns();
+        if let Some(sample) = self.drain(t_wake) {
+            self.step_and_publish(&sample);
+        }
+    }
+
+    /// Every queued sample is validated, oldest first ([`Self::admit`]); the
+    /// newest valid one is stepped on (a bad sample, e.g. a foreign
+    /// publisher's, never hides a good one queued before it). None if no
+    /// valid sample was queued, or on a receive error (counted).
+    fn drain(&mut self, t_wake: u64) -> Option<In> {
+        let input = self.input;
+        match input.drain_valid(|sample| self.admit(sample, t_wake)) {
+            Ok(sample) => sample,
+            Err(e) => {
+                self.c.receive_errors += 1;
+                if let Some(n) = self.io_warn.hit(monotonic_ns()) {
+                    tracing::warn!(count = n, "receive failed: {e}");
                 }
-                c.cycles += 1;
-                match output.publish_stamped(out, t_out) {
-                    Ok(()) | Err(IpcError::Notify { .. }) => {}
-                    Err(e) => {
-                        c.publish_errors += 1;
-                        if let Some(n) = io_warn.hit(t_out) {
-                            tracing::warn!(count = n, "publish failed: {e}");
-                        }
-                    }
-                }
-                let out_age = age_ns(t_out, out.header().origin_ns);
-                timers.record(StageTimers::OUTPUT_AGE, out_age);
-                if out_age > deadline_ns {
-                    c.deadline_misses += 1;
-                }
+                None
             }
-            WakeReason::Deadline(_) if ended => {
-                // The scenario's last cycle went by: the silence is the end
-                // of the run (the supervisor stops this process next).
-                if live {
-                    live = false;
-                    tracing::info!(service = input_service, "input ended after the last cycle");
-                }
-            }
-            WakeReason::Deadline(_) => {
-                c.input_silent_deadlines += 1;
-                if live {
-                    live = false;
-                    c.input_silent += 1;
-                    if let Some(n) = silent_warn.hit(monotonic_ns()) {
-                        tracing::warn!(
-                            service = input_service,
-                            count = n,
-                            "input silent for {SILENCE_PERIODS} periods"
-                        );
-                    }
-                }
-            }
-            WakeReason::Tick => {
-                let counters = Counters {
-                    cycles: c.cycles,
-                    rejected: c.rejected,
-                    lost: input.counters().lost(),
-                    deadline_misses: c.deadline_misses,
-                };
-                match stats.publish(&counters, &timers, monotonic_ns()) {
-                    Ok(()) | Err(IpcError::Notify { .. }) => c.stats_published += 1,
-                    Err(e) => {
-                        if let Some(n) = io_warn.hit(monotonic_ns()) {
-                            tracing::warn!(count = n, "stats publish failed: {e}");
-                        }
-                    }
+        }
+    }
+
+    /// Whether `sample`, drained at `t_wake`, passes its payload's
+    /// [`Validate`] and the header's [`SeqTracker`]; a rejection is counted
+    /// per reason, with at most one warning line per second.
+    fn admit(&mut self, sample: &In, t_wake: u64) -> bool {
+        let h = *sample.header();
+        let checked = sample
+            .validate(&self.ranges)
+            .and_then(|()| self.tracker.check(&h, t_wake, STALE_AFTER_NS));
+        let Err(r) = checked else { return true };
+        self.c.rejected_by_reason.count(&r);
+        self.c.rejected += 1;
+        if let Some(n) = self.reject_warn.hit(t_wake) {
+            tracing::warn!(
+                service = self.input_service,
+                reason = r.name(),
+                field = r.field(),
+                count = n,
+                total = self.c.rejected,
+                "input samples rejected (at most one line per second)"
+            );
+        }
+        false
+    }
+
+    /// One cycle on a valid `sample`: input age, `step`, compute time,
+    /// the stamped publication, output age and deadline miss.
+    fn step_and_publish(&mut self, sample: &In) {
+        let now = monotonic_ns();
+        self.live = true;
+        self.ended |= sample.header().flags & FLAG_LAST_CYCLE != 0;
+        self.timers.record_arrival(now);
+        self.timers.record(
+            StageTimers::INPUT_AGE,
+            age_ns(now, sample.header().origin_ns),
+        );
+        let out = (self.step)(self.stage, sample, now);
+        let t_out = monotonic_ns();
+        let compute = t_out.saturating_sub(now);
+        self.timers.record(StageTimers::COMPUTE, compute);
+        if compute > PERIOD_NS {
+            self.c.overruns += 1;
+        }
+        self.c.cycles += 1;
+        match self.output.publish_stamped(out, t_out) {
+            Ok(()) | Err(IpcError::Notify { .. }) => {}
+            Err(e) => {
+                self.c.publish_errors += 1;
+                if let Some(n) = self.io_warn.hit(t_out) {
+                    tracing::warn!(count = n, "publish failed: {e}");
                 }
             }
         }
-        Control::Continue
-    });
+        let out_age = age_ns(t_out, out.header().origin_ns);
+        self.timers.record(StageTimers::OUTPUT_AGE, out_age);
+        if out_age > self.deadline_ns {
+            self.c.deadline_misses += 1;
+        }
+    }
 
-    // Outputs first, even if the loop failed: they are what the run leaves.
-    crate::alloc_count::freeze();
-    c.input = input.counters();
-    c.lost = c.input.lost();
-    c.notify_failures = output.notify_failures();
-    c.stage = own_counters(stage);
-    let written = proc
-        .write_histograms(&timers)
-        .and_then(|()| proc.write_counters(&c));
-    let exit = exit?;
-    written?;
-    tracing::info!(
-        ?exit,
-        cycles = c.cycles,
-        rejected = c.rejected,
-        lost = c.lost,
-        deadline_misses = c.deadline_misses,
-        "done"
-    );
-    drop(stats);
-    drop(output);
-    drop(input);
-    drop(node);
-    Ok(())
+    /// The input's silence deadline passed.
+    fn on_silence(&mut self) {
+        if self.ended {
+            // The scenario's last cycle went by: the silence is the end
+            // of the run (the supervisor stops this process next).
+            if self.live {
+                self.live = false;
+                tracing::info!(
+                    service = self.input_service,
+                    "input ended after the last cycle"
+                );
+            }
+            return;
+        }
+        self.c.input_silent_deadlines += 1;
+        if self.live {
+            self.live = false;
+            self.c.input_silent += 1;
+            if let Some(n) = self.silent_warn.hit(monotonic_ns()) {
+                tracing::warn!(
+                    service = self.input_service,
+                    count = n,
+                    "input silent for {SILENCE_PERIODS} periods"
+                );
+            }
+        }
+    }
+
+    /// The housekeeping tick: one `diag/stats` sample.
+    fn on_tick(&mut self) {
+        let counters = Counters {
+            cycles: self.c.cycles,
+            rejected: self.c.rejected,
+            lost: self.input.counters().lost(),
+            deadline_misses: self.c.deadline_misses,
+        };
+        match self.stats.publish(&counters, &self.timers, monotonic_ns()) {
+            Ok(()) | Err(IpcError::Notify { .. }) => self.c.stats_published += 1,
+            Err(e) => {
+                if let Some(n) = self.io_warn.hit(monotonic_ns()) {
+                    tracing::warn!(count = n, "stats publish failed: {e}");
+                }
+            }
+        }
+    }
+
+    /// After the loop: the histograms and `NAME.counters.json` (with
+    /// `own_counters(stage)` under `"stage"`), then the loop's own outcome
+    /// and the last line; drops `diag/stats` and the output.
+    fn finish<C>(
+        self,
+        proc: &Process,
+        exit: Result<LoopExit, CycleError>,
+        own_counters: C,
+    ) -> anyhow::Result<()>
+    where
+        C: FnOnce(&S) -> serde_json::Value,
+    {
+        let StageLoop {
+            input,
+            output,
+            stats,
+            timers,
+            stage,
+            mut c,
+            ..
+        } = self;
+        // Outputs first, even if the loop failed: they are what the run leaves.
+        crate::alloc_count::freeze();
+        c.input = input.counters();
+        c.lost = c.input.lost();
+        c.notify_failures = output.notify_failures();
+        c.stage = own_counters(stage);
+        let written = proc
+            .write_histograms(&timers)
+            .and_then(|()| proc.write_counters(&c));
+        let exit = exit?;
+        written?;
+        tracing::info!(
+            ?exit,
+            cycles = c.cycles,
+            rejected = c.rejected,
+            lost = c.lost,
+            deadline_misses = c.deadline_misses,
+            "done"
+        );
+        drop(stats);
+        drop(output);
+        Ok(())
+    }
 }

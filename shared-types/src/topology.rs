@@ -265,6 +265,12 @@ pub struct ProcessSettings {
     /// for the hardware, to the arrival of the winch command computed from
     /// it (the end-to-end deadline). At most one period (1000 µs).
     pub deadline_us: u32,
+    /// The binary to start for this process: a file name in the directory
+    /// of the `stillwater` binary (or `$STILLWATER_BIN_DIR`), or a path;
+    /// empty: `stillwater-NAME`. A driver of real hardware takes the
+    /// simulation's place here (`docs/hardware.md`).
+    #[serde(skip_serializing_if = "String::is_empty")]
+    pub binary: String,
 }
 
 impl Default for ProcessSettings {
@@ -275,6 +281,7 @@ impl Default for ProcessSettings {
             cpus: vec![],
             mlockall: true,
             deadline_us: 800,
+            binary: String::new(),
         }
     }
 }
@@ -318,6 +325,15 @@ impl ProcessSettings {
                 message: format!(
                     "CPU {c} does not exist: this machine has CPUs 0..={}",
                     n_cpus - 1
+                ),
+            });
+        }
+        if !self.binary.is_empty() && self.binary.trim() != self.binary {
+            return Err(SettingError {
+                key: key("binary"),
+                message: format!(
+                    "a file name or a path without surrounding blanks, got {:?}",
+                    self.binary
                 ),
             });
         }

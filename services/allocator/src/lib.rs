@@ -1,14 +1,14 @@
 //! The allocator stage: the desired torque on the end-effector → four cable
 //! tensions inside `[T_min, T_max]`.
 //!
-//! The cable torque about P in {O} is `Jᵀ T` (PAPER-NOTES §3), so the
+//! The cable torque about P in {O} is `Jᵀ T` (`docs/model.md` R3), so the
 //! controller's torque in {P} is first rotated into {O}: `τ_o = R τ_p`.
 //!
 //! Two methods ([`Method`]):
 //! - `eq52`: the paper's Eq. 52, `T₅₂ = T_s + J (JᵀJ)⁻¹ (τ_o − Jᵀ T_s)` with
 //!   `T_s = (T_min + T_max)/2`, clipped to the bounds (the paper claims the
-//!   bounds hold; they do not always, PAPER-NOTES §14).
-//! - `null-space` (default, PAPER-NOTES §14): the redundancy is one, so every
+//!   bounds hold; they do not always, `docs/model.md` R14).
+//! - `null-space` (default, `docs/model.md` R14): the redundancy is one, so every
 //!   exact solution is `T = T₅₂ + λ n` with `n` the unit null vector of Jᵀ.
 //!   The feasible λ form an exact interval; the λ nearest 0 in it is used
 //!   (λ = 0, i.e. Eq. 52, whenever Eq. 52 is feasible). When the interval is
@@ -34,14 +34,14 @@ use shared_types::{
 use thiserror::Error;
 
 /// Components of the unit null vector below this are treated as zero: such
-/// a cable is not moved by λ (PAPER-NOTES §14).
+/// a cable is not moved by λ (`docs/model.md` R14).
 pub const NULL_EPS: f64 = 1e-9;
 
 /// The tension distribution method. Launch-file key `allocator.method`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Method {
-    /// Eq. 52 plus the null-space correction nearest Eq. 52 (PAPER-NOTES §14).
+    /// Eq. 52 plus the null-space correction nearest Eq. 52 (`docs/model.md` R14).
     #[default]
     NullSpace,
     /// The paper's Eq. 52, clipped to the bounds.

@@ -1,5 +1,5 @@
 //! Launch-file section `[controller]`: which law, its gains (Table 2 as
-//! defaults, read as in PAPER-NOTES §8–9), the switching term and the start
+//! defaults, read as in `docs/model.md` R8–9), the switching term and the start
 //! of the integral surfaces.
 
 use platform::params::ParamError;
@@ -34,7 +34,7 @@ impl Kind {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Switching {
-    /// sat(s/φ) with φ = `boundary_layer_scale` · H · dt (PAPER-NOTES §10).
+    /// sat(s/φ) with φ = `boundary_layer_scale` · H · dt (`docs/model.md` R10).
     BoundaryLayer,
     /// The literal sign(s): chatters at 1 kHz.
     Sign,
@@ -44,14 +44,14 @@ pub enum Switching {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum SurfaceInit {
-    /// The paper's ∫₀ᵗ: the integrals start at 0 (PAPER-NOTES §13).
+    /// The paper's ∫₀ᵗ: the integrals start at 0 (`docs/model.md` R13).
     Paper,
     /// Start each surface at s = 0 (integral = −error): no initial kick.
     ZeroSurface,
 }
 
 /// DIGFTSMC gains (Table 2). The attitude loop works in degrees (H2 is
-/// 65 °/s), the rate loop and every torque term in SI (PAPER-NOTES §9).
+/// 65 °/s), the rate loop and every torque term in SI (`docs/model.md` R9).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DigftsmcGains {

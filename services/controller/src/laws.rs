@@ -61,7 +61,7 @@ pub fn sig(x: &Vector3<f64>, a: f64) -> Vector3<f64> {
     })
 }
 
-/// a |x|^(a−1), the derivative factor of sig^a (Eq. 33 as PAPER-NOTES §11
+/// a |x|^(a−1), the derivative factor of sig^a (Eq. 33 as `docs/model.md` R11
 /// reads it), with |x| guarded at `floor` where a < 1 makes it singular.
 pub fn dsig(x: &Vector3<f64>, a: f64, floor: f64) -> Vector3<f64> {
     x.map(|v| a * v.abs().max(floor).powf(a - 1.0))
@@ -102,7 +102,7 @@ impl Switch {
 }
 
 const DEG: f64 = 180.0 / core::f64::consts::PI;
-/// |θ_e| guard of the singular exponents (PAPER-NOTES §11), in the loop's unit.
+/// |θ_e| guard of the singular exponents (`docs/model.md` R11), in the loop's unit.
 const FLOOR: f64 = 1e-6;
 
 /// DIGFTSMC: attitude loop (Eqs. 31–36) in degrees, rate loop (Eqs. 39–42)
@@ -199,7 +199,7 @@ impl ControlLaw for Digftsmc {
 }
 
 /// What the single-loop laws (GFTSMC, SMC) start from: the reference's
-/// body rate ω_d and its derivative (PAPER-NOTES §12: J_p(θ_d)⁻¹ θ̇_d and
+/// body rate ω_d and its derivative (`docs/model.md` R12: J_p(θ_d)⁻¹ θ̇_d and
 /// its exact derivative), the attitude error θ_e and its rate θ̇_e.
 struct Errors {
     omega_d: Vector3<f64>,
@@ -271,7 +271,7 @@ impl ControlLaw for Gftsmc {
 }
 
 /// Conventional SMC (Eqs. 58–60), in radians, with Eq. 60's K7 θ_e read as
-/// K7 θ̇_e (PAPER-NOTES §11).
+/// K7 θ̇_e (`docs/model.md` R11).
 pub struct Smc {
     g: SmcGains,
     sw: Switch,

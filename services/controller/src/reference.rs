@@ -1,6 +1,6 @@
 //! The reference generator: the paper's Sim 1 (`sine`, Eq. 53) and Sim 2
 //! (`step`, Eq. 54), `hold`, and `world-hold` (hold the camera fixed in {S}
-//! while the catamaran moves: PAPER-NOTES "Beyond the paper").
+//! while the catamaran moves: `docs/model.md`, "Beyond the paper").
 
 use nalgebra::Vector3;
 use platform::params::ParamError;

@@ -3,8 +3,9 @@
 //! A plain struct, [`EstimatorStage`], with a `step` that takes a
 //! [`shared_types::SenseSample`] and the current time and returns an
 //! [`shared_types::EstState`]: no IO, no allocation, no panic on any input,
-//! never a non-finite number out (DESIGN §3). The process main (not yet
-//! written) receives, validates, steps and publishes.
+//! never a non-finite number out (the stage pattern of
+//! `docs/architecture.md`). Its process main (`process/`) receives,
+//! validates, steps and publishes.
 //!
 //! # What it estimates, and how
 //!

@@ -17,7 +17,7 @@ use std::process::ExitCode;
 use recorder::join::{JoinCounters, Joiner, Part};
 use recorder::trace::{TraceRow, TraceWriter};
 use runtime::clock::{age_ns, monotonic_ns, sleep_until_ns, Wake};
-use runtime::ipc::{Input, InputCounters};
+use runtime::ipc::{Input, InputCounters, IpcNode};
 use runtime::process::{process_main, Process};
 use runtime::shutdown::shutdown_requested;
 use runtime::timing::StageTimers;
@@ -77,6 +77,16 @@ impl Gate {
         self.rejected += u64::from(!ok);
         ok
     }
+
+    /// [`Self::pass`], then `take(s)` if it passed; returns whether it
+    /// passed (the sample is taken: what `Input::drain_each` counts).
+    fn take<T: Validate + HasHeader>(&mut self, s: T, now_ns: u64, take: impl FnOnce(T)) -> bool {
+        let ok = self.pass(&s, now_ns);
+        if ok {
+            take(s);
+        }
+        ok
+    }
 }
 
 #[derive(Debug, Serialize)]
@@ -92,39 +102,114 @@ fn main() -> ExitCode {
 }
 
 fn run(proc: &Process) -> anyhow::Result<()> {
-    let dir = proc.run_dir();
     // 1. RT settings (SCHED_OTHER by default: the recorder is off the control path).
     proc.apply_rt()?;
 
     // 2. Node, ports, trace file, then ready.
-    // Polled inputs: no publisher on the control path spends a notification
-    // on the recorder.
     let node = proc.node()?;
-    let truth: Input<Truth> = node.input_polled(HW_TRUTH, RECORDER_SUBSCRIBER_BUFFER)?;
-    let est: Input<EstState> = node.input_polled(EST_STATE, RECORDER_SUBSCRIBER_BUFFER)?;
-    let torque: Input<TorqueCmd> = node.input_polled(CTRL_TORQUE, RECORDER_SUBSCRIBER_BUFFER)?;
-    let cmd: Input<WinchCmd> = node.input_polled(HW_WINCH_CMD, RECORDER_SUBSCRIBER_BUFFER)?;
-    // A restart (the supervisor removed trace.csv before the first start)
-    // goes on with the trace of the earlier instance.
-    let mut writer = TraceWriter::append_or_create(&dir.join("trace.csv"))?;
-    let mut joiner = Joiner::new();
-    let mut gates: [Gate; 4] = Default::default();
-    // input_age: how far behind the recorder runs (winch-cmd origin to its
-    // receipt); compute: one wake's drain, join and write.
-    let mut timers = StageTimers::new()?;
+    let mut recorder = Recorder::open(proc, &node)?;
     proc.write_ready()?;
     tracing::info!(prefix = %proc.prefix(), "ready");
 
     // 3. The loop: every POLL_NS, every queued sample of each input.
-    let mut failure: Option<anyhow::Error> = None;
-    let mut receive_errors = 0u64;
-    let mut drain = |i: usize,
-                     joiner: &mut Joiner,
-                     writer: &mut TraceWriter,
-                     timers: &mut StageTimers|
-     -> anyhow::Result<usize> {
+    let failure = recorder.poll_until_shutdown();
+
+    // 4. Shutdown: take what is still queued, close the join, write everything.
+    let failure = failure.and_then(|()| recorder.drain_rest()).err();
+    recorder.finish(proc, failure)?;
+    drop(node);
+    Ok(())
+}
+
+/// What the recorder works with: its four inputs, the gate of each, the
+/// join, the trace writer and its timers.
+struct Recorder {
+    truth: Input<Truth>,
+    est: Input<EstState>,
+    torque: Input<TorqueCmd>,
+    cmd: Input<WinchCmd>,
+    /// Per input, in the order of the inputs above.
+    gates: [Gate; 4],
+    joiner: Joiner,
+    writer: TraceWriter,
+    /// input_age: how far behind the recorder runs (winch-cmd origin to its
+    /// receipt); compute: one wake's drain, join and write.
+    timers: StageTimers,
+    /// Receive errors, all inputs.
+    receive_errors: u64,
+}
+
+impl Recorder {
+    /// The inputs on `node`, the trace file in the run directory and the
+    /// rest, all empty.
+    fn open(proc: &Process, node: &IpcNode) -> anyhow::Result<Self> {
+        let dir = proc.run_dir();
+        // Polled inputs: no publisher on the control path spends a notification
+        // on the recorder.
+        let truth: Input<Truth> = node.input_polled(HW_TRUTH, RECORDER_SUBSCRIBER_BUFFER)?;
+        let est: Input<EstState> = node.input_polled(EST_STATE, RECORDER_SUBSCRIBER_BUFFER)?;
+        let torque: Input<TorqueCmd> =
+            node.input_polled(CTRL_TORQUE, RECORDER_SUBSCRIBER_BUFFER)?;
+        let cmd: Input<WinchCmd> = node.input_polled(HW_WINCH_CMD, RECORDER_SUBSCRIBER_BUFFER)?;
+        // A restart (the supervisor removed trace.csv before the first start)
+        // goes on with the trace of the earlier instance.
+        let writer = TraceWriter::append_or_create(&dir.join("trace.csv"))?;
+        Ok(Recorder {
+            truth,
+            est,
+            torque,
+            cmd,
+            gates: Default::default(),
+            joiner: Joiner::new(),
+            writer,
+            timers: StageTimers::new()?,
+            receive_errors: 0,
+        })
+    }
+
+    /// Every POLL_NS until shutdown, [`Self::drain_all`]; stops at the first
+    /// failure and returns it.
+    fn poll_until_shutdown(&mut self) -> anyhow::Result<()> {
+        let mut next = monotonic_ns() + POLL_NS;
+        while !shutdown_requested() {
+            if sleep_until_ns(next) == Wake::Interrupted {
+                continue; // a signal: check for shutdown, then sleep on
+            }
+            next = (next + POLL_NS).max(monotonic_ns());
+            self.drain_all()?;
+        }
+        Ok(())
+    }
+
+    /// At shutdown: [`Self::drain_all`] until nothing is left (at most 64
+    /// rounds) or it fails.
+    fn drain_rest(&mut self) -> anyhow::Result<()> {
+        for _ in 0..64 {
+            if self.drain_all()? == 0 {
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    /// [`Self::drain`] of the four inputs in turn, stopping at the first
+    /// failure; the samples received.
+    fn drain_all(&mut self) -> anyhow::Result<usize> {
+        let mut n = 0;
+        for i in 0..4 {
+            n += self.drain(i)?;
+        }
+        Ok(n)
+    }
+
+    /// Every queued sample of input `i` (0 truth, 1 est, 2 torque, 3
+    /// winch-cmd) that passes its gate goes into the join, every row the
+    /// join completes into the trace. Returns the samples received (0 after
+    /// a receive error, which is counted and logged), or the trace's error.
+    fn drain(&mut self, i: usize) -> anyhow::Result<usize> {
         let t0 = monotonic_ns();
         let mut rows_err: Option<anyhow::Error> = None;
+        let writer = &mut self.writer;
         let mut emit = |row: Option<TraceRow>| {
             if let Some(r) = row {
                 if let Err(e) = writer.push(&r) {
@@ -132,39 +217,26 @@ fn run(proc: &Process) -> anyhow::Result<()> {
                 }
             }
         };
+        let (gates, joiner, timers) = (&mut self.gates, &mut self.joiner, &mut self.timers);
         let now = t0;
         let n = match i {
-            0 => truth.drain_each(|s| {
-                let ok = gates[0].pass(&s, now);
-                if ok {
-                    emit(joiner.push(Part::Truth(s)));
-                }
-                ok
-            }),
-            1 => est.drain_each(|s| {
-                let ok = gates[1].pass(&s, now);
-                if ok {
-                    emit(joiner.push(Part::Est(s)));
-                }
-                ok
-            }),
-            2 => torque.drain_each(|s| {
-                let ok = gates[2].pass(&s, now);
-                if ok {
-                    emit(joiner.push(Part::Torque(s)));
-                }
-                ok
-            }),
-            _ => cmd.drain_each(|s| {
-                let ok = gates[3].pass(&s, now);
-                if ok {
+            0 => self
+                .truth
+                .drain_each(|s| gates[0].take(s, now, |s| emit(joiner.push(Part::Truth(s))))),
+            1 => self
+                .est
+                .drain_each(|s| gates[1].take(s, now, |s| emit(joiner.push(Part::Est(s))))),
+            2 => self
+                .torque
+                .drain_each(|s| gates[2].take(s, now, |s| emit(joiner.push(Part::Torque(s))))),
+            _ => self.cmd.drain_each(|s| {
+                gates[3].take(s, now, |s| {
                     timers.record(
                         StageTimers::INPUT_AGE,
                         age_ns(monotonic_ns(), s.header().origin_ns),
                     );
                     emit(joiner.push(Part::Cmd(s)));
-                }
-                ok
+                })
             }),
         };
         if let Some(e) = rows_err {
@@ -173,7 +245,7 @@ fn run(proc: &Process) -> anyhow::Result<()> {
         let n = match n {
             Ok(n) => n,
             Err(e) => {
-                receive_errors += 1;
+                self.receive_errors += 1;
                 tracing::warn!("{e}");
                 0
             }
@@ -182,78 +254,61 @@ fn run(proc: &Process) -> anyhow::Result<()> {
             timers.record(StageTimers::COMPUTE, monotonic_ns().saturating_sub(t0));
         }
         Ok(n)
-    };
-    let mut next = monotonic_ns() + POLL_NS;
-    while failure.is_none() && !shutdown_requested() {
-        if sleep_until_ns(next) == Wake::Interrupted {
-            continue; // a signal: check for shutdown, then sleep on
-        }
-        next = (next + POLL_NS).max(monotonic_ns());
-        for i in 0..4 {
-            if let Err(e) = drain(i, &mut joiner, &mut writer, &mut timers) {
-                failure = Some(e);
-                break;
-            }
-        }
     }
 
-    // 4. Shutdown: take what is still queued, close the join, write everything.
-    if failure.is_none() {
-        for _ in 0..64 {
-            let mut n = 0;
-            for i in 0..4 {
-                match drain(i, &mut joiner, &mut writer, &mut timers) {
-                    Ok(k) => n += k,
-                    Err(e) => {
-                        failure = Some(e);
-                        break;
-                    }
-                }
-            }
-            if n == 0 || failure.is_some() {
-                break;
-            }
+    /// Closes the join and writes the trace, the histograms and
+    /// `recorder.counters.json`; then `failure`, the loop's, if any.
+    fn finish(self, proc: &Process, failure: Option<anyhow::Error>) -> anyhow::Result<()> {
+        let Recorder {
+            truth,
+            est,
+            torque,
+            cmd,
+            gates,
+            mut joiner,
+            writer,
+            timers,
+            receive_errors,
+        } = self;
+        let join = joiner.finish();
+        let inputs = Inputs {
+            truth: truth.counters(),
+            est: est.counters(),
+            torque: torque.counters(),
+            cmd: cmd.counters(),
+        };
+        let lost = [inputs.truth, inputs.est, inputs.torque, inputs.cmd]
+            .iter()
+            .map(|c| c.lost())
+            .sum();
+        let counters = RecorderCounters {
+            process: RECORDER,
+            cycles: join.rows,
+            join,
+            lost,
+            receive_errors,
+            inputs,
+            rejected: Rejected {
+                truth: gates[0].rejected,
+                est: gates[1].rejected,
+                torque: gates[2].rejected,
+                cmd: gates[3].rejected,
+            },
+        };
+        let rows = writer.finish();
+        proc.write_histograms(&timers)?;
+        proc.write_counters(&counters)?;
+        let rows = rows?;
+        if let Some(e) = failure {
+            return Err(e);
         }
+        tracing::info!(
+            rows,
+            incomplete = join.incomplete_cycles,
+            lost,
+            "trace written"
+        );
+        drop((truth, est, torque, cmd));
+        Ok(())
     }
-    let join = joiner.finish();
-    let inputs = Inputs {
-        truth: truth.counters(),
-        est: est.counters(),
-        torque: torque.counters(),
-        cmd: cmd.counters(),
-    };
-    let lost = [inputs.truth, inputs.est, inputs.torque, inputs.cmd]
-        .iter()
-        .map(|c| c.lost())
-        .sum();
-    let counters = RecorderCounters {
-        process: RECORDER,
-        cycles: join.rows,
-        join,
-        lost,
-        receive_errors,
-        inputs,
-        rejected: Rejected {
-            truth: gates[0].rejected,
-            est: gates[1].rejected,
-            torque: gates[2].rejected,
-            cmd: gates[3].rejected,
-        },
-    };
-    let rows = writer.finish();
-    proc.write_histograms(&timers)?;
-    proc.write_counters(&counters)?;
-    let rows = rows?;
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    tracing::info!(
-        rows,
-        incomplete = join.incomplete_cycles,
-        lost,
-        "trace written"
-    );
-    drop((truth, est, torque, cmd));
-    drop(node);
-    Ok(())
 }

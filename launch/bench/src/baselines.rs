@@ -1,0 +1,161 @@
+//! The two baselines of the benchmark, run with `stillwater-raw-hop` as
+//! children of the supervisor's kind ([`Proc`]): the timer wake-up floor and
+//! the raw iceoryx2 chain of the stack's hops.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use launch_config::LaunchConfig;
+use launch_supervisor as supervisor;
+use launch_supervisor::children::{Proc, Stop};
+use nix::sys::signal::Signal;
+use shared_types::topology::{self, ProcessSettings};
+
+/// The baseline binary.
+pub const RAW_HOP_BIN: &str = "stillwater-raw-hop";
+fn raw_args(s: &ProcessSettings) -> Vec<String> {
+    let mut v = Vec::new();
+    if s.realtime {
+        v.push(format!("--priority={}", s.priority));
+    }
+    if !s.cpus.is_empty() {
+        let c: Vec<String> = s.cpus.iter().map(|c| c.to_string()).collect();
+        v.push(format!("--cpus={}", c.join(",")));
+    }
+    if s.mlockall {
+        v.push("--mlockall".into());
+    }
+    v
+}
+
+/// Starts `stillwater-raw-hop` as `role`, its output in `DIR/raw-ROLE.log`
+/// (the supervisor's own child handling).
+fn spawn_raw(
+    bin: &Path,
+    dir: &Path,
+    role: &'static str,
+    prefix: &str,
+    extra: &[String],
+) -> anyhow::Result<Proc> {
+    let mut cmd = Command::new(bin);
+    cmd.arg("--role")
+        .arg(role)
+        .arg("--run-dir")
+        .arg(dir)
+        .arg("--prefix")
+        .arg(prefix)
+        .args(extra);
+    let log = dir.join(format!("raw-{role}.log"));
+    Proc::spawn(role, cmd, &log, false, 0).map_err(anyhow::Error::msg)
+}
+
+/// Waits for `p` to exit by itself within `timeout`; stops it (and
+/// returns false) past that or on Ctrl-C. True if it exited with 0.
+fn wait_exit(p: &mut Proc, timeout: Duration) -> bool {
+    let t0 = Instant::now();
+    loop {
+        if let Some(st) = p.poll() {
+            return st.success();
+        }
+        if t0.elapsed() > timeout || runtime::shutdown::shutdown_requested() {
+            p.stop();
+            return false;
+        }
+        std::thread::sleep(supervisor::POLL);
+    }
+}
+
+fn stop_to_error(s: Stop) -> anyhow::Error {
+    match s {
+        Stop::Interrupted => anyhow::anyhow!("interrupted"),
+        Stop::Failed(m) => anyhow::anyhow!(m),
+    }
+}
+
+/// The scheduling floor.
+pub fn run_floor(bin: &Path, dir: &Path, cfg: &LaunchConfig, cycles: u64) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let mut extra = raw_args(cfg.processes.hardware());
+    extra.push(format!("--cycles={cycles}"));
+    run_raw_to_end(bin, dir, "floor", "swfloor_", &extra, cycles)
+}
+
+/// Spawns `stillwater-raw-hop` as `role` and waits for it to finish its
+/// `cycles` by itself (30 s of grace); a failure names its log.
+fn run_raw_to_end(
+    bin: &Path,
+    dir: &Path,
+    role: &'static str,
+    prefix: &str,
+    extra: &[String],
+    cycles: u64,
+) -> anyhow::Result<()> {
+    let mut c = spawn_raw(bin, dir, role, prefix, extra)?;
+    let ok = wait_exit(
+        &mut c,
+        Duration::from_millis(cycles) + Duration::from_secs(30),
+    );
+    anyhow::ensure!(
+        ok,
+        "the raw {role} run failed: see {}/raw-{role}.log",
+        dir.display()
+    );
+    Ok(())
+}
+
+/// The raw chain; returns warnings.
+pub fn run_raw_chain(
+    bin: &Path,
+    dir: &Path,
+    cfg: &LaunchConfig,
+    cycles: u64,
+) -> anyhow::Result<Vec<String>> {
+    std::fs::create_dir_all(dir)?;
+    let prefix = supervisor::new_prefix();
+    let mut warnings = Vec::new();
+    let mut relays: Vec<Proc> = Vec::new();
+    let mut result = Ok(());
+    let stages = topology::control_path().filter(|p| p.role == topology::Role::Stage);
+    for name in stages.map(|p| p.name) {
+        let s = cfg.processes.get(name).cloned().unwrap_or_default();
+        match spawn_raw(bin, dir, name, &prefix, &raw_args(&s)) {
+            Ok(mut c) => {
+                let r = c
+                    .wait_file(
+                        &dir.join(format!("raw-{name}.ready")),
+                        supervisor::READY_TIMEOUT,
+                    )
+                    .map_err(stop_to_error);
+                relays.push(c);
+                if let Err(e) = r {
+                    result = Err(e);
+                    break;
+                }
+            }
+            Err(e) => {
+                result = Err(e);
+                break;
+            }
+        }
+    }
+    if result.is_ok() {
+        let hw = cfg.processes.hardware();
+        let mut extra = raw_args(hw);
+        extra.push(format!("--cycles={cycles}"));
+        extra.push(format!("--deadline-us={}", hw.deadline_us));
+        result = run_raw_to_end(bin, dir, "clock", &prefix, &extra, cycles);
+    }
+    std::thread::sleep(supervisor::DRAIN_GRACE);
+    for c in &relays {
+        c.signal(Signal::SIGTERM);
+    }
+    for c in relays.iter_mut() {
+        c.stop();
+    }
+    match runtime::ipc::remove_run_leftovers(&prefix) {
+        Ok(_) => {}
+        Err(e) => warnings.push(format!("raw chain cleanup of {prefix}: {e}")),
+    }
+    result.map(|()| warnings)
+}

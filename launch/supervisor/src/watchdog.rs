@@ -1,0 +1,622 @@
+//! The watchdog of a run: the supervisor's own polled ports (heartbeats on
+//! `diag/stats`, the hardware's snapshots on `hw/state`, the winch commands
+//! for the outage figures), death and hang detection, bounded restarts with
+//! back-off and a budget (the hardware resumed from its last snapshot), the
+//! fault plan's injections, and the fault records.
+
+use std::os::unix::process::ExitStatusExt;
+use std::process::ExitStatus;
+use std::time::Duration;
+
+use launch_config::faults::{FaultKind, PlannedFault};
+use launch_config::SupervisorConfig;
+use launch_report::faults::FaultRecord;
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
+use runtime::clock::monotonic_ns;
+use runtime::ipc::{remove_dead_nodes, Input, IpcError, IpcNode};
+use shared_types::services::{DIAG_STATS, HW_STATE, HW_WINCH_CMD};
+use shared_types::topology;
+use shared_types::{PlantSnapshot, Stats, WinchCmd};
+
+use crate::children::{describe, Stack, Stop};
+use crate::{HW_EXTRA_TIMEOUT, POLL, READY_TIMEOUT};
+
+/// A pause between two winch commands this long is an outage.
+const OUTAGE_GAP_NS: u64 = 10_000_000;
+/// A fault after which the commands flowed this long without such a gap
+/// caused no outage.
+const NO_OUTAGE_AFTER_NS: u64 = 2_000_000_000;
+/// A (re)started process that has published no heartbeat at all this long
+/// after its `.ready` counts as hung (sim-hardware publishes none while it
+/// waits for the chain to connect).
+const FIRST_HEARTBEAT_GRACE_NS: u64 = 2_000_000_000;
+
+/// The supervisor's own iceoryx2 ports: the heartbeats, the plant's state
+/// and the winch commands (for the outage figures).
+pub struct Ipc {
+    stats: Input<Stats>,
+    state: Input<PlantSnapshot>,
+    cmds: Input<WinchCmd>,
+    // Dropped last: the ports above belong to it.
+    _node: IpcNode,
+}
+
+impl Ipc {
+    /// Opens the supervisor's node and its three polled inputs.
+    pub fn new(prefix: &str) -> Result<Self, IpcError> {
+        let node = IpcNode::new("supervisor", Some(prefix))?;
+        Ok(Ipc {
+            stats: node.input_polled(DIAG_STATS, 64)?,
+            state: node.input_polled(HW_STATE, 16)?,
+            cmds: node.input_polled(HW_WINCH_CMD, 256)?,
+            _node: node,
+        })
+    }
+}
+
+/// Where a supervised process is in its life.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Phase {
+    /// Ready and watched.
+    Running,
+    /// Dead; restarted at `until_ns`.
+    Backoff { until_ns: u64, fault: usize },
+    /// Restarted; waiting for its `.ready`.
+    Starting { since_ns: u64, fault: usize },
+}
+
+/// The supervision state of one process.
+#[derive(Debug)]
+pub struct Watch {
+    /// Where it is in its life.
+    pub phase: Phase,
+    /// Restarts so far.
+    pub restarts: u32,
+    /// (heartbeat, when it last progressed) of the present instance.
+    pub heartbeat: Option<(u64, u64)>,
+    /// When the present instance started running (ns).
+    pub running_since_ns: u64,
+}
+
+/// A planned fault done to a process, waiting to be seen by the detector.
+#[derive(Debug, Clone)]
+struct Injection {
+    process: &'static str,
+    pid: u32,
+    t_ns: u64,
+    cycle: Option<u64>,
+    text: String,
+}
+
+/// A fault whose outage (gap in the winch commands) is still open.
+#[derive(Debug, Clone, Copy)]
+struct OpenOutage {
+    fault: usize,
+    t_ns: u64,
+}
+
+/// How the supervision loop ended.
+pub enum Ended {
+    /// sim-hardware finished the scenario.
+    Finished,
+    /// Stopped early.
+    Stopped(Stop),
+}
+
+pub struct Supervisor<'c> {
+    cfg: &'c SupervisorConfig,
+    duration_s: f64,
+    /// Its ports (none: no hang detection, no resume).
+    pub ipc: Option<Ipc>,
+    /// One per child, in start order.
+    pub watch: Vec<Watch>,
+    plan: Vec<PlannedFault>,
+    next_planned: usize,
+    injections: Vec<Injection>,
+    conts: Vec<(u64, &'static str, u32)>,
+    /// The faults seen so far.
+    pub faults: Vec<FaultRecord>,
+    fault_t_ns: Vec<u64>,
+    outages: Vec<OpenOutage>,
+    last_cmd_stamp: Option<u64>,
+    snapshot: Option<PlantSnapshot>,
+    /// When supervision started (ns).
+    pub t0_ns: u64,
+    hw_down_ns: u64,
+}
+
+fn ms(ns: u64) -> f64 {
+    ns as f64 / 1e6
+}
+
+/// True for the processes the drives depend on (an observer such as the
+/// recorder is restarted without an outage).
+fn is_on_control_path(name: &str) -> bool {
+    topology::process(name).is_some_and(|p| p.on_control_path())
+}
+
+impl<'c> Supervisor<'c> {
+    /// A supervisor of a run of `duration_s` with its fault `plan`.
+    pub fn new(
+        cfg: &'c SupervisorConfig,
+        duration_s: f64,
+        ipc: Option<Ipc>,
+        plan: Vec<PlannedFault>,
+    ) -> Self {
+        Supervisor {
+            cfg,
+            duration_s,
+            ipc,
+            watch: Vec::new(),
+            plan,
+            next_planned: 0,
+            injections: Vec::new(),
+            conts: Vec::new(),
+            faults: Vec::new(),
+            fault_t_ns: Vec::new(),
+            outages: Vec::new(),
+            last_cmd_stamp: None,
+            snapshot: None,
+            t0_ns: monotonic_ns(),
+            hw_down_ns: 0,
+        }
+    }
+
+    /// Starts watching every started process, from now.
+    pub fn watch_all(&mut self, stack: &Stack<'_>) {
+        let now = monotonic_ns();
+        self.watch = stack
+            .procs
+            .iter()
+            .map(|_| Watch {
+                phase: Phase::Running,
+                restarts: 0,
+                heartbeat: None,
+                running_since_ns: now,
+            })
+            .collect();
+        self.t0_ns = now;
+    }
+
+    /// The restarts of process `name`.
+    pub fn restarts_of(&self, stack: &Stack<'_>, name: &str) -> u32 {
+        stack
+            .index(name)
+            .and_then(|i| self.watch.get(i))
+            .map_or(0, |w| w.restarts)
+    }
+
+    fn wall_s(&self, t_ns: u64) -> f64 {
+        t_ns.saturating_sub(self.t0_ns) as f64 / 1e9
+    }
+
+    fn cycle(&self) -> Option<u64> {
+        self.snapshot.map(|s| s.header.cycle)
+    }
+
+    /// Takes everything the supervisor's inputs hold.
+    pub fn drain(&mut self, stack: &Stack<'_>) {
+        let Some(ipc) = &self.ipc else { return };
+        let now = monotonic_ns();
+        let mut stats: Vec<Stats> = Vec::new();
+        let _ = ipc.stats.drain_each(|s| {
+            stats.push(s);
+            true
+        });
+        for s in stats {
+            let Some(spec) = topology::by_code(s.process) else {
+                continue;
+            };
+            let Some(i) = stack.index(spec.name) else {
+                continue;
+            };
+            let w = &mut self.watch[i];
+            if stack.procs[i].pid != s.pid || w.phase != Phase::Running {
+                continue;
+            }
+            match w.heartbeat {
+                Some((hb, _)) if s.heartbeat <= hb => {}
+                _ => w.heartbeat = Some((s.heartbeat, now)),
+            }
+        }
+        // The plant snapshot to resume from: only sim-hardware's own (its
+        // present epoch), and only numbers.
+        let hw_epoch = stack
+            .index(topology::hardware().name)
+            .map(|i| stack.procs[i].epoch);
+        let ours = |s: &PlantSnapshot| Some(s.header.epoch) == hw_epoch && s.is_finite();
+        while let Ok(Some(s)) = ipc.state.drain_valid(ours) {
+            self.snapshot = Some(s);
+        }
+        let mut stamps: Vec<u64> = Vec::new();
+        let _ = ipc.cmds.drain_each(|c| {
+            stamps.push(c.header.stamp_ns);
+            true
+        });
+        for st in stamps {
+            let prev = self.last_cmd_stamp;
+            self.last_cmd_stamp = Some(prev.map_or(st, |p| p.max(st)));
+            let faults = &mut self.faults;
+            self.outages.retain(|o| {
+                if st <= o.t_ns {
+                    return true;
+                }
+                let gap = prev.is_some_and(|p| st.saturating_sub(p) >= OUTAGE_GAP_NS);
+                if gap {
+                    faults[o.fault].outage_ms = Some(ms(st - o.t_ns));
+                    false
+                } else if st - o.t_ns >= NO_OUTAGE_AFTER_NS {
+                    faults[o.fault].outage_ms = Some(0.0);
+                    false
+                } else {
+                    true
+                }
+            });
+        }
+    }
+
+    /// Does the planned faults that are due (scenario time) and the
+    /// SIGCONTs of the stops.
+    fn inject(&mut self, stack: &mut Stack<'_>) {
+        let now = monotonic_ns();
+        let conts = std::mem::take(&mut self.conts);
+        for (at, name, pid) in conts {
+            if now < at {
+                self.conts.push((at, name, pid));
+                continue;
+            }
+            if let Some(i) = stack.index(name) {
+                let p = &mut stack.procs[i];
+                if p.pid == pid && p.poll().is_none() {
+                    p.signal(Signal::SIGCONT);
+                    tracing::info!(
+                        t = self.wall_s(now),
+                        process = name,
+                        "fault plan: SIGCONT (the stop was not detected as a hang)"
+                    );
+                }
+            }
+            // Resumed in time (or already handled): nothing to attribute any more.
+            self.injections
+                .retain(|j| !(j.process == name && j.pid == pid));
+        }
+        let Some(cycle) = self.cycle() else { return };
+        while let Some(f) = self.plan.get(self.next_planned).cloned() {
+            if (cycle as f64) < (f.at_s * 1000.0).round() {
+                break;
+            }
+            self.next_planned += 1;
+            let t = self.wall_s(now);
+            match (f.kind, f.process) {
+                (FaultKind::KillSupervisor, _) => {
+                    tracing::info!(t, cycle, "fault plan: {}: SIGKILL to myself", f.text);
+                    eprintln!(
+                        "stillwater: fault plan: {}: the supervisor kills itself",
+                        f.text
+                    );
+                    let _ = kill(Pid::from_raw(std::process::id() as i32), Signal::SIGKILL);
+                    std::thread::sleep(Duration::from_secs(1));
+                }
+                (kind, Some(name)) => {
+                    let Some(i) = stack.index(name) else { continue };
+                    let p = &mut stack.procs[i];
+                    if p.poll().is_some() {
+                        tracing::warn!(t, "fault plan: {}: {name} is not running", f.text);
+                        continue;
+                    }
+                    let sig = if kind == FaultKind::Stop {
+                        Signal::SIGSTOP
+                    } else {
+                        Signal::SIGKILL
+                    };
+                    p.signal(sig);
+                    tracing::info!(t, cycle, pid = p.pid, "fault plan: {}: {sig}", f.text);
+                    self.injections.push(Injection {
+                        process: name,
+                        pid: p.pid,
+                        t_ns: now,
+                        cycle: Some(cycle),
+                        text: f.text.clone(),
+                    });
+                    if kind == FaultKind::Stop {
+                        self.conts.push((now + f.for_ms * 1_000_000, name, p.pid));
+                    }
+                }
+                (_, None) => {}
+            }
+        }
+    }
+
+    /// Records the fault of process `i` (exited with `st`; `hung`: killed
+    /// by the hang detector, whose heartbeat last progressed at `since`),
+    /// and schedules its restart, or stops the run when its budget is spent.
+    fn on_fault(
+        &mut self,
+        stack: &mut Stack<'_>,
+        i: usize,
+        st: ExitStatus,
+        hung: Option<u64>,
+    ) -> Result<(), Stop> {
+        let now = monotonic_ns();
+        let p = &stack.procs[i];
+        let name = p.name;
+        let (inj, t_fault, cycle) = self.when(name, p.pid, hung, now);
+        let kind = if hung.is_some() {
+            "hung"
+        } else if st.signal() == Some(Signal::SIGKILL as i32) {
+            "killed"
+        } else {
+            "died"
+        };
+        let wall_s = self.wall_s(t_fault);
+        let w = &mut self.watch[i];
+        let budget_spent = w.restarts >= self.cfg.restart_budget;
+        if !budget_spent {
+            w.restarts += 1;
+        }
+        let rec = FaultRecord {
+            time_s: cycle.map_or(0.0, |c| c as f64 / 1000.0),
+            wall_s,
+            process: name.to_string(),
+            kind: kind.to_string(),
+            injected: inj.map(|j| j.text),
+            exit: describe(st),
+            detected_after_ms: ms(now - t_fault),
+            restart: w.restarts,
+            ..FaultRecord::default()
+        };
+        tracing::info!(
+            t = self.wall_s(now),
+            scenario_s = rec.time_s,
+            process = name,
+            kind,
+            exit = %rec.exit,
+            detected_after_ms = rec.detected_after_ms,
+            "fault detected"
+        );
+        self.faults.push(rec);
+        self.fault_t_ns.push(t_fault);
+        let fault = self.faults.len() - 1;
+        self.outages.push(OpenOutage {
+            fault,
+            t_ns: t_fault,
+        });
+        if budget_spent {
+            let msg = format!(
+                "{name} failed again ({kind}, {}) after {} restart(s): its restart budget \
+                 (supervisor.restart_budget = {}) is spent; stopping the stack (the winches \
+                 brake by themselves)",
+                describe(st),
+                self.watch[i].restarts,
+                self.cfg.restart_budget
+            );
+            tracing::error!(t = self.wall_s(now), "{msg}");
+            return Err(Stop::Failed(msg));
+        }
+        self.schedule_restart(i, fault, name, now);
+        Ok(())
+    }
+
+    /// The planned injection that caused a fault of `name` (pid `pid`), if
+    /// any, the fault's time (the injection's, else the hang's onset, else
+    /// now) and its scenario cycle.
+    fn when(
+        &mut self,
+        name: &str,
+        pid: u32,
+        hung: Option<u64>,
+        now: u64,
+    ) -> (Option<Injection>, u64, Option<u64>) {
+        let inj = self
+            .injections
+            .iter()
+            .position(|j| j.process == name && j.pid == pid)
+            .map(|k| self.injections.remove(k));
+        let t_fault = inj
+            .as_ref()
+            .map(|j| j.t_ns)
+            .or(hung)
+            .unwrap_or(now)
+            .min(now);
+        let cycle = inj.as_ref().and_then(|j| j.cycle).or_else(|| {
+            // The clock went on since the fault unless sim-hardware is the one.
+            self.cycle().map(|c| {
+                if name == topology::hardware().name {
+                    c
+                } else {
+                    c.saturating_sub((now - t_fault) / 1_000_000)
+                }
+            })
+        });
+        (inj, t_fault, cycle)
+    }
+
+    /// Restart `i` after an exponential back-off.
+    fn schedule_restart(&mut self, i: usize, fault: usize, name: &str, now: u64) {
+        let n = self.watch[i].restarts;
+        let backoff_ms = self
+            .cfg
+            .backoff_initial_ms
+            .saturating_mul(1u64 << (n - 1).min(30))
+            .min(self.cfg.backoff_max_ms);
+        self.watch[i].phase = Phase::Backoff {
+            until_ns: now + backoff_ms * 1_000_000,
+            fault,
+        };
+        tracing::info!(
+            t = self.wall_s(now),
+            process = name,
+            restart = n,
+            backoff_ms,
+            "restart scheduled"
+        );
+    }
+
+    /// Cleans the dead node and starts process `i` again.
+    fn restart(&mut self, stack: &mut Stack<'_>, i: usize, fault: usize) -> Result<(), Stop> {
+        let name = stack.procs[i].name;
+        match remove_dead_nodes(&stack.prefix, Some(name)) {
+            Ok(n) => tracing::debug!(process = name, dead_nodes = n, "cleaned"),
+            Err(e) => tracing::warn!(process = name, "cleaning its dead node: {e}"),
+        }
+        let _ = std::fs::remove_file(stack.dir.join(format!("{name}.ready")));
+        let mut resume = None;
+        if name == topology::hardware().name {
+            // The newest state it published.
+            self.drain(stack);
+            let Some(snap) = self.snapshot else {
+                return Err(Stop::Failed(
+                    "sim-hardware died before it published its state: cannot resume it".into(),
+                ));
+            };
+            let file = stack.dir.join("sim-hardware.resume.json");
+            let text = serde_json::to_string_pretty(&snap).unwrap_or_default() + "\n";
+            std::fs::write(&file, text)
+                .map_err(|e| Stop::Failed(format!("cannot write {}: {e}", file.display())))?;
+            resume = Some(file);
+        }
+        let p = stack.start(name, resume.as_deref(), true)?;
+        let now = monotonic_ns();
+        tracing::info!(
+            t = self.wall_s(now),
+            process = name,
+            pid = p.pid,
+            epoch = p.epoch,
+            resume_after_cycle = resume.as_ref().and(self.cycle()),
+            "restarted"
+        );
+        stack.procs[i] = p;
+        stack.write_supervisor_json();
+        self.watch[i].phase = Phase::Starting {
+            since_ns: now,
+            fault,
+        };
+        Ok(())
+    }
+
+    /// One pass over every process: deaths, hangs, back-offs, start-ups.
+    /// `Ok(true)`: sim-hardware finished the scenario.
+    fn check(&mut self, stack: &mut Stack<'_>) -> Result<bool, Stop> {
+        let hang_ns = self.cfg.hang_timeout_ms * 1_000_000;
+        for i in 0..stack.procs.len() {
+            let now = monotonic_ns();
+            match self.watch[i].phase {
+                Phase::Running => {
+                    if let Some(st) = stack.procs[i].poll() {
+                        let p = &stack.procs[i];
+                        if p.name == topology::hardware().name && st.code() == Some(0) {
+                            return Ok(true);
+                        }
+                        tracing::warn!(
+                            "{} exited during the run ({}): see {}",
+                            p.name,
+                            describe(st),
+                            p.log.display()
+                        );
+                        self.on_fault(stack, i, st, None)?;
+                        continue;
+                    }
+                    if !is_on_control_path(stack.procs[i].name) {
+                        continue; // no diag/stats: death detection only
+                    }
+                    let w = &self.watch[i];
+                    let (since, limit) = match w.heartbeat {
+                        Some((_, t)) => (t, hang_ns),
+                        None => (w.running_since_ns, hang_ns.max(FIRST_HEARTBEAT_GRACE_NS)),
+                    };
+                    if now.saturating_sub(since) > limit {
+                        let p = &mut stack.procs[i];
+                        tracing::warn!(
+                            "{} hung: no heartbeat for {:.0} ms: SIGKILL",
+                            p.name,
+                            ms(now - since)
+                        );
+                        p.signal(Signal::SIGKILL);
+                        p.stopped = "SIGKILL (hung)";
+                        let st = p
+                            .reap()
+                            .map_err(|e| Stop::Failed(format!("cannot reap {}: {e}", p.name)))?;
+                        self.on_fault(stack, i, st, Some(since))?;
+                    }
+                }
+                Phase::Backoff { until_ns, fault } => {
+                    if now >= until_ns {
+                        self.restart(stack, i, fault)?;
+                    }
+                }
+                Phase::Starting { since_ns, fault } => {
+                    let p = &mut stack.procs[i];
+                    if let Some(st) = p.poll() {
+                        tracing::warn!("{} exited while starting ({})", p.name, describe(st));
+                        self.on_fault(stack, i, st, None)?;
+                        continue;
+                    }
+                    let ready =
+                        std::fs::read_to_string(stack.dir.join(format!("{}.ready", p.name)))
+                            .ok()
+                            .and_then(|t| t.trim().parse::<u32>().ok());
+                    if ready == Some(p.pid) {
+                        let t_fault = self.fault_t_ns[fault];
+                        self.faults[fault].restarted_after_ms = Some(ms(now - t_fault));
+                        tracing::info!(
+                            t = self.wall_s(now),
+                            process = p.name,
+                            restarted_after_ms = ms(now - t_fault),
+                            "ready again"
+                        );
+                        let w = &mut self.watch[i];
+                        w.phase = Phase::Running;
+                        w.heartbeat = None;
+                        w.running_since_ns = now;
+                    } else if now - since_ns > READY_TIMEOUT.as_nanos() as u64 {
+                        tracing::warn!("{} did not get ready again: SIGKILL", p.name);
+                        p.signal(Signal::SIGKILL);
+                        let st = p
+                            .reap()
+                            .map_err(|e| Stop::Failed(format!("cannot reap {}: {e}", p.name)))?;
+                        self.on_fault(stack, i, st, None)?;
+                    }
+                }
+            }
+        }
+        Ok(false)
+    }
+
+    /// Watches the running stack until sim-hardware finishes the scenario,
+    /// the run is interrupted, or a restart budget is spent.
+    /// Watches the stack until the hardware ends the scenario, the run
+    /// fails or the supervisor is interrupted.
+    pub fn run(&mut self, stack: &mut Stack<'_>) -> Ended {
+        let base = Duration::from_secs_f64(self.duration_s) + HW_EXTRA_TIMEOUT;
+        let mut last = monotonic_ns();
+        loop {
+            self.drain(stack);
+            self.inject(stack);
+            match self.check(stack) {
+                Ok(true) => return Ended::Finished,
+                Ok(false) => {}
+                Err(s) => return Ended::Stopped(s),
+            }
+            if runtime::shutdown::shutdown_requested() {
+                return Ended::Stopped(Stop::Interrupted);
+            }
+            let now = monotonic_ns();
+            if let Some(hw) = stack.index(topology::hardware().name) {
+                if self.watch[hw].phase != Phase::Running {
+                    self.hw_down_ns += now - last;
+                }
+            }
+            last = now;
+            let limit = base.as_nanos() as u64 + self.hw_down_ns;
+            if now - self.t0_ns > limit {
+                return Ended::Stopped(Stop::Failed(format!(
+                    "sim-hardware did not finish within {:?}: see {}",
+                    Duration::from_nanos(limit),
+                    stack.dir.join("sim-hardware.log").display()
+                )));
+            }
+            std::thread::sleep(POLL);
+        }
+    }
+}

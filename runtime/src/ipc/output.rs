@@ -1,0 +1,148 @@
+//! [`Output`]: the sending side of a service, publisher plus notifier,
+//! which stamps the header's sequence number and epoch.
+
+use std::fmt::Debug;
+
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::prelude::{ipc, PortFactory, ZeroCopySend};
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use shared_types::HasHeader;
+
+use super::{new_epoch, IpcError};
+
+/// The sending side of a service: publisher plus notifier.
+pub struct Output<T>
+where
+    T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+{
+    service: &'static str,
+    publisher: Publisher<ipc::Service, T, ()>,
+    notifier: Notifier<ipc::Service>,
+    pubsub: PubSubFactory<ipc::Service, T, ()>,
+    event: EventFactory<ipc::Service>,
+    epoch: u32,
+    next_seq: u64,
+    sent: u64,
+    notify_failures: u64,
+}
+
+impl<T> Debug for Output<T>
+where
+    T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+{
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Output")
+            .field("service", &self.service)
+            .field("epoch", &self.epoch)
+            .field("sent", &self.sent)
+            .field("notify_failures", &self.notify_failures)
+            .finish()
+    }
+}
+
+impl<T> Output<T>
+where
+    T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+{
+    /// The port of `service` over its created publisher and notifier, with a
+    /// fresh epoch and nothing sent yet ([`super::IpcNode::output`]).
+    pub(super) fn new(
+        service: &'static str,
+        publisher: Publisher<ipc::Service, T, ()>,
+        notifier: Notifier<ipc::Service>,
+        pubsub: PubSubFactory<ipc::Service, T, ()>,
+        event: EventFactory<ipc::Service>,
+    ) -> Self {
+        Output {
+            service,
+            publisher,
+            notifier,
+            pubsub,
+            event,
+            epoch: new_epoch(),
+            next_seq: 0,
+            sent: 0,
+            notify_failures: 0,
+        }
+    }
+
+    /// Publishes `value` as it is (loan, write, send), then notifies the
+    /// listeners. Never blocks (safe overflow), never allocates.
+    ///
+    /// On [`IpcError::Notify`] the sample *was* delivered; subscribers
+    /// waiting in a WaitSet wake at the next notification or deadline.
+    pub fn publish(&mut self, value: T) -> Result<(), IpcError> {
+        let service = self.service;
+        // iceoryx2 0.10 allocates one small `Rc` per loan: counted apart.
+        let sample = crate::alloc_count::in_iceoryx2_loan(|| self.publisher.loan_uninit())
+            .map_err(|source| IpcError::Loan { service, source })?;
+        sample
+            .write_payload(value)
+            .send()
+            .map_err(|source| IpcError::Send { service, source })?;
+        self.sent += 1;
+        self.next_seq = value.header().seq.wrapping_add(1).max(self.next_seq);
+        match self.notifier.notify() {
+            Ok(_) => Ok(()),
+            Err(source) => {
+                self.notify_failures += 1;
+                Err(IpcError::Notify { service, source })
+            }
+        }
+    }
+
+    /// Sets the header's `seq` (this output's own counter), `epoch` (this
+    /// output's, new at every start) and `stamp_ns`, then [`Self::publish`]es.
+    /// `origin_ns`, `cycle` and `flags` are left as the stage set them.
+    pub fn publish_stamped(&mut self, mut value: T, stamp_ns: u64) -> Result<(), IpcError> {
+        let h = value.header_mut();
+        h.seq = self.next_seq;
+        h.epoch = self.epoch;
+        h.stamp_ns = stamp_ns;
+        self.publish(value)
+    }
+
+    /// The epoch [`Self::publish_stamped`] writes.
+    pub fn epoch(&self) -> u32 {
+        self.epoch
+    }
+
+    /// Sets the epoch [`Self::publish_stamped`] writes (the `--epoch` the
+    /// supervisor gave this start; 0 is replaced by a fresh [`new_epoch`]).
+    pub fn set_epoch(&mut self, epoch: u32) {
+        self.epoch = if epoch == 0 { new_epoch() } else { epoch };
+    }
+
+    /// The subscribers connected to this service now (every process's, this
+    /// one's excluded as it has none), read from the service's shared state.
+    pub fn number_of_subscribers(&self) -> usize {
+        self.pubsub.dynamic_config().number_of_subscribers()
+    }
+
+    /// The listeners of this service's event now: subscribers that can be woken.
+    pub fn number_of_listeners(&self) -> usize {
+        self.event.dynamic_config().number_of_listeners()
+    }
+
+    /// The sequence number the next [`Self::publish_stamped`] writes.
+    pub fn next_seq(&self) -> u64 {
+        self.next_seq
+    }
+
+    /// Samples sent so far.
+    pub fn sent(&self) -> u64 {
+        self.sent
+    }
+
+    /// Notifications that failed so far (their samples were sent).
+    pub fn notify_failures(&self) -> u64 {
+        self.notify_failures
+    }
+
+    /// The service name.
+    pub fn service(&self) -> &'static str {
+        self.service
+    }
+}

@@ -219,46 +219,9 @@ impl EstimatorStage {
             }
         }
         // measurement
-        let mut updated = false;
-        let mut fk_residual = 0.0;
-        let mut fk_iterations = 0;
+        let (mut updated, mut fk_residual, mut fk_iterations) = (false, 0.0, 0);
         if enc_ok {
-            let (start, opts) = if self.initialised {
-                (self.ekf.theta(), &self.fk_opts)
-            } else {
-                (Vector3::zeros(), &self.fk_cold_opts)
-            };
-            let in_workspace =
-                |fk: &FkResult| fk.converged && fk.theta.iter().all(|a| a.abs() <= r.angle_max);
-            let mut fk = forward_kinematics(&self.geom, &s.cable_len, &start, opts);
-            let mut iterations = fk.iterations;
-            if !in_workspace(&fk) && self.initialised {
-                // the estimate may have been led astray (e.g. by a bad gyro
-                // reading): try again from home before giving up
-                fk = forward_kinematics(
-                    &self.geom,
-                    &s.cable_len,
-                    &Vector3::zeros(),
-                    &self.fk_cold_opts,
-                );
-                iterations = iterations.saturating_add(fk.iterations);
-            }
-            fk_residual = fk.residual_rms;
-            fk_iterations = iterations;
-            if in_workspace(&fk) {
-                let far = (fk.theta - self.ekf.theta()).amax() > self.cfg.reinit_innovation_rad;
-                updated = if self.initialised && !far {
-                    self.ekf.update(&fk.theta, &fk.sensitivity)
-                } else {
-                    // a cold start, or an innovation no motion within one
-                    // step explains: start again from the present data
-                    if self.initialised {
-                        self.reinits = self.reinits.saturating_add(1);
-                    }
-                    self.initialised = self.ekf.init(&fk.theta, &fk.sensitivity);
-                    self.initialised
-                };
-            }
+            (updated, fk_residual, fk_iterations) = self.measure(&s.cable_len);
             if !updated {
                 flags |= FLAG_FK_POOR;
             }
@@ -323,6 +286,46 @@ impl EstimatorStage {
         out.header = Header::derived(&s.header, self.seq, self.epoch, now_ns, flags);
         self.seq = self.seq.wrapping_add(1);
         out
+    }
+
+    /// The encoder measurement: forward kinematics from the estimate (again
+    /// from home if the estimate led it astray), then the EKF update, or a
+    /// (re)initialisation after a cold start or an innovation no motion
+    /// within one step explains. Returns (updated, FK residual, FK
+    /// iterations).
+    fn measure(&mut self, cable_len: &[f64; 4]) -> (bool, f64, u32) {
+        let r = self.ranges;
+        let mut updated = false;
+        let (start, opts) = if self.initialised {
+            (self.ekf.theta(), &self.fk_opts)
+        } else {
+            (Vector3::zeros(), &self.fk_cold_opts)
+        };
+        let in_workspace =
+            |fk: &FkResult| fk.converged && fk.theta.iter().all(|a| a.abs() <= r.angle_max);
+        let mut fk = forward_kinematics(&self.geom, cable_len, &start, opts);
+        let mut iterations = fk.iterations;
+        if !in_workspace(&fk) && self.initialised {
+            // the estimate may have been led astray (e.g. by a bad gyro
+            // reading): try again from home before giving up
+            fk = forward_kinematics(&self.geom, cable_len, &Vector3::zeros(), &self.fk_cold_opts);
+            iterations = iterations.saturating_add(fk.iterations);
+        }
+        if in_workspace(&fk) {
+            let far = (fk.theta - self.ekf.theta()).amax() > self.cfg.reinit_innovation_rad;
+            updated = if self.initialised && !far {
+                self.ekf.update(&fk.theta, &fk.sensitivity)
+            } else {
+                // a cold start, or an innovation no motion within one
+                // step explains: start again from the present data
+                if self.initialised {
+                    self.reinits = self.reinits.saturating_add(1);
+                }
+                self.initialised = self.ekf.init(&fk.theta, &fk.sensitivity);
+                self.initialised
+            };
+        }
+        (updated, fk.residual_rms, iterations)
     }
 
     fn reset_filter(&mut self) {

@@ -297,7 +297,7 @@ impl Recorder {
         };
         let rows = writer.finish();
         proc.write_histograms(&timers)?;
-        proc.write_counters(&counters)?;
+        proc.write_json("counters.json", &counters)?;
         let rows = rows?;
         if let Some(e) = failure {
             return Err(e);

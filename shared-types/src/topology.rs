@@ -269,7 +269,6 @@ pub struct ProcessSettings {
     /// of the `stillwater` binary (or `$STILLWATER_BIN_DIR`), or a path;
     /// empty: `stillwater-NAME`. A driver of real hardware takes the
     /// simulation's place here (`docs/hardware.md`).
-    #[serde(skip_serializing_if = "String::is_empty")]
     pub binary: String,
 }
 

@@ -66,33 +66,9 @@ fn max_abs_tracking(rows: &BTreeMap<u64, TraceRow>, from_cycle: u64) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// The multi-process run and the lockstep simulator with the run's median
-/// transport delay follow the same trajectory.
-///
-/// Why a tolerance, and this one: the lockstep simulator applies each
-/// winch command after a constant `sim.command_delay_us`; the stack applies
-/// it when it actually arrives, `e2e_latency` after the sample, which varies
-/// from cycle to cycle (tick jitter, scheduling, a wake-up of an idle CPU)
-/// and now and then misses a cycle (the drives then hold the previous
-/// tensions for one more period). Each such timing difference δ changes the
-/// torque impulse of that cycle by ΔM·δ, ΔM being the change of the command
-/// from one cycle to the next: large in the first few hundred ms (the
-/// controller pulls the platform from 0° onto the 5° sine), small once it
-/// tracks. The closed loop is contracting, so the differences of the
-/// transient decay and, after it, stay of the order of the per-cycle
-/// impulse differences. Measured on a 2-vCPU host (debug build, busy with
-/// compilation): 0.06° in the first 0.5 s, 0.005° in 0.5..1 s, 0.0016° in
-/// 1..3 s. We assert 0.05° from t = 1 s on (30 times the measured
-/// difference, still half the tracking error itself, so a different
-/// trajectory, e.g. a lost or doubled cycle offset, would fail) and 1° over
-/// the whole run (the same trajectory, no divergence). A host so starved
-/// that more than 1 % of the cycles got no command at all does not run the
-/// experiment this compares; the comparison is skipped then (and says so),
-/// everything else is still asserted.
-#[test]
-fn run_stack_reproduces_the_lockstep_trajectory_and_reports() {
-    let root = fresh_dir("run-stack");
-    let out = root.join("run");
+/// One `stillwater run` of the 3 s scenario into `out`, checked for
+/// everything but the trajectory; its report and trace.
+fn run_and_check(out: &Path) -> (serde_json::Value, Vec<TraceRow>) {
     let o = run_with_timeout(
         stillwater()
             .args([
@@ -103,7 +79,7 @@ fn run_stack_reproduces_the_lockstep_trajectory_and_reports() {
                 "sensors.ideal=true",
                 "--out",
             ])
-            .arg(&out),
+            .arg(out),
         Duration::from_secs(120),
     );
     let stdout = String::from_utf8_lossy(&o.stdout);
@@ -126,8 +102,9 @@ fn run_stack_reproduces_the_lockstep_trajectory_and_reports() {
     assert_ordered_summary(&r["tick_jitter_us"], "tick_jitter_us");
     let e2e_count = r["e2e_latency_us"]["count"].as_u64().unwrap();
     let missing = r["missing_commands"].as_u64().unwrap();
-    assert!(
-        e2e_count + missing >= 3000,
+    assert_eq!(
+        e2e_count + missing,
+        3000,
         "every cycle has a command or counts as missing: {r}"
     );
     for p in PROCESSES {
@@ -181,6 +158,60 @@ fn run_stack_reproduces_the_lockstep_trajectory_and_reports() {
     assert!(rows.windows(2).all(|w| w[0].t_s < w[1].t_s));
     assert!(r["tracking"]["error_deg"].is_object());
 
+    (r, rows)
+}
+
+/// The multi-process run and the lockstep simulator with the run's median
+/// transport delay follow the same trajectory.
+///
+/// Why a tolerance, and this one: the lockstep simulator applies each
+/// winch command after a constant `sim.command_delay_us`; the stack applies
+/// it when it actually arrives, `e2e_latency` after the sample, which varies
+/// from cycle to cycle (tick jitter, scheduling, a wake-up of an idle CPU)
+/// and now and then misses a cycle (the drives then hold the previous
+/// tensions for one more period). Each such timing difference δ changes the
+/// torque impulse of that cycle by ΔM·δ, ΔM being the change of the command
+/// from one cycle to the next: large in the first few hundred ms (the
+/// controller pulls the platform from 0° onto the 5° sine), small once it
+/// tracks. The closed loop is contracting, so the differences of the
+/// transient decay and, after it, stay of the order of the per-cycle
+/// impulse differences. Measured on a 2-vCPU host with both CPUs busy with
+/// other work: at most 0.14° over the whole run, 0.0012–0.0032° from
+/// t = 1 s on. The bound from t = 1 s on is half the platform's largest
+/// motion in one cycle there (0.0157° on the 5° sine, so 0.0079°): the
+/// same trajectory one cycle early or late, a lost or doubled cycle, fails
+/// it. Over the whole run the bound is 0.5°.
+///
+/// Only the cycles both traces have are compared; the run may lose at most
+/// 1 % of its cycles (rows the recorder could not complete, commands that
+/// did not come in time). A host so starved that more are lost does not run
+/// the experiment this compares: the run is repeated, at most three times,
+/// and the test fails saying so when none of them could be compared.
+#[test]
+fn run_stack_reproduces_the_lockstep_trajectory_and_reports() {
+    let root = fresh_dir("run-stack");
+    // A run on a host so starved that it lost more than 1 % of its cycles
+    // is run again (at most three runs); the comparison is never skipped.
+    let mut attempt = 0;
+    let (r, rows, missing, lost_rows) = loop {
+        attempt += 1;
+        let out = root.join(format!("run{attempt}"));
+        let (r, rows) = run_and_check(&out);
+        let missing = r["missing_commands"].as_u64().unwrap();
+        let lost_rows = 3000 - rows.len() as u64;
+        if missing <= 30 && lost_rows <= 30 {
+            break (r, rows, missing, lost_rows);
+        }
+        let why = format!(
+            "{missing} cycles without a command, {lost_rows} cycles not recorded \
+             (at most 30 each, 1 %)"
+        );
+        assert!(
+            attempt < 3,
+            "host too starved to compare the trajectories in {attempt} runs: {why}"
+        );
+        println!("run {attempt}: host too starved ({why}); running again");
+    };
     // The same scenario in lockstep with the run's median transport delay.
     let delay_us = r["e2e_latency_us"]["p50"].as_f64().unwrap().round() as u64;
     let sim_out = root.join("sim");
@@ -202,6 +233,11 @@ fn run_stack_reproduces_the_lockstep_trajectory_and_reports() {
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let sim = by_cycle(&read_trace(&sim_out.join("trace.csv")).expect("sim trace"));
+    assert_eq!(
+        sim.len(),
+        3000,
+        "the lockstep simulator records every cycle"
+    );
     let run = by_cycle(&rows);
     let mut max_all = 0.0f64;
     let mut max_after_1s = 0.0f64;
@@ -221,25 +257,31 @@ fn run_stack_reproduces_the_lockstep_trajectory_and_reports() {
             assert!((da[i] - db[i]).abs() < 1e-9, "cycle {k}: reference differs");
         }
     }
+    // The platform's largest motion in one cycle from t = 1 s on: what a
+    // trajectory one cycle early or late differs by.
+    let one_cycle = sim
+        .range(1000..)
+        .zip(sim.range(1001..))
+        .map(|((_, a), (_, b))| {
+            let (ta, tb) = (a.actual(), b.actual());
+            (0..3).map(|i| (ta[i] - tb[i]).abs()).fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max);
+    let bound = 0.5 * one_cycle;
     let e_run = max_abs_tracking(&run, 1000);
     let e_sim = max_abs_tracking(&sim, 1000);
     println!(
-        "delay {delay_us} µs: max |Δθ| {max_all:.4}° (whole run), {max_after_1s:.4}° (t >= 1 s); \
-         tracking error t >= 1 s: run {e_run:.4}°, lockstep {e_sim:.4}°; missing commands {missing}"
+        "delay {delay_us} µs: max |Δθ| {max_all:.4}° (whole run), {max_after_1s:.4}° (t >= 1 s, \
+         bound {bound:.4}°: half of one cycle's motion); tracking error t >= 1 s: run {e_run:.4}°, \
+         lockstep {e_sim:.4}°; missing commands {missing}, cycles not recorded {lost_rows}"
     );
-    if missing > 30 {
-        println!(
-            "host too starved for the comparison ({missing} cycles without a command): skipped"
-        );
-        return;
-    }
     assert!(
-        max_after_1s < 0.05,
-        "trajectories differ by {max_after_1s}° after 1 s"
+        max_after_1s < bound,
+        "trajectories differ by {max_after_1s}° after 1 s (bound {bound}°)"
     );
-    assert!(max_all < 1.0, "trajectories differ by {max_all}°");
+    assert!(max_all < 0.5, "trajectories differ by {max_all}°");
     assert!(
-        e_run <= e_sim + 0.05,
+        e_run <= e_sim + bound,
         "tracking error after the transient: run {e_run}°, lockstep {e_sim}°"
     );
     let _ = std::fs::remove_dir_all(&root);

@@ -50,17 +50,39 @@ pub fn tracking_error_deg(r: &TraceRow) -> f64 {
     (0..3).map(|i| (a[i] - d[i]).abs()).fold(0.0, f64::max)
 }
 
-/// The steady bound of a trace: max(3 × median error for t ≥ 3 s, 0.05°)
-/// (the whole trace if it is shorter).
-pub fn steady_bound_deg(rows: &[TraceRow]) -> f64 {
-    let mut e: Vec<f64> = rows
-        .iter()
-        .filter(|r| r.t_s >= 3.0)
-        .map(tracking_error_deg)
-        .filter(|x| x.is_finite())
-        .collect();
+/// Where the steady part of a run may start: after the start-up transient
+/// of the paper's scenarios (s).
+pub const STEADY_FROM_S: f64 = 1.0;
+
+/// The shortest stretch before the first fault that tells the steady error
+/// (s); with less, the steady error comes from the rows from 3 s on.
+pub const STEADY_MIN_S: f64 = 1.0;
+
+/// The steady bound of a trace: max(3 × the median error of the steady
+/// rows, 0.05°). The steady rows are those from [`STEADY_FROM_S`] to the
+/// first fault (`first_fault_s`), the error the platform had before
+/// anything went wrong, so that a fault that is never recovered does not
+/// raise its own bound; when that stretch is shorter than [`STEADY_MIN_S`],
+/// the rows from 3 s on, and the whole trace if it is shorter.
+pub fn steady_bound_deg(rows: &[TraceRow], first_fault_s: Option<f64>) -> f64 {
+    let errors = |keep: &dyn Fn(f64) -> bool| -> Vec<f64> {
+        rows.iter()
+            .filter(|r| keep(r.t_s))
+            .map(tracking_error_deg)
+            .filter(|x| x.is_finite())
+            .collect()
+    };
+    let mut e = match first_fault_s {
+        Some(t1) if t1 - STEADY_FROM_S >= STEADY_MIN_S => {
+            errors(&|t| (STEADY_FROM_S..t1).contains(&t))
+        }
+        _ => Vec::new(),
+    };
     if e.is_empty() {
-        e = rows.iter().map(tracking_error_deg).collect();
+        e = errors(&|t| t >= 3.0);
+    }
+    if e.is_empty() {
+        e = errors(&|_| true);
     }
     if e.is_empty() {
         return 0.05;
@@ -72,9 +94,9 @@ pub fn steady_bound_deg(rows: &[TraceRow]) -> f64 {
 /// Fills `peak_excursion_deg` and `recovery_s` of every record from the
 /// trace (sorted by time), against [`steady_bound_deg`]; returns the bound.
 pub fn analyse(rows: &[TraceRow], faults: &mut [FaultRecord]) -> f64 {
-    let bound = steady_bound_deg(rows);
     let mut times: Vec<f64> = faults.iter().map(|f| f.time_s).collect();
     times.sort_by(f64::total_cmp);
+    let bound = steady_bound_deg(rows, times.first().copied());
     for f in faults.iter_mut() {
         let t0 = f.time_s;
         // Until the next fault at a later time (or the end).
@@ -109,4 +131,147 @@ pub fn analyse(rows: &[TraceRow], faults: &mut [FaultRecord]) -> f64 {
         }
     }
     bound
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 10 s trace at 1 kHz whose tracking error (on β alone) is `e(t)`.
+    fn trace(e: impl Fn(f64) -> f64) -> Vec<TraceRow> {
+        (0..10_000)
+            .map(|k| {
+                let t = k as f64 * 1e-3;
+                let d = 5.0 * (2.0 * std::f64::consts::PI * 0.5 * t).sin();
+                TraceRow {
+                    t_s: t,
+                    beta_d_deg: d,
+                    beta_deg: d - e(t),
+                    ..TraceRow::default()
+                }
+            })
+            .collect()
+    }
+
+    fn fault(time_s: f64) -> FaultRecord {
+        FaultRecord {
+            time_s,
+            process: "controller".into(),
+            kind: "killed".into(),
+            ..FaultRecord::default()
+        }
+    }
+
+    /// Steady error 0.01° (bound 0.05°), a fault at 4 s: the error rises
+    /// linearly to 1.2° at 4.1 s and falls linearly to 0.01° at 4.7 s,
+    /// where it crosses 0.05° at 4.1 + 0.6·(1.15/1.19) s.
+    fn excursion(t: f64) -> f64 {
+        match t {
+            t if (4.0..4.1).contains(&t) => 0.01 + 11.9 * (t - 4.0),
+            t if (4.1..4.7).contains(&t) => 1.2 - (1.19 / 0.6) * (t - 4.1),
+            _ => 0.01,
+        }
+    }
+
+    #[test]
+    fn peak_and_recovery_of_a_known_excursion() {
+        let rows = trace(excursion);
+        let mut faults = [fault(4.0)];
+        let bound = analyse(&rows, &mut faults);
+        assert!((bound - 0.05).abs() < 1e-12, "bound {bound}");
+        let peak = faults[0].peak_excursion_deg.expect("peak");
+        assert!((peak - 1.2).abs() < 0.012, "peak {peak}");
+        let expected = 0.1 + 0.6 * (1.15 / 1.19);
+        let rec = faults[0].recovery_s.expect("recovered");
+        assert!(
+            (rec - expected).abs() <= 1.5e-3,
+            "recovery {rec}, expected {expected}"
+        );
+    }
+
+    #[test]
+    fn the_bound_follows_the_steady_error() {
+        // A steady error of 0.1° makes the bound 0.3°: the same excursion
+        // recovers when it falls under 0.3°.
+        let rows = trace(|t| excursion(t).max(0.1));
+        let mut faults = [fault(4.0)];
+        let bound = analyse(&rows, &mut faults);
+        assert!((bound - 0.3).abs() < 1e-9, "bound {bound}");
+        let expected = 0.1 + 0.6 * ((1.2 - 0.3) / 1.19);
+        let rec = faults[0].recovery_s.expect("recovered");
+        assert!(
+            (rec - expected).abs() <= 1.5e-3,
+            "recovery {rec}, expected {expected}"
+        );
+    }
+
+    #[test]
+    fn a_dip_shorter_than_the_hold_is_not_a_recovery() {
+        // Under the bound for 0.3 s (4.7..5.0 s), out again until 5.2 s.
+        let rows = trace(|t| {
+            if (5.0..5.2).contains(&t) {
+                0.5
+            } else {
+                excursion(t)
+            }
+        });
+        let mut faults = [fault(4.0)];
+        analyse(&rows, &mut faults);
+        let rec = faults[0].recovery_s.expect("recovered");
+        assert!(
+            (rec - 1.2).abs() <= 1.5e-3,
+            "recovery {rec}, expected 1.2 s"
+        );
+    }
+
+    #[test]
+    fn each_fault_is_judged_until_the_next_one() {
+        // A second fault at 4.3 s, while the first is still out: the first
+        // never recovers before it, and its peak is the one before 4.3 s.
+        let rows = trace(excursion);
+        let mut faults = [fault(4.3), fault(4.0)];
+        analyse(&rows, &mut faults);
+        let (second, first) = (&faults[0], &faults[1]);
+        assert_eq!(first.recovery_s, None, "{first:?}");
+        assert!((first.peak_excursion_deg.unwrap() - 1.2).abs() < 0.012);
+        // From 4.3 s the error is 1.2 − 1.983·0.2 ≈ 0.80° and falls.
+        let p2 = second.peak_excursion_deg.unwrap();
+        assert!(
+            (p2 - (1.2 - 1.19 / 0.6 * 0.2)).abs() < 0.003,
+            "second peak {p2}"
+        );
+        let rec2 = second.recovery_s.expect("second recovered");
+        assert!((rec2 - (0.1 + 0.6 * (1.15 / 1.19) - 0.3)).abs() <= 1.5e-3);
+    }
+
+    #[test]
+    fn no_recovery_until_the_end_of_the_trace() {
+        let rows = trace(|t| {
+            if t >= 4.0 {
+                0.2 + 0.01 * (t - 4.0)
+            } else {
+                0.01
+            }
+        });
+        let mut faults = [fault(4.0), fault(20.0)];
+        analyse(&rows, &mut faults);
+        assert_eq!(faults[0].recovery_s, None);
+        assert!((faults[0].peak_excursion_deg.unwrap() - 0.26).abs() < 1e-3);
+        // A fault after the trace has nothing to judge.
+        assert_eq!(faults[1].peak_excursion_deg, None);
+        assert_eq!(faults[1].recovery_s, None);
+    }
+
+    #[test]
+    fn with_too_little_before_the_first_fault_the_bound_comes_from_3_s_on() {
+        // Fault at 1.5 s: 0.5 s before it is too little; the rows from 3 s
+        // on (error 0.03°) make the bound 0.09°.
+        let rows = trace(|t| if t >= 3.0 { 0.03 } else { 0.01 });
+        let mut faults = [fault(1.5)];
+        let bound = analyse(&rows, &mut faults);
+        assert!((bound - 0.09).abs() < 1e-9, "bound {bound}");
+        // Fault at 4 s: the rows from 1 s to 4 s (mostly 0.01°) decide.
+        let mut faults = [fault(4.0)];
+        assert!((analyse(&rows, &mut faults) - 0.05).abs() < 1e-12);
+    }
 }

@@ -20,6 +20,16 @@ use platform::rotation::rotation;
 use platform::{a3, v3};
 use shared_types::*;
 
+/// A controller whose first estimate is of a cycle before this one started
+/// with the run (`docs/model.md` R13): the start-up of a process stack can
+/// cost the first sample or two (a stage that wakes late takes the newest
+/// of its queued samples), and the run's start must not depend on it. Any
+/// later first estimate is a restart or a resumed run, and starts
+/// bumplessly (a restart comes later than this: the supervisor waits
+/// `supervisor.backoff_initial_ms`, 20 ms by default, before it starts the
+/// new process, which then still has to come up).
+pub const START_WINDOW_CYCLES: u64 = 20;
+
 /// The controller stage.
 pub struct ControllerStage {
     cfg: ControllerConfig,
@@ -116,8 +126,10 @@ impl ControllerStage {
             Some(c) if cycle > c => ((cycle - c) as f64 * period).min(10.0 * period),
             Some(_) => return self.degraded(est, now_ns), // not newer than the last
             None => {
-                // The paper's ∫₀ᵗ at t = 0; a start mid-run (a restart) is bumpless.
-                if cycle > 0 || self.cfg.surface_init == SurfaceInit::ZeroSurface {
+                // The paper's ∫₀ᵗ at the start of the run; a start mid-run
+                // (a restart, a resumed run) is bumpless.
+                if cycle >= START_WINDOW_CYCLES || self.cfg.surface_init == SurfaceInit::ZeroSurface
+                {
                     self.law.start_at_zero_surface();
                 }
                 period

@@ -1,0 +1,236 @@
+//! The controller stage in the closed loop of the lockstep simulator: what
+//! the README and `docs/model.md` R13 say of its start, its restart and its
+//! refusals.
+//!
+//! - A controller that starts with the run (its first estimate of cycle 0,
+//!   or of a cycle in the start window when the stack lost the first
+//!   samples) runs the paper's integrals: a lost first sample does not
+//!   change the transient.
+//! - A controller started mid-run (a restart) starts from its surfaces at
+//!   s = 0, and its first torque is close to the one the running controller
+//!   commands on the same estimate.
+//! - An invalid estimate, a fatally flagged one, or one that is not newer
+//!   than the last, is answered with `FLAG_DEGRADED` and the last good
+//!   torque, and the controller carries on with the next good one.
+
+use controller::{ControllerStage, START_WINDOW_CYCLES};
+use launch_config::LaunchConfig;
+use launch_lockstep::Chain;
+use shared_types::hardware::{Arrival, Hardware, Tick};
+use shared_types::{EstState, TorqueCmd, FLAG_DEGRADED, FLAG_NON_FINITE, PERIOD_NS};
+
+fn config(sets: &[&str]) -> LaunchConfig {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    LaunchConfig::load(None, &sets).expect("config")
+}
+
+fn new_controller(cfg: &LaunchConfig) -> ControllerStage {
+    ControllerStage::new(&cfg.controller, &cfg.reference, &cfg.platform, 2).expect("controller")
+}
+
+/// One cycle of `chain` by hand, with `control` choosing the torque from the
+/// estimate (the chain's own controller, or another one); returns the
+/// estimate and the torque applied.
+fn cycle_with(
+    chain: &mut Chain,
+    mut control: impl FnMut(&mut Chain, &EstState, u64) -> TorqueCmd,
+) -> (EstState, TorqueCmd) {
+    let t = chain.hw.time_ns();
+    let raw = chain.hw.read(Tick {
+        cycle: t / PERIOD_NS,
+        now_ns: t,
+    });
+    let sense = chain.sensor.step(&raw, t);
+    let est = chain.estimator.step(&sense, t);
+    let torque = control(chain, &est, t);
+    let cmd = chain.allocator.step(&torque, t);
+    let _ = chain.hw.write(&cmd, Arrival { t_ns: t, now_ns: t });
+    chain.hw.hold_until(t + PERIOD_NS);
+    (est, torque)
+}
+
+fn attitude_deg(chain: &mut Chain) -> [f64; 3] {
+    let t = chain.hw.time_ns();
+    let raw = chain.hw.read(Tick {
+        cycle: t / PERIOD_NS,
+        now_ns: t,
+    });
+    let truth = chain.hw.truth(raw.header);
+    truth.theta.map(f64::to_degrees)
+}
+
+fn max_diff(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    (0..3).map(|i| (a[i] - b[i]).abs()).fold(0.0, f64::max)
+}
+
+/// The run whose controller never saw the estimate of cycle 0 (the stack
+/// lost the first sample at start-up; the drives hold their initial
+/// tensions for that cycle) follows the run that saw it: both start with
+/// the paper's integrals. Before the start window existed, such a run
+/// started at s = 0 and its transient differed by over 5°.
+#[test]
+fn a_lost_first_sample_does_not_change_the_transient() {
+    let cfg = config(&["run.duration_s=1", "sensors.ideal=true"]);
+    let mut full = Chain::new(&cfg).expect("chain");
+    let mut late = Chain::new(&cfg).expect("chain");
+    let mut late_ctrl = new_controller(&cfg);
+    let mut worst = 0.0f64;
+    for k in 0..1000u64 {
+        full.cycle();
+        if k == 0 {
+            // Nothing reaches the controller: the drives hold their start.
+            let t = late.hw.time_ns();
+            let _ = late.hw.read(Tick {
+                cycle: 0,
+                now_ns: t,
+            });
+            late.hw.hold_until(t + PERIOD_NS);
+            continue;
+        }
+        cycle_with(&mut late, |_, est, t| late_ctrl.step(est, t));
+        if k == 1 {
+            // The paper's start: s1 = θ_e ≠ 0, not the restart's s = 0.
+            let [s1, _] = late_ctrl.surfaces();
+            assert!(
+                s1.norm() > 1e-3,
+                "the first estimate of cycle 1 restarted the surfaces: s1 = {s1:?}"
+            );
+        }
+        let (a, b) = (attitude_deg(&mut full), attitude_deg(&mut late));
+        worst = worst.max(max_diff(&a, &b));
+    }
+    println!("a lost first sample: trajectories differ by at most {worst:.4}°");
+    assert!(worst < 0.1, "trajectories differ by {worst}°");
+}
+
+/// A controller started mid-run (cycle 2000, the platform tracking the
+/// sine) starts from s = 0, its first torque is within the torque the
+/// running controller commands, and handed the loop it moves the platform
+/// as the running one would have, to a few thousandths of a degree.
+#[test]
+fn a_restarted_controller_starts_at_zero_surface_close_to_the_running_torque() {
+    let cfg = config(&["run.duration_s=3", "sensors.ideal=true"]);
+    // Two identical runs: one keeps its controller, one gets a new one.
+    let mut kept = Chain::new(&cfg).expect("chain");
+    let mut restarted = Chain::new(&cfg).expect("chain");
+    // The running torque's largest magnitude and its largest change from
+    // one cycle to the next while it tracks (the second before the restart).
+    let (mut scale, mut step_max, mut prev) = (0.0f64, 0.0f64, [0.0; 3]);
+    for k in 0..2000 {
+        kept.cycle();
+        let m = restarted.cycle().torque();
+        if k >= 1000 {
+            step_max = step_max.max(max_diff(&m, &prev));
+            scale = m.iter().map(|x| x.abs()).fold(scale, f64::max);
+        }
+        prev = m;
+    }
+    let mut fresh = new_controller(&cfg);
+    // The new controller's first torque drives; the old one's is computed
+    // on the same estimate for comparison.
+    let mut running = None;
+    let (est, first) = cycle_with(&mut restarted, |c, est, t| {
+        running = Some(c.controller.step(est, t));
+        fresh.step(est, t)
+    });
+    kept.cycle();
+    assert!(est.header.cycle >= START_WINDOW_CYCLES);
+    let running = running.expect("stepped");
+    assert_eq!(first.header.flags & FLAG_DEGRADED, 0);
+    let [s1, s2] = fresh.surfaces();
+    assert!(
+        s1.norm() < 1e-9 && s2.norm() < 1e-9,
+        "a restart starts at s = 0: s1 {s1:?}, s2 {s2:?}"
+    );
+    let d = max_diff(&first.torque_p, &running.torque_p);
+    println!(
+        "restart at cycle {}: torque {:?} vs running {:?}: |Δ| {d:.4} N·m \
+         (in the second before: up to {scale:.4} N·m, changing by up to {step_max:.4} N·m a cycle)",
+        est.header.cycle, first.torque_p, running.torque_p
+    );
+    // The new controller does not know the integral terms the old one had
+    // built up against the disturbance (s = 0 drops them), so its first
+    // torque differs by them: within what the running controller commanded,
+    // not a jump beyond it.
+    assert!(
+        d < scale,
+        "restart torque {:?} vs running {:?}",
+        first.torque_p,
+        running.torque_p
+    );
+
+    // The new controller takes over the loop: the platform moves as it
+    // would have with the old one, and keeps tracking.
+    let (mut worst_bump, mut worst_err) = (0.0f64, 0.0f64);
+    for _ in 0..999 {
+        let a = attitude_deg(&mut restarted);
+        worst_bump = worst_bump.max(max_diff(&a, &attitude_deg(&mut kept)));
+        let (_, torque) = cycle_with(&mut restarted, |_, est, t| fresh.step(est, t));
+        kept.cycle();
+        worst_err = worst_err.max(max_diff(&a, &torque.theta_d.map(f64::to_degrees)));
+    }
+    println!(
+        "after the restart: {worst_bump:.4}° from the run that kept its controller, \
+         tracking error at most {worst_err:.4}°"
+    );
+    assert!(
+        worst_bump < 0.05,
+        "the restart moved the platform by {worst_bump}°"
+    );
+    assert!(
+        worst_err < 0.2,
+        "tracking error after the restart {worst_err}°"
+    );
+}
+
+/// A good estimate of cycle `k` at the start attitude.
+fn good_estimate(k: u64) -> EstState {
+    let mut e = EstState::default();
+    e.header.cycle = k;
+    e.header.seq = k;
+    e.header.origin_ns = k * PERIOD_NS;
+    e.header.stamp_ns = k * PERIOD_NS;
+    e
+}
+
+#[test]
+fn invalid_and_repeated_estimates_are_degraded_with_the_last_good_torque() {
+    let cfg = config(&[]);
+    let mut c = new_controller(&cfg);
+    let mut last = [0.0; 3];
+    for k in 0..5 {
+        let out = c.step(&good_estimate(k), k * PERIOD_NS);
+        assert_eq!(out.header.flags & FLAG_DEGRADED, 0, "cycle {k}");
+        last = out.torque_p;
+    }
+    assert!(last.iter().any(|m| *m != 0.0), "a torque to hold: {last:?}");
+
+    let mut non_finite = good_estimate(5);
+    non_finite.theta[1] = f64::NAN;
+    let mut out_of_range = good_estimate(5);
+    out_of_range.omega_p[0] = 1e6;
+    let mut flagged = good_estimate(5);
+    flagged.header.flags |= FLAG_DEGRADED;
+    let repeated = good_estimate(4);
+    let older = good_estimate(2);
+    let cases = [
+        ("non-finite", non_finite),
+        ("out of range", out_of_range),
+        ("fatally flagged", flagged),
+        ("repeated", repeated),
+        ("older", older),
+    ];
+    for (i, (what, est)) in cases.iter().enumerate() {
+        let out = c.step(est, 5 * PERIOD_NS);
+        assert_ne!(out.header.flags & FLAG_DEGRADED, 0, "{what}: not degraded");
+        assert_eq!(out.torque_p, last, "{what}: not the last good torque");
+        assert_eq!(c.rejected(), i as u64 + 1, "{what}: not counted");
+    }
+    // The next good estimate is controlled again, from where it was.
+    let out = c.step(&good_estimate(5), 5 * PERIOD_NS);
+    assert_eq!(out.header.flags & FLAG_DEGRADED, 0);
+    assert_eq!(out.header.flags & FLAG_NON_FINITE, 0);
+    assert!(
+        max_diff(&out.torque_p, &last) < 0.5 * last.iter().map(|m| m.abs()).fold(0.0, f64::max)
+    );
+}

@@ -11,12 +11,15 @@
 use std::path::Path;
 use std::process::{Command, Output};
 use std::sync::Mutex;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use recorder::trace::{read_trace, TraceRow};
 use runtime::ipc::IpcNode;
 use shared_types::services::HW_TRUTH;
 use shared_types::{Truth, FLAG_BRAKED};
+use stillwater_tests::steady::{
+    err_deg, judged, quantile, recovered_at, stalls, README_STEADY_DEG,
+};
 use stillwater_tests::{
     bin, fresh_dir, json, run_prefix, run_with_timeout, shm_left, spawn_run, wait_for,
 };
@@ -69,24 +72,38 @@ fn describe(o: &Output) -> String {
     )
 }
 
-fn err_deg(r: &TraceRow) -> f64 {
-    let (a, d) = (r.actual(), r.desired());
-    (0..3).map(|i| (a[i] - d[i]).abs()).fold(0.0, f64::max)
-}
+/// Where the run is steady before its faults: after the start-up
+/// transient of the paper's Sim 1 (s).
+const STEADY_FROM_S: f64 = 1.5;
+/// How long the error must stay under the recovery bound (s), as the
+/// report's `recovery_s` counts it.
+const RECOVERY_HOLD_S: f64 = 0.5;
+/// The shortest stretch after the recovery that is judged steady (s).
+const JUDGED_MIN_S: f64 = 1.0;
 
-/// The safety and recovery checks on a finished run's trace: every tension
-/// finite and in [0, T_max] (before, during and after the outage), and,
-/// from the latest recovery the report records (fault time + `recovery_s`,
-/// which must exist) to the end of the run, the tracking error (its 90th
-/// percentile; no divergence: max under 1°) within twice the run's own
-/// steady level before the fault (max over [1.5 s, `fault_s`)) or 0.05°,
-/// whichever is larger.
+/// The safety and recovery checks on a finished run's trace; returns the
+/// faults' own excursion (the largest |θ − θ_d| from the first fault to
+/// the recovery, without a later stall of the host).
 ///
-/// If the drives brake again after the recovery, the window ends there: a
-/// stall of this shared 2-CPU host (tens of ms without a cycle: sim-hardware
-/// counts the missing commands) brakes the drives by design, and that
-/// transient is not the fault's.
-fn check_trace(out: &Path, fault_s: f64, duration_s: f64) {
+/// - Every tension finite and in [0, T_max], before, during and after the
+///   outage; the trace reaches the end of the run.
+/// - Every stall of the host (a gap in the trace, [`steady::stalls`]) is
+///   counted and printed, its transient left out of the figures below;
+///   every brake onset outside the faults' outage is explained by one.
+/// - The run's own steady level before the first fault: the p90 error over
+///   [1.5 s, fault), at least 0.5 s of rows.
+/// - Each fault's peak excursion, computed here, is the report's.
+/// - The recovery of the last fault, computed here, independently of the
+///   report: the first time the error stays under max(3 × level, 0.05°)
+///   for 0.5 s. The report's `recovery_s` is not later (its bound is no
+///   tighter).
+/// - From the recovery to the end, at least 1 s: it stays recovered (p99
+///   under the recovery bound: a stall shorter than [`steady::STALL_GAP_S`]
+///   may make a blip) and never diverges (max under 0.5°).
+/// - The last second of the run, at least 0.5 s of it: back at the level
+///   before the fault (p90 within twice the level, at least twice the
+///   README's 0.0095°).
+fn check_trace(out: &Path, duration_s: f64) -> f64 {
     let rows = read_trace(&out.join("trace.csv")).expect("trace.csv");
     assert!(rows.len() > 1000, "{} rows", rows.len());
     for r in &rows {
@@ -103,54 +120,126 @@ fn check_trace(out: &Path, fault_s: f64, duration_s: f64) {
         "the trace does not reach the end of the run"
     );
     let report = json(&out.join("report.json"));
-    let recovered = report["faults"]
-        .as_array()
-        .expect("faults")
+    let faults = report["faults"].as_array().expect("faults");
+    assert!(!faults.is_empty(), "no fault recorded");
+    let mut times: Vec<f64> = faults
         .iter()
-        .map(|f| {
-            let t = f["time_s"].as_f64().expect("time_s");
-            let rec = f["recovery_s"]
-                .as_f64()
-                .unwrap_or_else(|| panic!("no recovery recorded: {f}"));
-            t + rec
-        })
-        .fold(fault_s, f64::max);
-    let before = rows
-        .iter()
-        .filter(|r| r.t_s >= 1.5 && r.t_s < fault_s)
-        .map(err_deg)
-        .fold(0.0, f64::max);
-    let bound = 2.0 * before.max(0.05);
-    let after: Vec<&TraceRow> = rows.iter().filter(|r| r.t_s >= recovered).collect();
-    // A new brake onset (the drives may still be releasing from the fault's
-    // own brake as the recovery starts: that is not an onset).
-    let braked = |r: &TraceRow| r.flags & FLAG_BRAKED != 0;
-    let end = (1..after.len())
-        .find(|&i| braked(after[i]) && !braked(after[i - 1]))
-        .unwrap_or(after.len());
-    if end < after.len() {
-        println!(
-            "the drives braked again at t = {} s (a host stall): the steady check ends there",
-            after[end].t_s
+        .map(|f| f["time_s"].as_f64().expect("time_s"))
+        .collect();
+    times.sort_by(f64::total_cmp);
+    let (first, last) = (times[0], times[times.len() - 1]);
+
+    // Stalls before the faults and after their recovery (the outage itself
+    // is a gap and a brake of the fault's own).
+    let err = |rs: Vec<&TraceRow>| -> Vec<f64> { rs.into_iter().map(err_deg).collect() };
+    let early = stalls(&rows, 0.0, first).unwrap_or_else(|e| panic!("{e}"));
+    let before = err(judged(&rows, STEADY_FROM_S, first, &early));
+    assert!(
+        before.len() >= 500,
+        "{} rows before the fault at {first} s to tell the steady level ({} stalls)",
+        before.len(),
+        early.len()
+    );
+    let level = quantile(&before, 0.9);
+
+    // Each fault's peak, as the report defines it.
+    for f in faults {
+        let t0 = f["time_s"].as_f64().unwrap();
+        let t1 = times
+            .iter()
+            .copied()
+            .find(|&t| t > t0 + 1e-9)
+            .unwrap_or(f64::INFINITY);
+        let peak = rows
+            .iter()
+            .filter(|r| (t0..t1).contains(&r.t_s))
+            .map(err_deg)
+            .fold(0.0, f64::max);
+        let reported = f["peak_excursion_deg"]
+            .as_f64()
+            .expect("peak_excursion_deg");
+        assert!(
+            (peak - reported).abs() < 1e-9,
+            "peak from the trace {peak}°, reported {reported}°: {f}"
         );
     }
-    let mut window: Vec<f64> = after[..end].iter().map(|r| err_deg(r)).collect();
-    if window.is_empty() {
-        return;
+
+    let bound_rec = (3.0 * level).max(0.05);
+    let recovered = recovered_at(&rows, last, bound_rec, RECOVERY_HOLD_S).unwrap_or_else(|| {
+        panic!(
+            "no recovery under {bound_rec:.4}° for {RECOVERY_HOLD_S} s after the fault at {last} s"
+        )
+    });
+    let reported = faults
+        .iter()
+        .filter(|f| f["time_s"].as_f64() == Some(last))
+        .map(|f| f["time_s"].as_f64().unwrap() + f["recovery_s"].as_f64().expect("recovery_s"))
+        .fold(f64::INFINITY, f64::min);
+    if report["fault_steady_bound_deg"].as_f64().unwrap_or(0.0) >= bound_rec {
+        assert!(
+            reported <= recovered + 1e-6,
+            "the report's recovery at {reported:.3} s is later than the trace's {recovered:.3} s"
+        );
     }
-    window.sort_by(f64::total_cmp);
-    let p90 = window[window.len() * 9 / 10];
-    let max = *window.last().unwrap();
+    let late = stalls(&rows, recovered, f64::INFINITY).unwrap_or_else(|e| panic!("{e}"));
+    for s in early.iter().chain(&late) {
+        println!(
+            "a stall of the host: no rows {:.3}..{:.3} s, brake {:?}",
+            s.gap_from_s, s.gap_to_s, s.brake_s
+        );
+    }
+    let after = err(judged(&rows, recovered, f64::INFINITY, &late));
     assert!(
-        p90 <= bound && max < 1.0,
-        "tracking error from the recovery at {recovered:.3} s: p90 {p90:.4}°, max {max:.4}°; \
-         steady before the fault {before:.4}° (bound {bound:.4}°)"
+        after.len() as f64 >= JUDGED_MIN_S * 1000.0,
+        "only {} rows to judge after the recovery at {recovered:.3} s ({} stalls after it)",
+        after.len(),
+        late.len()
     );
+    let (p99, max) = (quantile(&after, 0.99), quantile(&after, 1.0));
+    let end = err(judged(&rows, duration_s - 1.0, f64::INFINITY, &late));
+    assert!(
+        end.len() >= 500,
+        "only {} rows to judge in the last second ({} stalls)",
+        end.len(),
+        late.len()
+    );
+    let p90_end = quantile(&end, 0.9);
+    let bound_end = 2.0 * level.max(README_STEADY_DEG);
+    println!(
+        "steady before the fault: p90 {level:.4}°; recovered at {recovered:.3} s (report: \
+         {reported:.3} s); after it ({} rows, {} stalls left out): p99 {p99:.4}°, max {max:.4}° \
+         (bound {bound_rec:.4}°); last second p90 {p90_end:.4}° (bound {bound_end:.4}°)",
+        after.len(),
+        late.len()
+    );
+    assert!(
+        p99 <= bound_rec && max < 0.5,
+        "tracking error from the recovery at {recovered:.3} s: p99 {p99:.4}°, max {max:.4}° \
+         (recovered under {bound_rec:.4}°)"
+    );
+    assert!(
+        p90_end <= bound_end,
+        "tracking error in the last second: p90 {p90_end:.4}°, before the fault {level:.4}° \
+         (bound {bound_end:.4}°)"
+    );
+    rows.iter()
+        .filter(|r| (first..=recovered).contains(&r.t_s))
+        .map(err_deg)
+        .fold(0.0, f64::max)
 }
 
-/// A run with one fault of `process` (`kind` as the record says): exit 0,
-/// restarts.process == 1, nobody else restarted, the record complete, the
-/// trace safe and recovered.
+/// The bounds of a fault's excursion: twice the README's worst figure of
+/// its kind (killed stage 1.1–1.4°, stage stopped for 400 ms 2.0–3.3°;
+/// sim-hardware: the plant freezes, 0.01°, and moves at most 0.016° a
+/// cycle on the 5° sine).
+const EXCURSION_KILLED_DEG: f64 = 2.8;
+const EXCURSION_HUNG_DEG: f64 = 6.6;
+const EXCURSION_FROZEN_DEG: f64 = 0.02;
+
+/// A run with one fault of `process` (`kind` as the record says) at 3 s:
+/// exit 0, restarts.process == 1, nobody else restarted, the record
+/// complete and consistent with the trace, the drives braked during a
+/// stage's outage, the excursion bounded, the trace safe and recovered.
 fn one_fault(process: &str, fault: &str, kind: &str) {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let (out, o) = run(&format!("fault-{kind}-{process}"), 8, &[fault], &[]);
@@ -176,23 +265,75 @@ fn one_fault(process: &str, fault: &str, kind: &str) {
     ] {
         assert!(f[k].as_f64().is_some_and(f64::is_finite), "{k} in {f}");
     }
-    assert!((2.9..3.5).contains(&f["time_s"].as_f64().unwrap()), "{f}");
+    // The plan fires at scenario time 3 s, not before, and detection,
+    // restart and outage come after the fault, in that order.
+    let t0 = f["time_s"].as_f64().unwrap();
+    assert!((3.0 - 1e-3..8.0).contains(&t0), "{f}");
+    let ms = |k: &str| f[k].as_f64().unwrap();
+    assert!(
+        0.0 <= ms("detected_after_ms") && ms("detected_after_ms") <= ms("restarted_after_ms"),
+        "{f}"
+    );
     for (name, e) in r["processes"].as_object().unwrap() {
         assert_eq!(e["code"], 0, "{name}: {e}");
     }
-    // A stage's outage leaves the drives without commands: they brake (and
-    // the trace's rows carry FLAG_BRAKED) within the fault's first second
-    // and a half. A sim-hardware fault freezes the simulated plant instead.
-    if process != "sim-hardware" {
-        let rows = read_trace(&out.join("trace.csv")).expect("trace.csv");
-        let t0 = f["time_s"].as_f64().unwrap();
+    let excursion = check_trace(&out, 8.0);
+    let rows = read_trace(&out.join("trace.csv")).expect("trace.csv");
+    if process == "sim-hardware" {
+        // The plant froze while it was down and the new sim-hardware
+        // resumed it where it was, at the cycle after the last one it
+        // published: scenario time has no gap, and the attitude does not
+        // jump there (a reset plant would restart from 0°, degrees away),
+        // nor is there an excursion to re-converge from.
+        let hw = json(&out.join("sim-hardware.counters.json"));
+        let resumed = hw["resumed_after_cycle"].as_u64().unwrap_or_else(|| {
+            panic!("the restarted sim-hardware did not resume from the plant's state: {hw}")
+        });
+        let at = |c: u64| rows.iter().find(|r| (r.t_s * 1e3).round() as u64 >= c);
+        let (before, after) = (
+            rows.iter()
+                .rev()
+                .find(|r| (r.t_s * 1e3).round() as u64 <= resumed)
+                .expect("a row before the resume"),
+            at(resumed + 1).expect("a row after the resume"),
+        );
+        let cycles = ((after.t_s - before.t_s) * 1e3).round();
+        let jump = (0..3)
+            .map(|i| (after.actual()[i] - before.actual()[i]).abs())
+            .fold(0.0, f64::max);
+        println!(
+            "resumed after cycle {resumed}: the attitude moved {jump:.4}° over the {cycles} \
+             cycles {:.3}..{:.3} s; excursion {excursion:.4}°",
+            before.t_s, after.t_s
+        );
+        assert!(
+            jump < EXCURSION_FROZEN_DEG * cycles.max(1.0),
+            "the attitude jumped {jump}° across the resume"
+        );
+        assert!(
+            excursion < EXCURSION_FROZEN_DEG,
+            "excursion {excursion}° after sim-hardware's fault"
+        );
+    } else {
+        // A stage's outage leaves the drives without commands: they brake,
+        // and the first rows after the outage carry FLAG_BRAKED.
+        let outage_s = ms("outage_ms") * 1e-3;
         assert!(
             rows.iter()
-                .any(|r| r.t_s >= t0 && r.t_s < t0 + 1.5 && r.flags & FLAG_BRAKED != 0),
-            "the drives did not brake after the {process} fault at {t0} s"
+                .any(|r| (t0..t0 + outage_s + 0.05).contains(&r.t_s) && r.flags & FLAG_BRAKED != 0),
+            "the drives did not brake in the {process} fault's outage ({t0} s + {outage_s} s)"
+        );
+        let bound = if kind == "hung" {
+            EXCURSION_HUNG_DEG
+        } else {
+            EXCURSION_KILLED_DEG
+        };
+        assert!(
+            excursion <= bound,
+            "the {process} fault's excursion {:.3}° exceeds {bound}°",
+            excursion
         );
     }
-    check_trace(&out, 3.0, 8.0);
 }
 
 #[test]
@@ -262,7 +403,7 @@ fn two_processes_killed_at_once() {
         assert_eq!(r["restarts"][p], 0, "{}", r["restarts"]);
     }
     assert_eq!(r["faults"].as_array().unwrap().len(), 2, "{}", r["faults"]);
-    check_trace(&out, 3.0, 8.0);
+    check_trace(&out, 8.0);
 }
 
 fn pid_gone(pid: u64) -> bool {
@@ -336,22 +477,20 @@ fn children_die_with_a_killed_supervisor_and_leave_nothing() {
     let prefix = sup["prefix"].as_str().expect("prefix").to_string();
     let pids = child_pids(&out);
     assert_eq!(pids.len(), 6, "{pids:?}");
-    let t0 = Instant::now();
-    loop {
-        let alive: Vec<_> = pids.iter().filter(|(_, p)| !pid_gone(*p)).collect();
-        if alive.is_empty() {
-            break;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(2),
-            "children still alive 2 s after their supervisor was killed: {alive:?}"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    // They go (a liveness timeout, not a figure): that they went because
+    // their parent died, not at the end of the scenario, says sim-hardware's
+    // own record below.
+    wait_for("the children to exit", Duration::from_secs(30), || {
+        pids.iter().all(|(_, p)| pid_gone(*p)).then_some(())
+    });
     // sim-hardware died with SIGTERM: it braked and said so.
     let hw = json(&out.join("sim-hardware.counters.json"));
     assert_eq!(hw["braked_at_exit"], true, "{hw}");
     assert_eq!(hw["stopped_by"], "signal", "{hw}");
+    assert!(
+        hw["cycles"].as_u64().is_some_and(|c| c < 6000),
+        "sim-hardware ran its scenario to the end: {hw}"
+    );
 
     // The next run cleans what the dead one left.
     let (_out2, o2) = run("fault-supervisor-next", 1, &[], &[]);
@@ -375,22 +514,28 @@ fn inject_kills_a_process_of_a_running_stack() {
         ],
     );
     let prefix = run_prefix(&out);
-    // 2 s into the scenario, by the plant's own clock (hw/truth).
-    {
+    // 3 s into the scenario, by the plant's own clock (hw/truth); the
+    // plant's cycle once `inject` has returned.
+    let cycle_after = {
         let node = IpcNode::new("inject-test", Some(&prefix)).expect("test node");
         let truth = node.input::<Truth>(HW_TRUTH).expect("subscriber");
-        wait_for("cycle 2000", Duration::from_secs(30), || {
-            let t = truth.drain_latest().ok().flatten()?;
-            (t.header.cycle >= 2000).then_some(())
+        let mut latest = || truth.drain_latest().ok().flatten().map(|t| t.header.cycle);
+        wait_for("cycle 3000", Duration::from_secs(30), || {
+            latest().filter(|&c| c >= 3000)
         });
-    }
-    let o = run_with_timeout(
-        Command::new(bin("stillwater"))
-            .args(["inject", "controller", "--signal", "KILL", "--run"])
-            .arg(&out),
-        Duration::from_secs(20),
-    );
-    assert!(o.status.success(), "inject: {}", describe(&o));
+        let o = run_with_timeout(
+            Command::new(bin("stillwater"))
+                .args(["inject", "controller", "--signal", "KILL", "--run"])
+                .arg(&out),
+            Duration::from_secs(20),
+        );
+        assert!(o.status.success(), "inject: {}", describe(&o));
+        wait_for(
+            "a cycle after the kill",
+            Duration::from_secs(30),
+            &mut latest,
+        )
+    };
     let status = run.wait_timeout(Duration::from_secs(90));
     let stderr = std::fs::read_to_string(dir.join("stderr.txt")).unwrap_or_default();
     assert!(status.success(), "exit {status:?}\nstderr:\n{stderr}");
@@ -403,9 +548,15 @@ fn inject_kills_a_process_of_a_running_stack() {
     println!("inject: {f}");
     assert_eq!(f["process"], "controller", "{f}");
     assert_eq!(f["kind"], "killed", "{f}");
+    // The kill came after the plant's cycle 3000 was seen, and before the
+    // cycle it had reached when `inject` returned.
     let at = f["time_s"].as_f64().expect("time_s");
-    assert!((2.0..3.0).contains(&at), "{f}");
-    check_trace(&out, at, 8.0);
+    assert!(
+        (3.0..=cycle_after as f64 * 1e-3 + 1e-3).contains(&at),
+        "fault at {at} s, injected between 3 s and {} s: {f}",
+        cycle_after as f64 * 1e-3
+    );
+    check_trace(&out, 8.0);
     let left = shm_left(&prefix);
     assert!(left.is_empty(), "left in /dev/shm of {prefix}: {left:?}");
 }
@@ -425,22 +576,34 @@ fn kill_recorder_the_trace_goes_on() {
     println!("recorder killed: {}", faults[0]);
     assert_eq!(faults[0]["process"], "recorder");
     // The restarted recorder appends to the same trace: rows before the
-    // kill, after it, to the end, in order, and the gap no longer than the
-    // restart (bounded loosely: it is the host's time, not asserted as a
-    // figure).
+    // kill, after it, to the end, in order; the one long gap is the
+    // recorder's absence: it spans the kill and ends once the new recorder
+    // is up (its `.ready`, from the fault record, plus the rows it still
+    // completes from its inputs' buffers).
     let rows = read_trace(&out.join("trace.csv")).expect("trace.csv");
     assert!(
         rows.windows(2).all(|w| w[0].t_s < w[1].t_s),
         "rows out of order"
     );
-    assert!(rows.iter().any(|r| r.t_s < 3.0));
     assert!(rows.iter().any(|r| r.t_s >= 7.5), "the trace stops early");
-    let gap = rows
+    let f = &faults[0];
+    let t0 = f["time_s"].as_f64().expect("time_s");
+    let up = t0
+        + f["restarted_after_ms"]
+            .as_f64()
+            .expect("restarted_after_ms")
+            * 1e-3;
+    let (g0, g1) = rows
         .windows(2)
-        .map(|w| w[1].t_s - w[0].t_s)
-        .fold(0.0, f64::max);
-    assert!(gap < 2.0, "a gap of {gap} s in the trace");
-    check_trace(&out, 3.0, 8.0);
+        .map(|w| (w[0].t_s, w[1].t_s))
+        .max_by(|a, b| (a.1 - a.0).total_cmp(&(b.1 - b.0)))
+        .expect("rows");
+    println!("the trace's gap: {g0:.3}..{g1:.3} s; killed at {t0:.3} s, up again at {up:.3} s");
+    assert!(
+        g0 <= t0 && t0 <= g1 && g1 <= up + 0.1,
+        "the trace's gap {g0:.3}..{g1:.3} s is not the recorder's absence {t0:.3}..{up:.3} s"
+    );
+    check_trace(&out, 8.0);
 }
 
 #[test]

@@ -6,16 +6,19 @@
 //!
 //! What must hold: no process crashes or restarts, every stage counts what
 //! it refused (per reason), the winches never apply a non-finite or
-//! out-of-range tension, and the platform still tracks afterwards. No
-//! latency or timing figure is asserted.
+//! out-of-range tension, the attack never brakes them, and the platform
+//! tracks during and after the attack as it does without one. No latency or
+//! timing figure is asserted.
 
 use std::time::{Duration, Instant};
 
-use recorder::trace::{read_trace, TraceRow};
+use launch_config::LaunchConfig;
+use recorder::trace::read_trace;
 use runtime::clock::monotonic_ns;
 use runtime::ipc::{Input, IpcNode, Output};
 use shared_types::services::{CTRL_TORQUE, EST_STATE, HW_RAW, HW_WINCH_CMD, SENSE_SAMPLE};
-use shared_types::{EstState, HasHeader, RawHw, SenseSample, TorqueCmd, WinchCmd, FLAG_BRAKED};
+use shared_types::{EstState, HasHeader, RawHw, SenseSample, TorqueCmd, WinchCmd};
+use stillwater_tests::steady::{err_deg, judged, quantile, stalls, README_STEADY_DEG};
 use stillwater_tests::{fresh_dir, json, run_prefix, shm_left, spawn_run, wait_for};
 
 const T_MAX_N: f64 = 200.0;
@@ -262,8 +265,7 @@ fn hostile_samples_on_every_input_never_reach_the_winches() {
         );
     }
 
-    // The winches never applied a tension that is not a number in [0, T_max],
-    // and the platform tracks at the end as it does without an attacker.
+    // The winches never applied a tension that is not a number in [0, T_max].
     let rows = read_trace(&out.join("trace.csv")).expect("trace.csv");
     assert!(rows.len() > 5000, "{} rows", rows.len());
     for row in &rows {
@@ -275,40 +277,60 @@ fn hostile_samples_on_every_input_never_reach_the_winches() {
             );
         }
     }
-    // The last 2 s (the attack ended 3 s before), up to a new brake onset:
-    // a stall of this shared host (tens of ms without a cycle) brakes the
-    // drives by design, and that transient is not the attack's.
-    let tail: Vec<_> = rows
-        .iter()
-        .filter(|r| r.t_s >= DURATION_S as f64 - 2.0)
-        .collect();
-    assert!(!tail.is_empty(), "the trace does not reach the end");
-    let braked = |r: &TraceRow| r.flags & FLAG_BRAKED != 0;
-    let end = (1..tail.len())
-        .find(|&i| braked(tail[i]) && !braked(tail[i - 1]))
-        .unwrap_or(tail.len());
-    if end < tail.len() {
+    // The attack never brakes the drives: every brake onset of the run is
+    // a stall of the host (a gap in the trace before it), counted and
+    // printed, its transient left out. And the platform tracks during the
+    // attack (from 1 s, after the start-up transient) and after it as the
+    // lockstep simulator of the same scenario does without an attacker:
+    // p90 within twice its p90 (at least twice the README's 0.0095°), and
+    // never diverging (max under 0.5°).
+    let stalled = stalls(&rows, 0.0, f64::INFINITY).unwrap_or_else(|e| panic!("{e}"));
+    for s in &stalled {
         println!(
-            "the drives braked at t = {} s (a host stall)",
-            tail[end].t_s
+            "a stall of the host: no rows {:.3}..{:.3} s, brake {:?}",
+            s.gap_from_s, s.gap_to_s, s.brake_s
         );
     }
-    let mut last: Vec<f64> = tail[..end]
-        .iter()
-        .map(|r| {
-            let (a, d) = (r.actual(), r.desired());
-            (0..3).map(|i| (a[i] - d[i]).abs()).fold(0.0, f64::max)
-        })
-        .collect();
-    if !last.is_empty() {
-        last.sort_by(f64::total_cmp);
-        let p90 = last[last.len() * 9 / 10];
-        let max = last[last.len() - 1];
-        // Ideal sensors track within ~0.012° (README); a shorter host stall
-        // makes a short blip, hence p90 plus a loose max.
+    let sets = vec![
+        format!("run.duration_s={DURATION_S}"),
+        "sensors.ideal=true".to_string(),
+    ];
+    let cfg = LaunchConfig::load(None, &sets).expect("config");
+    let (lockstep, _) = launch_lockstep::run(&cfg, |_| {}).expect("lockstep");
+    let attack_s = HOSTILE_FOR.as_secs_f64();
+    for (what, from, to) in [
+        ("during the attack", 1.0, attack_s),
+        ("after the attack", attack_s, DURATION_S as f64),
+    ] {
+        let run: Vec<f64> = judged(&rows, from, to, &stalled)
+            .into_iter()
+            .map(err_deg)
+            .collect();
+        let quiet: Vec<f64> = lockstep
+            .iter()
+            .filter(|r| (from..to).contains(&r.t_s))
+            .map(err_deg)
+            .collect();
         assert!(
-            p90 < 0.1 && max < 1.0,
-            "tracking error in the last 2 s: p90 {p90:.4}°, max {max:.4}°"
+            run.len() as f64 >= 0.5 * (to - from) * 1000.0,
+            "{what}: only {} rows to judge ({} stalls)",
+            run.len(),
+            stalled.len()
+        );
+        let (p90, max, p90_quiet) = (
+            quantile(&run, 0.9),
+            quantile(&run, 1.0),
+            quantile(&quiet, 0.9),
+        );
+        let bound = 2.0 * p90_quiet.max(README_STEADY_DEG);
+        println!(
+            "tracking {what} ({from}..{to} s, {} rows): p90 {p90:.4}°, max {max:.4}°; \
+             lockstep p90 {p90_quiet:.4}° (bound {bound:.4}°)",
+            run.len()
+        );
+        assert!(
+            p90 <= bound && max < 0.5,
+            "tracking {what}: p90 {p90:.4}°, max {max:.4}° (bound {bound:.4}°)"
         );
     }
 

@@ -2,6 +2,8 @@
 //! binaries, running a command with a timeout, fresh output directories,
 //! a stack started in the background, its prefix and what it left.
 
+pub mod steady;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -97,24 +99,56 @@ pub fn wait_for<T>(what: &str, timeout: Duration, mut f: impl FnMut() -> Option<
 }
 
 /// A child that is killed (by its PID only) and reaped if the test fails
-/// before it ended.
-pub struct ChildGuard(pub std::process::Child);
+/// before it ended; a `stillwater run` child's shared memory (found by its
+/// run directory's `supervisor.json`) is removed then too.
+pub struct ChildGuard {
+    child: std::process::Child,
+    run_dir: Option<PathBuf>,
+}
 
 impl ChildGuard {
+    /// Guards `child`; `run_dir`: its run directory, if it is a stack.
+    pub fn new(child: std::process::Child, run_dir: Option<PathBuf>) -> Self {
+        ChildGuard { child, run_dir }
+    }
+
     /// Waits for the child's exit, at most `timeout`.
     pub fn wait_timeout(&mut self, timeout: Duration) -> std::process::ExitStatus {
         wait_for("the child's exit", timeout, || {
-            self.0.try_wait().expect("wait")
+            self.child.try_wait().expect("wait")
         })
     }
 }
 
 impl Drop for ChildGuard {
     fn drop(&mut self) {
-        if self.0.try_wait().ok().flatten().is_none() {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
+        if self.child.try_wait().ok().flatten().is_none() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+            let prefix = self
+                .run_dir
+                .as_ref()
+                .and_then(|d| std::fs::read_to_string(d.join("supervisor.json")).ok())
+                .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+                .and_then(|v| v["prefix"].as_str().map(str::to_string));
+            if let Some(p) = prefix {
+                remove_shm(&p);
+            }
         }
+    }
+}
+
+/// Removes what the processes of iceoryx2 prefix `prefix` left in
+/// /dev/shm once they are gone (they die with their supervisor: at most
+/// 5 s is waited for them); for a test that failed before its stack ended.
+pub fn remove_shm(prefix: &str) {
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(5) {
+        let _ = runtime::ipc::remove_run_leftovers(prefix);
+        if shm_left(prefix).is_empty() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(50));
     }
 }
 
@@ -134,7 +168,7 @@ pub fn spawn_run(dir: &Path, args: &[&str]) -> (ChildGuard, PathBuf) {
         .stderr(log("stderr.txt"))
         .spawn()
         .expect("spawn stillwater run");
-    (ChildGuard(child), out)
+    (ChildGuard::new(child, Some(out.clone())), out)
 }
 
 /// The iceoryx2 prefix of a running stack, from its `supervisor.json`

@@ -185,33 +185,19 @@ fn run_and_check(out: &Path) -> (serde_json::Value, Vec<TraceRow>) {
 /// Only the cycles both traces have are compared; the run may lose at most
 /// 1 % of its cycles (rows the recorder could not complete, commands that
 /// did not come in time). A host so starved that more are lost does not run
-/// the experiment this compares: the run is repeated, at most three times,
-/// and the test fails saying so when none of them could be compared.
+/// the experiment this compares: the test fails saying so (and nextest runs
+/// it again, `.config/nextest.toml`).
 #[test]
 fn run_stack_reproduces_the_lockstep_trajectory_and_reports() {
     let root = fresh_dir("run-stack");
-    // A run on a host so starved that it lost more than 1 % of its cycles
-    // is run again (at most three runs); the comparison is never skipped.
-    let mut attempt = 0;
-    let (r, rows, missing, lost_rows) = loop {
-        attempt += 1;
-        let out = root.join(format!("run{attempt}"));
-        let (r, rows) = run_and_check(&out);
-        let missing = r["missing_commands"].as_u64().unwrap();
-        let lost_rows = 3000 - rows.len() as u64;
-        if missing <= 30 && lost_rows <= 30 {
-            break (r, rows, missing, lost_rows);
-        }
-        let why = format!(
-            "{missing} cycles without a command, {lost_rows} cycles not recorded \
-             (at most 30 each, 1 %)"
-        );
-        assert!(
-            attempt < 3,
-            "host too starved to compare the trajectories in {attempt} runs: {why}"
-        );
-        println!("run {attempt}: host too starved ({why}); running again");
-    };
+    let (r, rows) = run_and_check(&root.join("run"));
+    let missing = r["missing_commands"].as_u64().unwrap();
+    let lost_rows = 3000 - rows.len() as u64;
+    assert!(
+        missing <= 30 && lost_rows <= 30,
+        "host too starved to compare the trajectories: {missing} cycles without a command, \
+         {lost_rows} cycles not recorded (at most 30 each, 1 %)"
+    );
     // The same scenario in lockstep with the run's median transport delay.
     let delay_us = r["e2e_latency_us"]["p50"].as_f64().unwrap().round() as u64;
     let sim_out = root.join("sim");

@@ -27,17 +27,23 @@ const ALL: [&str; 5] = [
 ];
 const DEFAULT_TOML: &str = include_str!("../launch/default.toml");
 
-/// The children of this test; any still running when it ends (a failed
-/// assertion) are killed by PID and reaped.
-struct Children(Vec<(&'static str, Child)>);
+/// The children of this test and their iceoryx2 prefix; any still running
+/// when it ends (a failed assertion) are killed by PID and reaped, and what
+/// they left in /dev/shm is removed.
+struct Children(Vec<(&'static str, Child)>, String);
 
 impl Drop for Children {
     fn drop(&mut self) {
+        let mut killed = false;
         for (_, child) in &mut self.0 {
             if let Ok(None) = child.try_wait() {
                 let _ = child.kill();
                 let _ = child.wait();
+                killed = true;
             }
+        }
+        if killed {
+            stillwater_tests::remove_shm(&self.1);
         }
     }
 }
@@ -97,7 +103,7 @@ fn five_processes_run_a_two_second_scenario() {
     let launch = dir.join("launch.toml");
     std::fs::write(&launch, DEFAULT_TOML.replace(old, "\nduration_s = 2.0\n")).expect("launch");
 
-    let mut children = Children(Vec::new());
+    let mut children = Children(Vec::new(), prefix.clone());
     for (i, name) in STAGES.iter().enumerate() {
         let child = start(name, &dir, &launch, &prefix, 100 + i as u32);
         children.0.push((name, child));

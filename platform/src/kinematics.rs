@@ -115,6 +115,8 @@ mod tests {
     use crate::params::PlatformParams;
     use approx::assert_relative_eq;
     use proptest::prelude::*;
+    use proptest::test_runner::TestCaseError;
+    use std::cell::Cell;
 
     proptest! {
         /// Recovers random attitudes of the workspace from a nearby start.
@@ -141,16 +143,158 @@ mod tests {
             prop_assert!(fk.converged, "{fk:?}");
             assert_relative_eq!(fk.theta, truth, epsilon = 1e-10);
         }
+    }
 
-        /// Garbage in: no panic, flagged.
-        #[test]
-        fn garbage_is_flagged(l in proptest::array::uniform4(proptest::num::f64::ANY)) {
-            let g = Geometry::new(&PlatformParams::default());
-            let fk = forward_kinematics(&g, &l, &Vector3::zeros(), &FkOptions::default());
+    /// What the garbage test feeds the solver, and what it must answer.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    enum Case {
+        /// The lengths of an attitude of the workspace: converged.
+        Valid,
+        /// Those lengths with at most 10 µm of error on each: converged.
+        NearValid,
+        /// One cable 2-50 mm off, or every cable 1-50 mm off together (no
+        /// attitude has those lengths): flagged.
+        Off,
+        /// One length non-finite, negative, zero or huge: flagged.
+        Absurd,
+        /// Four arbitrary f64: flagged or consistent, never a panic.
+        Any,
+    }
+
+    fn lengths_at(a: f64, b: f64, c: f64) -> [f64; 4] {
+        Geometry::new(&PlatformParams::default())
+            .cables(&rotation(&Vector3::new(a, b, c)))
+            .len
+    }
+
+    fn garbage() -> impl Strategy<Value = ([f64; 4], Case)> {
+        let attitude =
+            (-0.2f64..0.2, -0.2f64..0.2, -0.2f64..0.2).prop_map(|(a, b, c)| lengths_at(a, b, c));
+        let sign = prop_oneof![Just(1.0), Just(-1.0)];
+        let absurd = prop_oneof![
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(f64::NEG_INFINITY),
+            Just(0.0),
+            Just(f64::MAX),
+            Just(f64::MIN_POSITIVE),
+            -1e3f64..-1e-3,
+            1e3f64..1e300,
+        ];
+        prop_oneof![
+            attitude.clone().prop_map(|l| (l, Case::Valid)),
+            (attitude.clone(), proptest::array::uniform4(-1e-5f64..1e-5))
+                .prop_map(|(l, d)| (core::array::from_fn(|i| l[i] + d[i]), Case::NearValid)),
+            (attitude.clone(), 0..4usize, 2e-3f64..5e-2, sign.clone()).prop_map(
+                |(mut l, i, d, s)| {
+                    l[i] += s * d;
+                    (l, Case::Off)
+                }
+            ),
+            (attitude.clone(), 1e-3f64..5e-2, sign)
+                .prop_map(|(l, d, s)| { (l.map(|x| x + s * d), Case::Off) }),
+            (attitude, 0..4usize, absurd).prop_map(|(mut l, i, x)| {
+                l[i] = x;
+                (l, Case::Absurd)
+            }),
+            proptest::array::uniform4(proptest::num::f64::ANY).prop_map(|l| (l, Case::Any)),
+        ]
+    }
+
+    /// Checks one answer; returns whether it converged.
+    fn check_flag(l: &[f64; 4], case: Case) -> Result<bool, TestCaseError> {
+        let g = Geometry::new(&PlatformParams::default());
+        let fk = forward_kinematics(&g, l, &Vector3::zeros(), &FkOptions::default());
+        if fk.converged {
+            // converged means an attitude whose lengths are these: within
+            // the residual tolerance (1e-4 m RMS, so 2e-4 m on any cable)
+            prop_assert!(fk.theta.iter().all(|x| x.is_finite()), "{l:?}: {fk:?}");
             let consistent = g.cables(&rotation(&fk.theta)).len;
-            if fk.converged {
-                for i in 0..4 { prop_assert!((consistent[i] - l[i]).abs() < 1e-3); }
+            for i in 0..4 {
+                prop_assert!(
+                    (consistent[i] - l[i]).abs() <= 2e-4,
+                    "{case:?} {l:?}: converged to {consistent:?}"
+                );
             }
+        }
+        match case {
+            Case::Valid | Case::NearValid => {
+                prop_assert!(fk.converged, "{case:?} {l:?} not converged: {fk:?}")
+            }
+            Case::Off | Case::Absurd => {
+                prop_assert!(!fk.converged, "{case:?} {l:?} converged: {fk:?}")
+            }
+            Case::Any => {}
+        }
+        Ok(fk.converged)
+    }
+
+    /// Garbage in: no panic, flagged; what converges is consistent. The
+    /// generator covers both answers (valid and near-valid lengths, lengths
+    /// slightly off, absurd ones, arbitrary bits), and the test counts that
+    /// both branches ran often.
+    #[test]
+    fn garbage_is_flagged() {
+        use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+        let config = Config {
+            cases: 512,
+            failure_persistence: None,
+            ..Config::default()
+        };
+        let mut runner =
+            TestRunner::new_with_rng(config, TestRng::deterministic_rng(RngAlgorithm::ChaCha));
+        let (converged, flagged) = (Cell::new(0u32), Cell::new(0u32));
+        runner
+            .run(&garbage(), |(l, case)| {
+                let c = if check_flag(&l, case)? {
+                    &converged
+                } else {
+                    &flagged
+                };
+                c.set(c.get() + 1);
+                Ok(())
+            })
+            .unwrap();
+        let (c, f) = (converged.get(), flagged.get());
+        assert!(c >= 100 && f >= 200, "{c} converged, {f} flagged of 512");
+    }
+
+    /// A fixed list of near-valid and invalid lengths, each with its flag.
+    #[test]
+    fn near_valid_and_invalid_lengths_are_told_apart() {
+        let home = lengths_at(0.0, 0.0, 0.0);
+        let tilted = lengths_at(0.15, -0.1, 0.05);
+        let with = |base: [f64; 4], i: usize, x: f64| {
+            let mut l = base;
+            l[i] = x;
+            l
+        };
+        let add =
+            |base: [f64; 4], d: [f64; 4]| -> [f64; 4] { core::array::from_fn(|i| base[i] + d[i]) };
+        let cases: Vec<([f64; 4], bool)> = vec![
+            (home, true),
+            (tilted, true),
+            (add(home, [5e-6, -5e-6, 5e-6, -5e-6]), true),
+            (add(tilted, [1e-5, 0.0, -1e-5, 0.0]), true),
+            (add(home, [5e-3, 0.0, 0.0, 0.0]), false),
+            (add(tilted, [0.0, 0.0, -3e-3, 0.0]), false),
+            (add(home, [1e-2; 4]), false),
+            (add(tilted, [-1e-2; 4]), false),
+            (with(home, 0, f64::NAN), false),
+            (with(tilted, 1, f64::INFINITY), false),
+            (with(home, 2, f64::NEG_INFINITY), false),
+            (with(tilted, 3, -home[3]), false),
+            (with(home, 0, 0.0), false),
+            (with(tilted, 1, 1e6), false),
+            (with(home, 2, f64::MAX), false),
+            ([f64::NAN; 4], false),
+            ([0.1, 0.9, 0.1, 0.9], false),
+            ([-1.0; 4], false),
+            ([1e300; 4], false),
+        ];
+        for (l, valid) in cases {
+            let case = if valid { Case::NearValid } else { Case::Off };
+            check_flag(&l, case).unwrap_or_else(|e| panic!("{e}"));
         }
     }
 

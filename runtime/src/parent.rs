@@ -65,16 +65,41 @@ pub fn die_with_parent_signal(signal: nix::sys::signal::Signal) -> Result<(), Pa
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nix::sys::prctl::{get_pdeathsig, set_pdeathsig};
+    use nix::sys::signal::Signal;
 
+    /// What `die_with_parent` must answer in this process: `Ok` without the
+    /// supervisor's variable or with our parent's pid in it, `Orphaned`
+    /// otherwise (the variable is process-wide: it is read, never set, here;
+    /// tests run in parallel).
+    fn expected() -> Result<(), ParentError> {
+        let actual = std::os::unix::process::parent_id();
+        match std::env::var(SUPERVISOR_PID_ENV)
+            .ok()
+            .and_then(|s| s.trim().parse::<u32>().ok())
+        {
+            Some(expected) if expected != actual => Err(ParentError::Orphaned { expected, actual }),
+            _ => Ok(()),
+        }
+    }
+
+    /// The death signal is armed, as the kernel reads it back
+    /// (`prctl(PR_GET_PDEATHSIG)`): SIGKILL by default, the signal asked for
+    /// otherwise. The death signal belongs to the calling thread: the test
+    /// runs on a thread of its own (which starts without one), so the
+    /// harness's threads keep theirs.
     #[test]
     fn arms_in_a_test_process() {
-        // The test harness is our parent; without the variable it just arms.
-        // (The variable is process-wide: do not set it here, tests run in
-        // parallel.)
-        if std::env::var_os(SUPERVISOR_PID_ENV).is_none() {
-            assert_eq!(die_with_parent(), Ok(()));
-            // Disarm again so this test process behaves as before.
-            nix::sys::prctl::set_pdeathsig(None).unwrap();
-        }
+        std::thread::spawn(|| {
+            assert_eq!(get_pdeathsig(), Ok(None), "a new thread starts unarmed");
+            assert_eq!(die_with_parent(), expected());
+            assert_eq!(get_pdeathsig(), Ok(Some(Signal::SIGKILL)));
+            assert_eq!(die_with_parent_signal(Signal::SIGTERM), expected());
+            assert_eq!(get_pdeathsig(), Ok(Some(Signal::SIGTERM)));
+            set_pdeathsig(None).unwrap();
+            assert_eq!(get_pdeathsig(), Ok(None));
+        })
+        .join()
+        .expect("the test thread");
     }
 }

@@ -278,67 +278,300 @@ pub use shared_types::topology::cpu_count;
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::sync::{Arc, Mutex};
 
-    #[test]
-    fn report_is_consistent_with_request() {
-        // Run in a thread of its own so the test harness's other threads keep
-        // their scheduling.
-        let handle = std::thread::spawn(|| {
-            let settings = RtSettings {
-                priority: Some(10),
-                cpus: vec![0],
-                mlockall: false,
-                prefault_stack_kib: 64,
-            };
-            let report = apply(&settings);
-            (settings, report)
-        });
-        let (settings, report) = handle.join().expect("rt thread");
-        println!("{}", serde_json::to_string(&report).expect("json"));
-        if report.policy == "SCHED_FIFO" {
-            assert_eq!(report.priority, 10);
-        } else {
+    /// The calling thread as the kernel sees it: policy, static priority,
+    /// the CPUs it may run on.
+    #[derive(Debug, Clone, PartialEq, Eq)]
+    struct Kernel {
+        policy: i32,
+        priority: i32,
+        cpus: Vec<usize>,
+    }
+
+    #[allow(unsafe_code)]
+    fn kernel() -> Kernel {
+        // SAFETY: pid 0 is the calling thread; sched_getscheduler takes no
+        // memory; sched_getparam writes one sched_param into a valid,
+        // zero-initialised value; sched_getaffinity writes at most
+        // size_of::<cpu_set_t>() bytes into a valid, zeroed cpu_set_t, and
+        // CPU_ISSET reads one bit of it below CPU_SETSIZE.
+        unsafe {
+            let policy = libc::sched_getscheduler(0);
             assert!(
-                !report.warnings.is_empty(),
-                "refused setting without a warning"
+                policy >= 0,
+                "sched_getscheduler: {}",
+                std::io::Error::last_os_error()
             );
-        }
-        if report.cpus != vec![0] {
-            assert!(report.warnings.iter().any(|w| w.contains("affinity")));
-        }
-        assert_eq!(report.satisfies(&settings), report.warnings.is_empty());
-    }
-
-    #[test]
-    fn sched_other_and_multi_cpu() {
-        let handle = std::thread::spawn(|| {
-            let n = core_affinity::get_core_ids().map(|v| v.len()).unwrap_or(1);
-            let cpus: Vec<usize> = (0..n.min(2)).collect();
-            let settings = RtSettings {
-                priority: None,
+            let mut param: libc::sched_param = core::mem::zeroed();
+            assert_eq!(libc::sched_getparam(0, &mut param), 0, "sched_getparam");
+            let mut set: libc::cpu_set_t = core::mem::zeroed();
+            assert_eq!(
+                libc::sched_getaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &mut set),
+                0,
+                "sched_getaffinity"
+            );
+            let cpus = (0..libc::CPU_SETSIZE as usize)
+                .filter(|&c| libc::CPU_ISSET(c, &set))
+                .collect();
+            Kernel {
+                policy,
+                priority: param.sched_priority,
                 cpus,
-                mlockall: false,
-                prefault_stack_kib: 0,
-            };
-            (settings.clone(), apply(&settings))
-        });
-        let (settings, report) = handle.join().expect("rt thread");
-        assert_eq!(report.policy, "SCHED_OTHER");
-        assert_eq!(report.priority, 0);
-        assert!(report.satisfies(&settings), "{report:?}");
+            }
+        }
     }
 
-    #[test]
-    fn bad_priority_is_a_warning_not_a_failure() {
-        let report = std::thread::spawn(|| {
-            apply(&RtSettings {
-                priority: Some(0),
-                ..Default::default()
-            })
+    fn policy_name(p: i32) -> &'static str {
+        match p {
+            libc::SCHED_FIFO => "SCHED_FIFO",
+            libc::SCHED_RR => "SCHED_RR",
+            libc::SCHED_OTHER => "SCHED_OTHER",
+            libc::SCHED_BATCH => "SCHED_BATCH",
+            libc::SCHED_IDLE => "SCHED_IDLE",
+            _ => "unknown",
+        }
+    }
+
+    /// Whether this thread may set SCHED_FIFO `priority`: CAP_SYS_NICE in
+    /// its effective set, or an RLIMIT_RTPRIO that allows it.
+    fn may_set_fifo(priority: u8) -> bool {
+        let status = std::fs::read_to_string("/proc/thread-self/status").expect("status");
+        let cap_eff = status
+            .lines()
+            .find_map(|l| l.strip_prefix("CapEff:"))
+            .and_then(|v| u64::from_str_radix(v.trim(), 16).ok())
+            .expect("CapEff");
+        const CAP_SYS_NICE: u32 = 23;
+        cap_eff & (1 << CAP_SYS_NICE) != 0 || rtprio_limit() >= u64::from(priority)
+    }
+
+    #[allow(unsafe_code)]
+    fn rtprio_limit() -> u64 {
+        let mut lim = libc::rlimit {
+            rlim_cur: 0,
+            rlim_max: 0,
+        };
+        // SAFETY: getrlimit writes one rlimit into a valid value.
+        assert_eq!(unsafe { libc::getrlimit(libc::RLIMIT_RTPRIO, &mut lim) }, 0);
+        lim.rlim_cur
+    }
+
+    /// Drops CAP_SYS_NICE from the effective set of the calling thread only
+    /// (capabilities are per thread; the permitted set keeps it, and the
+    /// thread ends with the test).
+    #[allow(unsafe_code)]
+    fn drop_cap_sys_nice_in_this_thread() {
+        #[repr(C)]
+        struct Header {
+            version: u32,
+            pid: i32,
+        }
+        #[repr(C)]
+        #[derive(Clone, Copy)]
+        struct Data {
+            effective: u32,
+            permitted: u32,
+            inheritable: u32,
+        }
+        const VERSION_3: u32 = 0x2008_0522;
+        let mut h = Header {
+            version: VERSION_3,
+            pid: 0,
+        };
+        let mut d = [Data {
+            effective: 0,
+            permitted: 0,
+            inheritable: 0,
+        }; 2];
+        // SAFETY: capget/capset (version 3) read a header and write/read two
+        // data structs, all valid #[repr(C)] values of the kernel's layout;
+        // pid 0 is the calling thread, and only its capabilities change.
+        unsafe {
+            assert_eq!(
+                libc::syscall(libc::SYS_capget, &mut h, d.as_mut_ptr()),
+                0,
+                "capget"
+            );
+            d[0].effective &= !(1 << 23);
+            h.pid = 0;
+            assert_eq!(libc::syscall(libc::SYS_capset, &h, d.as_ptr()), 0, "capset");
+        }
+    }
+
+    /// What `apply` logs, captured on the calling thread.
+    #[derive(Clone, Default)]
+    struct Log(Arc<Mutex<Vec<u8>>>);
+
+    impl std::io::Write for Log {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            self.0.lock().unwrap().extend_from_slice(buf);
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    /// `apply` on a fresh thread (the test harness's threads keep their
+    /// scheduling), after `prepare` there: the report, the kernel's view
+    /// before and after, and the log.
+    fn apply_in_thread(settings: RtSettings, prepare: fn()) -> (RtReport, Kernel, Kernel, String) {
+        let log = Log::default();
+        let writer = log.clone();
+        let (report, before, after) = std::thread::spawn(move || {
+            prepare();
+            let subscriber = tracing_subscriber::fmt()
+                .with_writer(move || writer.clone())
+                .with_ansi(false)
+                .finish();
+            let before = kernel();
+            let report = tracing::subscriber::with_default(subscriber, || apply(&settings));
+            (report, before, kernel())
         })
         .join()
         .expect("rt thread");
-        assert_eq!(report.warnings.len(), 1);
+        let text = String::from_utf8(log.0.lock().unwrap().clone()).expect("utf-8 log");
+        println!("{}", serde_json::to_string(&report).expect("json"));
+        (report, before, after, text)
+    }
+
+    /// The report says what the kernel says, whatever took effect.
+    fn assert_report_is_the_kernel(report: &RtReport, k: &Kernel) {
+        assert_eq!(report.policy, policy_name(k.policy), "{report:?} vs {k:?}");
+        assert_eq!(report.priority, k.priority, "{report:?} vs {k:?}");
+        assert_eq!(report.cpus, k.cpus, "{report:?} vs {k:?}");
+    }
+
+    /// Each refusal is in the report and in one loud warning in the log.
+    fn assert_warned(report: &RtReport, log: &str, what: &str) {
+        assert!(
+            report.warnings.iter().any(|w| w.contains(what)),
+            "no warning about {what:?}: {report:?}"
+        );
+        assert!(
+            log.lines().any(|l| l.contains("WARN")
+                && l.contains("REAL-TIME SETTING NOT APPLIED")
+                && l.contains(what)),
+            "no loud warning about {what:?} in the log:\n{log}"
+        );
+    }
+
+    /// SCHED_FIFO 10 on CPU 0: where the thread may have them (root here)
+    /// the kernel runs it so and the report says so without a warning;
+    /// where it may not, the kernel keeps the old setting and the report
+    /// and the log say it was refused.
+    #[test]
+    fn report_is_consistent_with_request() {
+        let settings = RtSettings {
+            priority: Some(10),
+            cpus: vec![0],
+            mlockall: false,
+            prefault_stack_kib: 64,
+        };
+        let (report, before, after, log) = apply_in_thread(settings.clone(), || {});
+        assert_report_is_the_kernel(&report, &after);
+        if may_set_fifo(10) {
+            assert_eq!((after.policy, after.priority), (libc::SCHED_FIFO, 10));
+            assert!(
+                !report.warnings.iter().any(|w| w.contains("SCHED_FIFO")),
+                "{report:?}"
+            );
+        } else {
+            assert_eq!(
+                (after.policy, after.priority),
+                (before.policy, before.priority)
+            );
+            assert_warned(&report, &log, "SCHED_FIFO priority 10 refused");
+        }
+        if before.cpus.contains(&0) {
+            assert_eq!(after.cpus, vec![0]);
+        } else {
+            assert_eq!(after.cpus, before.cpus);
+            assert_warned(&report, &log, "CPU affinity [0] refused");
+        }
+        assert_eq!(report.satisfies(&settings), report.warnings.is_empty());
+        assert_eq!(report.warnings.is_empty(), !log.contains("WARN"), "{log}");
+    }
+
+    /// A thread without CAP_SYS_NICE (and RLIMIT_RTPRIO below the asked
+    /// priority) is refused SCHED_FIFO by the kernel, and a CPU that does not
+    /// exist is refused: the thread runs on as it was, and the report and a
+    /// loud warning per setting say what was refused.
+    #[test]
+    fn refused_settings_are_reported_and_warned() {
+        // RLIMIT_RTPRIO is 0 here; where it allows every priority, no
+        // SCHED_FIFO refusal can be provoked (the CPU's refusal still is)
+        let limit = rtprio_limit();
+        let priority = (limit < 99).then(|| (limit + 1) as u8);
+        if priority.is_none() {
+            println!(
+                "RLIMIT_RTPRIO {limit} allows every priority: SCHED_FIFO refusal not provoked"
+            );
+        }
+        let missing_cpu = cpu_count() + 7;
+        let settings = RtSettings {
+            priority,
+            cpus: vec![missing_cpu],
+            mlockall: false,
+            prefault_stack_kib: 0,
+        };
+        let (report, before, after, log) =
+            apply_in_thread(settings.clone(), drop_cap_sys_nice_in_this_thread);
+        assert_report_is_the_kernel(&report, &after);
+        assert_eq!(after, before, "refused settings changed the thread");
         assert_eq!(report.policy, "SCHED_OTHER");
+        assert_warned(
+            &report,
+            &log,
+            &format!("CPU affinity [{missing_cpu}] refused"),
+        );
+        if let Some(p) = priority {
+            assert_warned(&report, &log, &format!("SCHED_FIFO priority {p} refused"));
+        }
+        assert_eq!(
+            report.warnings.len(),
+            1 + usize::from(priority.is_some()),
+            "{report:?}"
+        );
+        assert!(!report.satisfies(&settings));
+    }
+
+    /// SCHED_OTHER on two CPUs: the kernel runs the thread on exactly those.
+    #[test]
+    fn sched_other_and_multi_cpu() {
+        let allowed = kernel().cpus;
+        let cpus: Vec<usize> = allowed.iter().copied().take(2).collect();
+        let settings = RtSettings {
+            priority: None,
+            cpus: cpus.clone(),
+            mlockall: false,
+            prefault_stack_kib: 0,
+        };
+        let (report, _, after, log) = apply_in_thread(settings.clone(), || {});
+        assert_report_is_the_kernel(&report, &after);
+        assert_eq!((after.policy, after.priority), (libc::SCHED_OTHER, 0));
+        assert_eq!(after.cpus, cpus);
+        assert!(
+            report.warnings.is_empty() && !log.contains("WARN"),
+            "{report:?}\n{log}"
+        );
+        assert!(report.satisfies(&settings), "{report:?}");
+    }
+
+    /// A priority outside 1..=99 is refused before the kernel is asked:
+    /// a warning, SCHED_OTHER as before.
+    #[test]
+    fn bad_priority_is_a_warning_not_a_failure() {
+        let settings = RtSettings {
+            priority: Some(0),
+            ..Default::default()
+        };
+        let (report, before, after, log) = apply_in_thread(settings, || {});
+        assert_report_is_the_kernel(&report, &after);
+        assert_eq!(after, before);
+        assert_eq!(report.policy, "SCHED_OTHER");
+        assert_eq!(report.warnings.len(), 1, "{report:?}");
+        assert_warned(&report, &log, "priority must be in 1..=99, got 0");
     }
 }

@@ -16,6 +16,11 @@ pub fn unique_prefix() -> String {
 }
 
 /// Entries of /dev/shm and /tmp/iceoryx2 whose name contains `prefix`.
+///
+/// Panics when /dev/shm cannot be read (a check of "nothing left" that
+/// cannot look must not pass), or when a /tmp/iceoryx2 directory exists but
+/// cannot be read; a /tmp/iceoryx2 directory that does not exist holds
+/// nothing.
 pub fn leftovers(prefix: &str) -> Vec<String> {
     let mut found = Vec::new();
     for dir in [
@@ -24,12 +29,16 @@ pub fn leftovers(prefix: &str) -> Vec<String> {
         "/tmp/iceoryx2/nodes",
         "/tmp/iceoryx2/services",
     ] {
-        if let Ok(rd) = std::fs::read_dir(dir) {
-            for e in rd.flatten() {
-                let name = e.file_name().to_string_lossy().to_string();
-                if name.contains(prefix) {
-                    found.push(format!("{dir}/{name}"));
-                }
+        let rd = match std::fs::read_dir(dir) {
+            Ok(rd) => rd,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound && dir != "/dev/shm" => continue,
+            Err(e) => panic!("cannot read {dir} to look for leftovers of {prefix}: {e}"),
+        };
+        for e in rd {
+            let e = e.unwrap_or_else(|e| panic!("cannot read an entry of {dir}: {e}"));
+            let name = e.file_name().to_string_lossy().to_string();
+            if name.contains(prefix) {
+                found.push(format!("{dir}/{name}"));
             }
         }
     }

@@ -87,19 +87,47 @@ fn histogram_files_parse() {
     let files = t.write_histograms(&dir, "controller").expect("write");
     assert_eq!(files.len(), 6);
 
-    // JSON summary.
+    // JSON summary, in µs: the known percentiles of the values fed, within
+    // the histogram's precision (SIGFIG significant digits). input_age: 100
+    // values 10.0, 10.1, ..., 19.9 µs, 100 times each; e2e_latency: 10 000
+    // values 50.000, 50.001, ..., 59.999 µs.
     let json: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(dir.join("controller.hist.json")).expect("read json"),
     )
     .expect("parse json");
-    let age = &json["input_age"];
-    assert_eq!(age["count"], 10_000);
-    for k in ["p50", "p99", "p999", "p9999", "max", "mean"] {
-        let v = age[k].as_f64().expect(k);
-        assert!((10.0..=20.1).contains(&v), "{k} = {v}");
+    let precision = 10f64.powi(-i32::from(runtime::timing::SIGFIG));
+    let near = |hist: &str, k: &str, want: f64| {
+        let v = json[hist][k]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{hist}.{k}"));
+        assert!(
+            (v - want).abs() <= want * precision,
+            "{hist}.{k} = {v} µs, known {want} µs"
+        );
+    };
+    assert_eq!(json["input_age"]["count"], 10_000);
+    for (k, want) in [
+        ("p50", 14.9),
+        ("p99", 19.8),
+        ("p999", 19.9),
+        ("p9999", 19.9),
+        ("max", 19.9),
+        ("mean", 14.95),
+    ] {
+        near("input_age", k, want);
+    }
+    assert_eq!(json["e2e_latency"]["count"], 10_000);
+    for (k, want) in [
+        ("p50", 54.999),
+        ("p99", 59.899),
+        ("p999", 59.989),
+        ("p9999", 59.998),
+        ("max", 59.999),
+        ("mean", 54.9995),
+    ] {
+        near("e2e_latency", k, want);
     }
     assert_eq!(json["compute"]["count"], 0);
-    assert!(json["e2e_latency"]["p50"].as_f64().expect("p50") > 50.0);
 
     // .hgrm: header, rows of 3 or 4 numbers with rising value and
     // percentile, the footer with the total count.

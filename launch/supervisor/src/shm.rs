@@ -113,11 +113,12 @@ mod tests {
         // not `own`.
         let mine = format!("{PREFIX_STEM}{}_beef_", std::process::id());
         let fake = format!("/dev/shm/{mine}test.global_mgmt");
-        if std::fs::write(&fake, b"x").is_ok() {
-            let cleaned = cleanup_orphaned_prefixes("other_");
-            assert!(!cleaned.contains(&mine));
-            assert!(Path::new(&fake).exists());
-            let _ = std::fs::remove_file(&fake);
-        }
+        // A test that cannot create its file proves nothing: fail.
+        std::fs::write(&fake, b"x").unwrap_or_else(|e| panic!("cannot create {fake}: {e}"));
+        let cleaned = cleanup_orphaned_prefixes("other_");
+        let kept = Path::new(&fake).exists();
+        let _ = std::fs::remove_file(&fake);
+        assert!(!cleaned.contains(&mine), "{cleaned:?}");
+        assert!(kept, "{fake} of a live supervisor was removed");
     }
 }

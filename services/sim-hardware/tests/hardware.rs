@@ -82,14 +82,19 @@ fn noisy_sensors_are_noisy_but_seeded() {
 /// No command at all: the drives brake after the timeout, hold the cable
 /// lengths (the platform, an inverted pendulum on pre-tension alone, stays
 /// within a fraction of a degree), and the tensions never leave [0, T_max].
-/// Then a run of good commands releases the brake without a tension jump.
+/// Then a run of good commands, whose set-point is ~35 N above the tension
+/// the brake holds, releases the brake after `winch.release_commands` of
+/// them and blends over `winch.blend_ms`: no cycle's tension step exceeds
+/// what the blend allows (the gap over the blend's cycles), and the blend
+/// ends on the commanded set-point.
 #[test]
 fn drives_brake_without_commands_and_release_bumplessly() {
     let s = setup(true);
+    let winch = &s.hardware.winch;
     let mut hw = SimHardware::new(&s, 1).unwrap();
     let theta0 = hw.plant().theta();
     let mut last = [105.0; 4];
-    let mut max_step: f64 = 0.0;
+    let mut max_step_braked: f64 = 0.0;
     let mut max_dev: f64 = 0.0;
     for k in 0..3000u64 {
         let t = k * PERIOD_NS;
@@ -101,7 +106,7 @@ fn drives_brake_without_commands_and_release_bumplessly() {
         for (t, l) in truth.tension.iter().zip(&last) {
             assert!((0.0..=200.0).contains(t), "{:?}", truth.tension);
             if k > 30 {
-                max_step = max_step.max((t - l).abs());
+                max_step_braked = max_step_braked.max((t - l).abs());
             }
         }
         last = truth.tension;
@@ -111,8 +116,34 @@ fn drives_brake_without_commands_and_release_bumplessly() {
         max_dev < 1.0,
         "the brake must hold the platform: {max_dev}°"
     );
+    assert!(
+        max_step_braked < 0.25,
+        "a tension jump of {max_step_braked} N in one cycle while braked"
+    );
     assert_eq!(hw.winches().engagements(), 1);
-    // good commands: the tension that holds the present attitude
+    // good commands: the held tension plus ~35 N along the null vector of
+    // Jᵀ (every cable tightened, no torque: the platform stays where the
+    // brake holds it, so the blend alone moves the tensions)
+    let held = last;
+    let j = hw
+        .plant()
+        .geometry()
+        .cables(&hw.plant().rotation())
+        .jacobian();
+    let n = platform::geometry::null_vector(&j);
+    let setpoint: [f64; 4] = core::array::from_fn(|i| held[i] + 70.0 * n[i]);
+    let gap = (0..4)
+        .map(|i| (setpoint[i] - held[i]).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        (30.0..40.0).contains(&gap) && setpoint.iter().all(|t| (0.0..=200.0).contains(t)),
+        "set-point {setpoint:?} from {held:?}"
+    );
+    // the blend's weight rises by one period over blend_ms per cycle: the
+    // tension moves by at most that share of the gap per cycle (1.5× for
+    // the little motion of the braked cables)
+    let allowed = 1.5 * gap * (PERIOD_NS as f64 * 1e-6) / winch.blend_ms;
+    let mut max_step: f64 = 0.0;
     let mut braked_until = None;
     for k in 3000..4000u64 {
         let t = k * PERIOD_NS;
@@ -125,16 +156,26 @@ fn drives_brake_without_commands_and_release_bumplessly() {
             max_step = max_step.max((t - l).abs());
         }
         last = truth.tension;
+        if truth.braked == 0 {
+            for (t, c) in truth.tension.iter().zip(&setpoint) {
+                assert!((t - c).abs() < 1e-9, "{:?} != {setpoint:?}", truth.tension);
+            }
+        }
         let mut cmd = pretension_cmd(k, k);
-        cmd.tension = truth.tension;
+        cmd.tension = setpoint;
         hw.apply(&cmd, t).expect("applied");
     }
-    let released = braked_until.expect("released");
-    // 50 commands, then a 100 ms blend
-    assert!((3140..3200).contains(&released), "released at {released}");
     assert!(
-        max_step < 5.0,
-        "a tension jump of {max_step} N in one cycle"
+        max_step <= allowed,
+        "a tension step of {max_step} N in one cycle; the blend allows {allowed} N"
+    );
+    let released = braked_until.expect("released");
+    // the release_commands-th command (at cycle 3000 + release_commands - 1)
+    // starts the blend, which lasts blend_ms (one cycle of rounding either way)
+    let blend_end = 3000 + u64::from(winch.release_commands) - 1 + winch.blend_ms as u64;
+    assert!(
+        (blend_end - 1..=blend_end + 1).contains(&released),
+        "released at {released}, expected {blend_end}"
     );
 }
 

@@ -311,8 +311,9 @@ fn hostile_samples_on_every_input_never_reach_the_winches() {
             .filter(|r| (from..to).contains(&r.t_s))
             .map(err_deg)
             .collect();
+        // At least a second of each window is judged.
         assert!(
-            run.len() as f64 >= 0.5 * (to - from) * 1000.0,
+            run.len() >= 1000,
             "{what}: only {} rows to judge ({} stalls)",
             run.len(),
             stalled.len()

@@ -16,7 +16,7 @@
 use controller::{ControllerStage, START_WINDOW_CYCLES};
 use launch_config::LaunchConfig;
 use launch_lockstep::Chain;
-use shared_types::hardware::{Arrival, Hardware, Tick};
+use shared_types::hardware::{Hardware, Tick};
 use shared_types::{EstState, TorqueCmd, FLAG_DEGRADED, FLAG_NON_FINITE, PERIOD_NS};
 
 fn config(sets: &[&str]) -> LaunchConfig {
@@ -28,35 +28,15 @@ fn new_controller(cfg: &LaunchConfig) -> ControllerStage {
     ControllerStage::new(&cfg.controller, &cfg.reference, &cfg.platform, 2).expect("controller")
 }
 
-/// One cycle of `chain` by hand, with `control` choosing the torque from the
-/// estimate (the chain's own controller, or another one); returns the
-/// estimate and the torque applied.
-fn cycle_with(
-    chain: &mut Chain,
-    mut control: impl FnMut(&mut Chain, &EstState, u64) -> TorqueCmd,
-) -> (EstState, TorqueCmd) {
+/// A cycle in which nothing reaches the controller: the drives hold their
+/// set-points (the stack lost the sample).
+fn idle_cycle(chain: &mut Chain) {
     let t = chain.hw.time_ns();
-    let raw = chain.hw.read(Tick {
+    let _ = chain.hw.read(Tick {
         cycle: t / PERIOD_NS,
         now_ns: t,
     });
-    let sense = chain.sensor.step(&raw, t);
-    let est = chain.estimator.step(&sense, t);
-    let torque = control(chain, &est, t);
-    let cmd = chain.allocator.step(&torque, t);
-    let _ = chain.hw.write(&cmd, Arrival { t_ns: t, now_ns: t });
     chain.hw.hold_until(t + PERIOD_NS);
-    (est, torque)
-}
-
-fn attitude_deg(chain: &mut Chain) -> [f64; 3] {
-    let t = chain.hw.time_ns();
-    let raw = chain.hw.read(Tick {
-        cycle: t / PERIOD_NS,
-        now_ns: t,
-    });
-    let truth = chain.hw.truth(raw.header);
-    truth.theta.map(f64::to_degrees)
 }
 
 fn max_diff(a: &[f64; 3], b: &[f64; 3]) -> f64 {
@@ -74,20 +54,12 @@ fn a_lost_first_sample_does_not_change_the_transient() {
     let mut full = Chain::new(&cfg).expect("chain");
     let mut late = Chain::new(&cfg).expect("chain");
     let mut late_ctrl = new_controller(&cfg);
+    full.cycle();
+    idle_cycle(&mut late);
     let mut worst = 0.0f64;
-    for k in 0..1000u64 {
-        full.cycle();
-        if k == 0 {
-            // Nothing reaches the controller: the drives hold their start.
-            let t = late.hw.time_ns();
-            let _ = late.hw.read(Tick {
-                cycle: 0,
-                now_ns: t,
-            });
-            late.hw.hold_until(t + PERIOD_NS);
-            continue;
-        }
-        cycle_with(&mut late, |_, est, t| late_ctrl.step(est, t));
+    for k in 1..1000u64 {
+        let a = full.cycle();
+        let b = late.cycle_with(|_, est, t| late_ctrl.step(est, t));
         if k == 1 {
             // The paper's start: s1 = θ_e ≠ 0, not the restart's s = 0.
             let [s1, _] = late_ctrl.surfaces();
@@ -96,8 +68,7 @@ fn a_lost_first_sample_does_not_change_the_transient() {
                 "the first estimate of cycle 1 restarted the surfaces: s1 = {s1:?}"
             );
         }
-        let (a, b) = (attitude_deg(&mut full), attitude_deg(&mut late));
-        worst = worst.max(max_diff(&a, &b));
+        worst = worst.max(max_diff(&a.actual(), &b.actual()));
     }
     println!("a lost first sample: trajectories differ by at most {worst:.4}°");
     assert!(worst < 0.1, "trajectories differ by {worst}°");
@@ -125,17 +96,17 @@ fn a_restarted_controller_starts_at_zero_surface_close_to_the_running_torque() {
         }
         prev = m;
     }
-    let mut fresh = new_controller(&cfg);
     // The new controller's first torque drives; the old one's is computed
     // on the same estimate for comparison.
-    let mut running = None;
-    let (est, first) = cycle_with(&mut restarted, |c, est, t| {
-        running = Some(c.controller.step(est, t));
-        fresh.step(est, t)
+    let mut fresh = new_controller(&cfg);
+    let (mut running, mut first) = (TorqueCmd::default(), TorqueCmd::default());
+    let row = restarted.cycle_with(|own, est, t| {
+        running = own.step(est, t);
+        first = fresh.step(est, t);
+        first
     });
     kept.cycle();
-    assert!(est.header.cycle >= START_WINDOW_CYCLES);
-    let running = running.expect("stepped");
+    assert!((row.t_s * 1e3).round() as u64 >= START_WINDOW_CYCLES);
     assert_eq!(first.header.flags & FLAG_DEGRADED, 0);
     let [s1, s2] = fresh.surfaces();
     assert!(
@@ -144,9 +115,9 @@ fn a_restarted_controller_starts_at_zero_surface_close_to_the_running_torque() {
     );
     let d = max_diff(&first.torque_p, &running.torque_p);
     println!(
-        "restart at cycle {}: torque {:?} vs running {:?}: |Δ| {d:.4} N·m \
+        "restart at t = {} s: torque {:?} vs running {:?}: |Δ| {d:.4} N·m \
          (in the second before: up to {scale:.4} N·m, changing by up to {step_max:.4} N·m a cycle)",
-        est.header.cycle, first.torque_p, running.torque_p
+        row.t_s, first.torque_p, running.torque_p
     );
     // The new controller does not know the integral terms the old one had
     // built up against the disturbance (s = 0 drops them), so its first
@@ -163,11 +134,10 @@ fn a_restarted_controller_starts_at_zero_surface_close_to_the_running_torque() {
     // would have with the old one, and keeps tracking.
     let (mut worst_bump, mut worst_err) = (0.0f64, 0.0f64);
     for _ in 0..999 {
-        let a = attitude_deg(&mut restarted);
-        worst_bump = worst_bump.max(max_diff(&a, &attitude_deg(&mut kept)));
-        let (_, torque) = cycle_with(&mut restarted, |_, est, t| fresh.step(est, t));
-        kept.cycle();
-        worst_err = worst_err.max(max_diff(&a, &torque.theta_d.map(f64::to_degrees)));
+        let a = restarted.cycle_with(|_, est, t| fresh.step(est, t));
+        let b = kept.cycle();
+        worst_bump = worst_bump.max(max_diff(&a.actual(), &b.actual()));
+        worst_err = worst_err.max(max_diff(&a.actual(), &a.desired()));
     }
     println!(
         "after the restart: {worst_bump:.4}° from the run that kept its controller, \

@@ -18,23 +18,17 @@ use runtime::clock::monotonic_ns;
 use runtime::ipc::{Input, IpcNode, Output};
 use shared_types::services::{CTRL_TORQUE, EST_STATE, HW_RAW, HW_WINCH_CMD, SENSE_SAMPLE};
 use shared_types::{EstState, HasHeader, RawHw, SenseSample, TorqueCmd, WinchCmd};
-use stillwater_tests::steady::{err_deg, judged, quantile, stalls, README_STEADY_DEG};
+use stillwater_tests::steady::{
+    assert_tensions_within_range, err_deg, judged, quantile, stalls, README_STEADY_DEG,
+};
 use stillwater_tests::{fresh_dir, json, run_prefix, shm_left, spawn_run, wait_for};
 
-const T_MAX_N: f64 = 200.0;
 const DURATION_S: u64 = 9;
 const HOSTILE_FOR: Duration = Duration::from_secs(4);
 
 /// Every reason a receiver refuses a sample for (`rejected_by_reason`):
 /// the attack provokes each of them at every receiver.
-const REASONS: [&str; 6] = [
-    "non-finite",
-    "out-of-range",
-    "stale",
-    "out-of-order",
-    "foreign-epoch",
-    "bad-stamp",
-];
+const REASONS: [&str; 6] = runtime::process::REJECT_NAMES;
 
 /// The ways a sample is broken, in turn.
 #[derive(Debug, Clone, Copy)]
@@ -268,15 +262,7 @@ fn hostile_samples_on_every_input_never_reach_the_winches() {
     // The winches never applied a tension that is not a number in [0, T_max].
     let rows = read_trace(&out.join("trace.csv")).expect("trace.csv");
     assert!(rows.len() > 5000, "{} rows", rows.len());
-    for row in &rows {
-        for t in row.tensions() {
-            assert!(
-                t.is_finite() && (0.0..=T_MAX_N).contains(&t),
-                "tension {t} N at t = {} s",
-                row.t_s
-            );
-        }
-    }
+    assert_tensions_within_range(&rows);
     // The attack never brakes the drives: every brake onset of the run is
     // a stall of the host (a gap in the trace before it), counted and
     // printed, its transient left out. And the platform tracks during the

@@ -2,6 +2,7 @@
 //! binaries, running a command with a timeout, fresh output directories,
 //! a stack started in the background, its prefix and what it left.
 
+pub mod fault_trace;
 pub mod steady;
 
 use std::path::{Path, PathBuf};

@@ -17,6 +17,24 @@ use shared_types::FLAG_BRAKED;
 /// after 3 s, 0.0095° (β).
 pub const README_STEADY_DEG: f64 = 0.0095;
 
+/// The largest tension a winch may apply (N); the drives never apply one
+/// outside [0, T_MAX_N].
+pub const T_MAX_N: f64 = 200.0;
+
+/// Every tension of every row a number in [0, [`T_MAX_N`]]; panics naming
+/// the first that is not.
+pub fn assert_tensions_within_range(rows: &[TraceRow]) {
+    for r in rows {
+        for t in r.tensions() {
+            assert!(
+                t.is_finite() && (0.0..=T_MAX_N).contains(&t),
+                "tension {t} N at t = {} s outside [0, {T_MAX_N}]",
+                r.t_s
+            );
+        }
+    }
+}
+
 /// A gap in the trace at least this long (s) is a stall of the chain.
 pub const STALL_GAP_S: f64 = 0.010;
 /// How long before a brake onset its stall's gap may end (s): the drives

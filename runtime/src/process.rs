@@ -406,7 +406,8 @@ pub struct RejectCounts {
     counts: [u64; 6],
 }
 
-const REJECT_NAMES: [&str; 6] = [
+/// The name of each [`Reject`] reason, as `rejected_by_reason` keys it.
+pub const REJECT_NAMES: [&str; 6] = [
     "non-finite",
     "out-of-range",
     "stale",

@@ -10,7 +10,7 @@ use controller::ControllerStage;
 use estimator::EstimatorStage;
 use sensor::SensorStage;
 use shared_types::hardware::{Arrival, Hardware, Tick};
-use shared_types::PERIOD_NS;
+use shared_types::{EstState, TorqueCmd, PERIOD_NS};
 use sim_hardware::SimHardware;
 
 use launch_config::LaunchConfig;
@@ -58,6 +58,16 @@ impl Chain {
     /// One 1 ms cycle: sample, sense, estimate, control, allocate, apply
     /// (after the configured transport delay), integrate to the next tick.
     pub fn cycle(&mut self) -> TraceRow {
+        self.cycle_with(|controller, est, t| controller.step(est, t))
+    }
+
+    /// [`Chain::cycle`] with the torque of `control`, handed the chain's own
+    /// controller, the estimate and the time: another controller may take
+    /// the loop (a restart), or both may be stepped on the same estimate.
+    pub fn cycle_with(
+        &mut self,
+        control: impl FnOnce(&mut ControllerStage, &EstState, u64) -> TorqueCmd,
+    ) -> TraceRow {
         // The hardware seam, as the process's tick loop drives it, on the
         // simulated clock: scenario time and header time are one.
         let t = self.hw.time_ns();
@@ -69,7 +79,7 @@ impl Chain {
         let truth = self.hw.truth(raw.header);
         let sense = self.sensor.step(&raw, t);
         let est = self.estimator.step(&sense, t);
-        let torque = self.controller.step(&est, t);
+        let torque = control(&mut self.controller, &est, t);
         let cmd = self.allocator.step(&torque, t);
         let t_apply = t + self.delay_ns;
         // A refused command leaves the drives as they were (and is counted).

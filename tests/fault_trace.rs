@@ -1,0 +1,162 @@
+//! The judgement of a fault run's trace against its report: safety, the
+//! steady level before the faults, each fault's peak, the recovery computed
+//! from the trace, and the steadiness after it, with the host's stalls
+//! counted ([`crate::steady`]).
+
+use std::path::Path;
+
+use recorder::trace::{read_trace, TraceRow};
+
+use crate::json;
+use crate::steady::{
+    assert_tensions_within_range, err_deg, judged, quantile, recovered_at, stalls,
+    README_STEADY_DEG,
+};
+
+/// Where the run is steady before its faults: after the start-up
+/// transient of the paper's Sim 1 (s).
+const STEADY_FROM_S: f64 = 1.5;
+/// How long the error must stay under the recovery bound (s), as the
+/// report's `recovery_s` counts it.
+const RECOVERY_HOLD_S: f64 = 0.5;
+/// The shortest stretch after the recovery that is judged steady (s).
+const JUDGED_MIN_S: f64 = 1.0;
+
+/// The safety and recovery checks on a finished run's trace; returns the
+/// faults' own excursion (the largest |θ − θ_d| from the first fault to
+/// the recovery, without a later stall of the host).
+///
+/// - Every tension finite and in [0, T_max], before, during and after the
+///   outage; the trace reaches the end of the run.
+/// - Every stall of the host (a gap in the trace, [`crate::steady::stalls`]) is
+///   counted and printed, its transient left out of the figures below;
+///   every brake onset outside the faults' outage is explained by one.
+/// - The run's own steady level before the first fault: the p90 error over
+///   [1.5 s, fault), at least 0.5 s of rows.
+/// - Each fault's peak excursion, computed here, is the report's.
+/// - The recovery of the last fault, computed here, independently of the
+///   report: the first time the error stays under max(3 × level, 0.05°)
+///   for 0.5 s. The report's `recovery_s` is not later (its bound is no
+///   tighter).
+/// - From the recovery to the end, at least 1 s: it stays recovered (p99
+///   under the recovery bound: a stall shorter than [`crate::steady::STALL_GAP_S`]
+///   may make a blip) and never diverges (max under 0.5°).
+/// - The last second of the run, at least 0.5 s of it: back at the level
+///   before the fault (p90 within twice the level, at least twice the
+///   README's 0.0095°).
+pub fn check(out: &Path, duration_s: f64) -> f64 {
+    let rows = read_trace(&out.join("trace.csv")).expect("trace.csv");
+    assert!(rows.len() > 1000, "{} rows", rows.len());
+    assert_tensions_within_range(&rows);
+    assert!(
+        rows.iter().any(|r| r.t_s >= duration_s - 0.5),
+        "the trace does not reach the end of the run"
+    );
+    let report = json(&out.join("report.json"));
+    let faults = report["faults"].as_array().expect("faults");
+    assert!(!faults.is_empty(), "no fault recorded");
+    let mut times: Vec<f64> = faults
+        .iter()
+        .map(|f| f["time_s"].as_f64().expect("time_s"))
+        .collect();
+    times.sort_by(f64::total_cmp);
+    let (first, last) = (times[0], times[times.len() - 1]);
+
+    // Stalls before the faults and after their recovery (the outage itself
+    // is a gap and a brake of the fault's own).
+    let err = |rs: Vec<&TraceRow>| -> Vec<f64> { rs.into_iter().map(err_deg).collect() };
+    let early = stalls(&rows, 0.0, first).unwrap_or_else(|e| panic!("{e}"));
+    let before = err(judged(&rows, STEADY_FROM_S, first, &early));
+    assert!(
+        before.len() >= 500,
+        "{} rows before the fault at {first} s to tell the steady level ({} stalls)",
+        before.len(),
+        early.len()
+    );
+    let level = quantile(&before, 0.9);
+
+    // Each fault's peak, as the report defines it.
+    for f in faults {
+        let t0 = f["time_s"].as_f64().unwrap();
+        let t1 = times
+            .iter()
+            .copied()
+            .find(|&t| t > t0 + 1e-9)
+            .unwrap_or(f64::INFINITY);
+        let peak = rows
+            .iter()
+            .filter(|r| (t0..t1).contains(&r.t_s))
+            .map(err_deg)
+            .fold(0.0, f64::max);
+        let reported = f["peak_excursion_deg"]
+            .as_f64()
+            .expect("peak_excursion_deg");
+        assert!(
+            (peak - reported).abs() < 1e-9,
+            "peak from the trace {peak}°, reported {reported}°: {f}"
+        );
+    }
+
+    let bound_rec = (3.0 * level).max(0.05);
+    let recovered = recovered_at(&rows, last, bound_rec, RECOVERY_HOLD_S).unwrap_or_else(|| {
+        panic!(
+            "no recovery under {bound_rec:.4}° for {RECOVERY_HOLD_S} s after the fault at {last} s"
+        )
+    });
+    let reported = faults
+        .iter()
+        .filter(|f| f["time_s"].as_f64() == Some(last))
+        .map(|f| f["time_s"].as_f64().unwrap() + f["recovery_s"].as_f64().expect("recovery_s"))
+        .fold(f64::INFINITY, f64::min);
+    if report["fault_steady_bound_deg"].as_f64().unwrap_or(0.0) >= bound_rec {
+        assert!(
+            reported <= recovered + 1e-6,
+            "the report's recovery at {reported:.3} s is later than the trace's {recovered:.3} s"
+        );
+    }
+    let late = stalls(&rows, recovered, f64::INFINITY).unwrap_or_else(|e| panic!("{e}"));
+    for s in early.iter().chain(&late) {
+        println!(
+            "a stall of the host: no rows {:.3}..{:.3} s, brake {:?}",
+            s.gap_from_s, s.gap_to_s, s.brake_s
+        );
+    }
+    let after = err(judged(&rows, recovered, f64::INFINITY, &late));
+    assert!(
+        after.len() as f64 >= JUDGED_MIN_S * 1000.0,
+        "only {} rows to judge after the recovery at {recovered:.3} s ({} stalls after it)",
+        after.len(),
+        late.len()
+    );
+    let (p99, max) = (quantile(&after, 0.99), quantile(&after, 1.0));
+    let end = err(judged(&rows, duration_s - 1.0, f64::INFINITY, &late));
+    assert!(
+        end.len() >= 500,
+        "only {} rows to judge in the last second ({} stalls)",
+        end.len(),
+        late.len()
+    );
+    let p90_end = quantile(&end, 0.9);
+    let bound_end = 2.0 * level.max(README_STEADY_DEG);
+    println!(
+        "steady before the fault: p90 {level:.4}°; recovered at {recovered:.3} s (report: \
+         {reported:.3} s); after it ({} rows, {} stalls left out): p99 {p99:.4}°, max {max:.4}° \
+         (bound {bound_rec:.4}°); last second p90 {p90_end:.4}° (bound {bound_end:.4}°)",
+        after.len(),
+        late.len()
+    );
+    assert!(
+        p99 <= bound_rec && max < 0.5,
+        "tracking error from the recovery at {recovered:.3} s: p99 {p99:.4}°, max {max:.4}° \
+         (recovered under {bound_rec:.4}°)"
+    );
+    assert!(
+        p90_end <= bound_end,
+        "tracking error in the last second: p90 {p90_end:.4}°, before the fault {level:.4}° \
+         (bound {bound_end:.4}°)"
+    );
+    rows.iter()
+        .filter(|r| (first..=recovered).contains(&r.t_s))
+        .map(err_deg)
+        .fold(0.0, f64::max)
+}

@@ -16,6 +16,7 @@ pub mod params;
 pub mod rotation;
 pub mod sensors;
 pub mod waves;
+pub mod workspace;
 
 pub use nalgebra::{Matrix3, Matrix4x3, Vector3, Vector4};
 

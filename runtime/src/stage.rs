@@ -92,17 +92,62 @@ where
     F: FnMut(&mut S, &In, u64) -> Out,
     C: FnOnce(&S) -> serde_json::Value,
 {
+    run_stage_with(proc, stage, step, |_| Ok(()), own_counters)
+}
+
+/// What a stage process serves beside its one input and output, on ports
+/// it polls (no listener: the service's publishers never notify it): the
+/// controller's operator channel. Both calls come after the cycle's output
+/// is published, so nothing here adds to the cycle's latency.
+pub trait Sidecar<S> {
+    /// After each cycle's output is published.
+    fn after_cycle(&mut self, _stage: &mut S, _now_ns: u64) {}
+    /// On the 10 Hz housekeeping tick (also while the input is silent).
+    fn on_tick(&mut self, _stage: &mut S, _now_ns: u64) {}
+}
+
+impl<S> Sidecar<S> for () {}
+
+/// [`run_stage`] with a [`Sidecar`], made by `sidecar` on the process's
+/// node once the input exists (before `NAME.ready`).
+pub fn run_stage_with<S, In, Out, F, K, M, C>(
+    proc: &Process,
+    stage: &mut S,
+    step: F,
+    sidecar: M,
+    own_counters: C,
+) -> anyhow::Result<()>
+where
+    In: Debug + Copy + ZeroCopySend + HasHeader + Validate + 'static,
+    Out: Debug + Copy + ZeroCopySend + HasHeader + 'static,
+    F: FnMut(&mut S, &In, u64) -> Out,
+    K: Sidecar<S>,
+    M: FnOnce(&IpcNode) -> anyhow::Result<K>,
+    C: FnOnce(&S) -> serde_json::Value,
+{
     let (input_service, output_service) = stage_services(proc)?;
     proc.apply_rt()?;
 
     let node = proc.node()?;
     let input = node.input::<In>(input_service)?;
+    let mut side = sidecar(&node)?;
     let mut stage_loop = StageLoop::new(proc, &node, &input, output_service, stage, step)?;
 
     let settings = LoopSettings::new(Duration::from_nanos(SILENCE_PERIODS * PERIOD_NS));
-    let exit = run_loop(&[&input], settings, |reason| stage_loop.on_wake(reason));
+    let exit = run_loop(&[&input], settings, |reason| {
+        let c = stage_loop.on_wake(reason);
+        match reason {
+            WakeReason::Input(_) if stage_loop.stepped => {
+                side.after_cycle(stage_loop.stage, monotonic_ns());
+            }
+            WakeReason::Tick => side.on_tick(stage_loop.stage, monotonic_ns()),
+            _ => {}
+        }
+        c
+    });
 
     stage_loop.finish(proc, exit, own_counters)?;
+    drop(side);
     drop(input);
     drop(node);
     Ok(())
@@ -169,6 +214,8 @@ where
     live: bool,
     /// A sample flagged as the scenario's last cycle came.
     ended: bool,
+    /// The last input wake stepped (and published).
+    stepped: bool,
     reject_warn: RateLimited,
     silent_warn: RateLimited,
     io_warn: RateLimited,
@@ -216,6 +263,7 @@ where
             c: StageCounters::new(proc.name(), proc.epoch()),
             live: false,
             ended: false,
+            stepped: false,
             reject_warn: RateLimited::default(),
             silent_warn: RateLimited::default(),
             io_warn: RateLimited::default(),
@@ -236,8 +284,10 @@ where
     /// publish the output stamped and record the timing.
     fn on_input(&mut self) {
         let t_wake = monotonic_ns();
+        self.stepped = false;
         if let Some(sample) = self.drain(t_wake) {
             self.step_and_publish(&sample);
+            self.stepped = true;
         }
     }
 

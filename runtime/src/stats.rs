@@ -5,6 +5,13 @@
 //! [`StatsPublisher::publish`], which fills one [`shared_types::Stats`]
 //! sample and publishes it. Computing the percentiles scans the histograms
 //! (tens of µs): that is why it happens at 10 Hz on the tick, not per cycle.
+//!
+//! Besides the cumulative figures, each sample carries the percentiles of
+//! the last completed interval of about one second (`compute_p50_1s_ns`,
+//! `compute_p99_1s_ns`, `input_age_p99_1s_ns`): [`StatsPublisher::publish`]
+//! closes the timers' interval when it is due
+//! ([`StageTimers::close_interval`], once per ~10 ticks) before it fills
+//! the sample. Nothing here allocates.
 
 use shared_types::services::DIAG_STATS;
 use shared_types::topology::ProcessSpec;
@@ -51,8 +58,10 @@ impl StatsPublisher {
         })
     }
 
-    /// The sample [`Self::publish`] would send now (for tests and logs).
+    /// The sample [`Self::publish`] would send now (for tests and logs),
+    /// with the interval figures of the last interval `timers` closed.
     pub fn sample(&self, counters: &Counters, timers: &StageTimers, now_ns: u64) -> Stats {
+        let interval = timers.last_interval();
         Stats {
             header: Header {
                 origin_ns: now_ns,
@@ -68,17 +77,22 @@ impl StatsPublisher {
             compute_p99_ns: timers.value_at_quantile_ns(StageTimers::COMPUTE, 0.99),
             compute_max_ns: timers.max_ns(StageTimers::COMPUTE),
             heartbeat: self.heartbeat + 1,
+            compute_p50_1s_ns: interval.compute_p50_ns,
+            compute_p99_1s_ns: interval.compute_p99_ns,
+            input_age_p99_1s_ns: interval.input_age_p99_ns,
         }
     }
 
     /// Publishes the stats now (header stamped with `now_ns`, own sequence
-    /// and epoch), heartbeat +1.
+    /// and epoch), heartbeat +1; first closes the timers' ~1 s interval if
+    /// it is due ([`StageTimers::close_interval`]).
     pub fn publish(
         &mut self,
         counters: &Counters,
         timers: &StageTimers,
         now_ns: u64,
     ) -> Result<(), IpcError> {
+        timers.close_interval(now_ns);
         let sample = self.sample(counters, timers, now_ns);
         self.heartbeat += 1;
         self.last_publish_ns = Some(now_ns);
@@ -106,5 +120,60 @@ impl StatsPublisher {
     /// Stats samples published so far.
     pub fn heartbeat(&self) -> u64 {
         self.heartbeat
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared_types::topology;
+
+    #[test]
+    fn stats_carry_the_last_completed_interval() {
+        let prefix = format!("swtest_statsunit_{}_", std::process::id());
+        {
+            let node = IpcNode::new("test_stats_interval", Some(&prefix)).expect("node");
+            let input = node.input_polled::<Stats>(DIAG_STATS, 16).expect("input");
+            let spec = topology::process(topology::ESTIMATOR).expect("estimator");
+            let mut stats = StatsPublisher::new(&node, spec).expect("stats");
+            let mut timers = StageTimers::new().expect("timers");
+            let counters = Counters::default();
+            let t0 = 5_000_000_000u64;
+            for us in 1..=100u64 {
+                timers.record(StageTimers::COMPUTE, us * 1_000);
+                timers.record(StageTimers::INPUT_AGE, 30_000);
+            }
+            // Ten ticks at 10 Hz: the tenth closes the first interval.
+            for k in 0..10u64 {
+                stats
+                    .publish(&counters, &timers, t0 + k * 100_000_000)
+                    .expect("publish");
+                let s = input.drain_latest().expect("drain").expect("a sample");
+                assert_eq!(s.compute_p99_1s_ns, 0, "tick {k}: no interval closed yet");
+            }
+            stats
+                .publish(&counters, &timers, t0 + 1_000_000_000)
+                .expect("publish");
+            let s = input.drain_latest().expect("drain").expect("a sample");
+            assert!((49_900..=50_100).contains(&s.compute_p50_1s_ns), "{s:?}");
+            assert!((98_900..=99_100).contains(&s.compute_p99_1s_ns), "{s:?}");
+            assert!((29_900..=30_100).contains(&s.input_age_p99_1s_ns), "{s:?}");
+            assert_eq!(s.compute_p99_ns, s.compute_p99_1s_ns);
+            // The next second without a cycle: zeros, cumulative unchanged.
+            stats
+                .publish(&counters, &timers, t0 + 2_000_000_000)
+                .expect("publish");
+            let s2 = input.drain_latest().expect("drain").expect("a sample");
+            assert_eq!(
+                (
+                    s2.compute_p50_1s_ns,
+                    s2.compute_p99_1s_ns,
+                    s2.input_age_p99_1s_ns
+                ),
+                (0, 0, 0)
+            );
+            assert_eq!(s2.compute_p99_ns, s.compute_p99_ns);
+        }
+        crate::ipc::remove_run_leftovers(&prefix).expect("cleanup");
     }
 }

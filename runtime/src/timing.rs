@@ -9,7 +9,16 @@
 //!
 //! Histograms cover 1 ns .. 10 s with 3 significant digits, allocated at
 //! set-up; recording saturates at the range and never allocates.
+//!
+//! Beside the cumulative histograms, input age and compute time are also
+//! recorded into a second, *interval* histogram each: the stats publisher
+//! closes the interval about once a second ([`StageTimers::close_interval`],
+//! on its 10 Hz tick, never per cycle), keeps its percentiles as the last
+//! completed interval's ([`IntervalFigures`], the `*_1s_ns` figures of
+//! `diag/stats`) and resets it. Closing scans and clears two histograms:
+//! no allocation.
 
+use std::cell::RefCell;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -24,6 +33,13 @@ pub const HIGHEST_NS: u64 = 10_000_000_000;
 pub const SIGFIG: u8 = 3;
 /// ns per reported unit (µs).
 const NS_PER_US: f64 = 1_000.0;
+/// The length of an interval of [`IntervalFigures`] (ns): one second.
+pub const INTERVAL_NS: u64 = 1_000_000_000;
+/// How much earlier than [`INTERVAL_NS`] a close may come and still end the
+/// interval: the 10 Hz tick that closes it jitters around its schedule, and
+/// an interval is closed by the tick nearest to one second, not the one
+/// after it.
+pub const INTERVAL_SLACK_NS: u64 = 50_000_000;
 
 /// Errors of histogram creation and output.
 #[derive(Debug, thiserror::Error)]
@@ -76,11 +92,115 @@ pub struct Summary {
     pub mean: f64,
 }
 
-/// A set of named histograms, four standard ones first.
+/// The percentiles of the last completed interval (ns; 0 where the
+/// interval held no value, and before the first interval completed).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct IntervalFigures {
+    /// Median compute time.
+    pub compute_p50_ns: u64,
+    /// 99th percentile of the compute time.
+    pub compute_p99_ns: u64,
+    /// 99th percentile of the input age on receipt.
+    pub input_age_p99_ns: u64,
+    /// Compute times recorded in the interval.
+    pub compute_count: u64,
+    /// Input ages recorded in the interval.
+    pub input_age_count: u64,
+    /// The interval's length (ns).
+    pub length_ns: u64,
+}
+
+/// The interval histograms of input age and compute time.
+#[derive(Debug, Clone)]
+struct Interval {
+    input_age: Histogram<u64>,
+    compute: Histogram<u64>,
+    /// When the present interval opened (the first close call opens the
+    /// first one; what was recorded before belongs to it).
+    opened_ns: Option<u64>,
+    last: IntervalFigures,
+}
+
+impl Interval {
+    fn new() -> Result<Self, TimingError> {
+        Ok(Interval {
+            input_age: new_histogram("input_age (interval)")?,
+            compute: new_histogram("compute (interval)")?,
+            opened_ns: None,
+            last: IntervalFigures::default(),
+        })
+    }
+
+    /// The interval histogram of `id`, if it has one.
+    #[inline]
+    fn hist_mut(&mut self, id: HistId) -> Option<&mut Histogram<u64>> {
+        match id {
+            StageTimers::INPUT_AGE => Some(&mut self.input_age),
+            StageTimers::COMPUTE => Some(&mut self.compute),
+            _ => None,
+        }
+    }
+
+    /// Closes the interval if it is due at `now_ns` (see
+    /// [`StageTimers::close_interval`]).
+    fn close(&mut self, now_ns: u64) -> bool {
+        let Some(opened) = self.opened_ns else {
+            self.opened_ns = Some(now_ns);
+            return false;
+        };
+        let length_ns = now_ns.saturating_sub(opened);
+        if length_ns < INTERVAL_NS - INTERVAL_SLACK_NS {
+            return false;
+        }
+        self.last = IntervalFigures {
+            compute_p50_ns: quantile_ns(&self.compute, 0.50),
+            compute_p99_ns: quantile_ns(&self.compute, 0.99),
+            input_age_p99_ns: quantile_ns(&self.input_age, 0.99),
+            compute_count: self.compute.len(),
+            input_age_count: self.input_age.len(),
+            length_ns,
+        };
+        self.compute.reset();
+        self.input_age.reset();
+        self.opened_ns = Some(now_ns);
+        true
+    }
+
+    fn reset(&mut self) {
+        self.compute.reset();
+        self.input_age.reset();
+        self.opened_ns = None;
+        self.last = IntervalFigures::default();
+    }
+}
+
+/// A histogram of the fixed bounds, named `name` in the error.
+fn new_histogram(name: &'static str) -> Result<Histogram<u64>, TimingError> {
+    Histogram::new_with_bounds(LOWEST_NS, HIGHEST_NS, SIGFIG).map_err(|e| TimingError::Create {
+        name,
+        reason: format!("{e:?}"),
+    })
+}
+
+/// Quantile `q` of `h` in ns, 0 if empty.
+fn quantile_ns(h: &Histogram<u64>, q: f64) -> u64 {
+    if h.is_empty() {
+        0
+    } else {
+        h.value_at_quantile(q)
+    }
+}
+
+/// A set of named histograms, four standard ones first, and the interval
+/// histograms of input age and compute time.
 #[derive(Debug, Clone)]
 pub struct StageTimers {
     hists: Vec<(&'static str, Histogram<u64>)>,
     last_arrival_ns: Option<u64>,
+    /// Interior: recording reaches it through `&mut self` (`get_mut`, no
+    /// run-time check); the stats publisher, which is handed the timers
+    /// shared, closes it through `&self` (`try_borrow_mut`).
+    interval: RefCell<Interval>,
 }
 
 impl StageTimers {
@@ -99,6 +219,7 @@ impl StageTimers {
         let mut t = StageTimers {
             hists: Vec::with_capacity(8),
             last_arrival_ns: None,
+            interval: RefCell::new(Interval::new()?),
         };
         for name in ["input_age", "compute", "output_age", "period"] {
             t.add(name)?;
@@ -111,22 +232,44 @@ impl StageTimers {
         if self.hists.iter().any(|(n, _)| *n == name) {
             return Err(TimingError::Duplicate(name));
         }
-        let h = Histogram::new_with_bounds(LOWEST_NS, HIGHEST_NS, SIGFIG).map_err(|e| {
-            TimingError::Create {
-                name,
-                reason: format!("{e:?}"),
-            }
-        })?;
+        let h = new_histogram(name)?;
         self.hists.push((name, h));
         Ok(HistId(self.hists.len() - 1))
     }
 
-    /// Records `ns` in histogram `id`, clamped to the range. Never allocates.
+    /// Records `ns` in histogram `id`, clamped to the range (input age and
+    /// compute time also in their interval histogram). Never allocates.
     #[inline]
     pub fn record(&mut self, id: HistId, ns: u64) {
+        let ns = ns.clamp(LOWEST_NS, HIGHEST_NS);
         if let Some((_, h)) = self.hists.get_mut(id.0) {
-            h.saturating_record(ns.clamp(LOWEST_NS, HIGHEST_NS));
+            h.saturating_record(ns);
         }
+        if let Some(h) = self.interval.get_mut().hist_mut(id) {
+            h.saturating_record(ns);
+        }
+    }
+
+    /// Closes the present interval of input age and compute time if it has
+    /// lasted about [`INTERVAL_NS`] at `now_ns` (at least `INTERVAL_NS -
+    /// INTERVAL_SLACK_NS`): its percentiles become
+    /// [`Self::last_interval`] and its histograms are reset. The first call
+    /// opens the first interval. Returns whether it closed one. Scans and
+    /// clears two histograms (tens of µs): for the 10 Hz stats tick, not
+    /// for every cycle. Never allocates.
+    pub fn close_interval(&self, now_ns: u64) -> bool {
+        // Never contended: the borrows are local to this type's methods.
+        self.interval
+            .try_borrow_mut()
+            .is_ok_and(|mut iv| iv.close(now_ns))
+    }
+
+    /// The figures of the last completed interval ([`Self::close_interval`]).
+    pub fn last_interval(&self) -> IntervalFigures {
+        self.interval
+            .try_borrow()
+            .map(|iv| iv.last)
+            .unwrap_or_default()
     }
 
     /// Records the period since the previous arrival (nothing on the first).
@@ -182,12 +325,13 @@ impl StageTimers {
         self.hists.iter().map(|(n, h)| (*n, summarize(h))).collect()
     }
 
-    /// Clears every histogram (keeps their memory).
+    /// Clears every histogram, the interval ones too (keeps their memory).
     pub fn reset(&mut self) {
         for (_, h) in &mut self.hists {
             h.reset();
         }
         self.last_arrival_ns = None;
+        self.interval.get_mut().reset();
     }
 
     /// Writes `DIR/PROCESS.HIST.hgrm` for every histogram (HdrHistogram
@@ -322,5 +466,50 @@ mod tests {
         assert_eq!(t.summary(StageTimers::PERIOD).count, 1);
         assert_eq!(t.summary(StageTimers::INPUT_AGE), Summary::default());
         assert_eq!(t.summary(jitter).count, 1000);
+    }
+
+    #[test]
+    fn interval_figures_cover_the_last_second_only() {
+        let s = 1_000_000_000u64;
+        let mut t = StageTimers::new().expect("timers");
+        assert_eq!(t.last_interval(), IntervalFigures::default());
+        // Before the first close: belongs to the first interval.
+        t.record(StageTimers::COMPUTE, 5_000);
+        assert!(!t.close_interval(10 * s)); // opens it
+        for i in 1..=100u64 {
+            t.record(StageTimers::COMPUTE, i * 1_000); // 1..100 µs
+            t.record(StageTimers::INPUT_AGE, 50_000);
+            t.record(StageTimers::OUTPUT_AGE, 7); // no interval histogram
+        }
+        assert!(!t.close_interval(10 * s + s / 2)); // too early
+        assert_eq!(t.last_interval(), IntervalFigures::default());
+        // A tick a little early still closes it.
+        assert!(t.close_interval(11 * s - INTERVAL_SLACK_NS));
+        let f = t.last_interval();
+        assert_eq!(f.compute_count, 101);
+        assert_eq!(f.input_age_count, 100);
+        assert_eq!(f.length_ns, s - INTERVAL_SLACK_NS);
+        assert!((49_900..=50_100).contains(&f.compute_p50_ns), "{f:?}");
+        assert!((98_900..=99_100).contains(&f.compute_p99_ns), "{f:?}");
+        assert!((49_900..=50_100).contains(&f.input_age_p99_ns), "{f:?}");
+        // The next interval starts empty; the cumulative ones keep all.
+        for _ in 0..10 {
+            t.record(StageTimers::COMPUTE, 2_000_000);
+        }
+        assert!(!t.close_interval(11 * s));
+        assert!(t.close_interval(12 * s));
+        let g = t.last_interval();
+        assert_eq!((g.compute_count, g.input_age_count), (10, 0));
+        assert!((1_999_000..=2_001_000).contains(&g.compute_p50_ns), "{g:?}");
+        assert_eq!(g.input_age_p99_ns, 0);
+        assert_eq!(t.summary(StageTimers::COMPUTE).count, 111);
+        // An empty interval: zeros.
+        assert!(t.close_interval(13 * s));
+        assert_eq!(t.last_interval().compute_p99_ns, 0);
+        // reset() forgets the interval too.
+        t.record(StageTimers::COMPUTE, 1_000);
+        t.reset();
+        assert_eq!(t.last_interval(), IntervalFigures::default());
+        assert!(!t.close_interval(20 * s));
     }
 }

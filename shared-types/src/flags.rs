@@ -34,6 +34,10 @@ pub const FLAG_RESTARTED: Flags = 1 << 11;
 /// The last cycle of the scenario: the clock stops after it, so the silence
 /// that follows is the end of the run, not a fault.
 pub const FLAG_LAST_CYCLE: Flags = 1 << 12;
+/// The operator parked the platform: the controller sets it on its torque
+/// command once the stow attitude is reached, and the winch drives brake
+/// (hold the cable lengths) for as long as their commands carry it.
+pub const FLAG_PARK_BRAKE: Flags = 1 << 13;
 
 /// Flags that make a sample unusable for control: a command carrying any of
 /// these must never reach the winches. A stage that cannot produce a sound
@@ -43,7 +47,7 @@ pub const FLAG_LAST_CYCLE: Flags = 1 << 12;
 pub const FLAGS_FATAL: Flags = FLAG_DEGRADED;
 
 /// Human names of the flag bits, for logs and reports.
-pub const FLAG_NAMES: [(Flags, &str); 13] = [
+pub const FLAG_NAMES: [(Flags, &str); 14] = [
     (FLAG_NON_FINITE, "non-finite"),
     (FLAG_OUT_OF_RANGE, "out-of-range"),
     (FLAG_STUCK, "stuck"),
@@ -57,6 +61,7 @@ pub const FLAG_NAMES: [(Flags, &str); 13] = [
     (FLAG_STALE_INPUT, "stale-input"),
     (FLAG_RESTARTED, "restarted"),
     (FLAG_LAST_CYCLE, "last-cycle"),
+    (FLAG_PARK_BRAKE, "park-brake"),
 ];
 
 /// Per-channel validity bits of a [`crate::SenseSample`] (`valid` field).

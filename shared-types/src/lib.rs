@@ -17,12 +17,14 @@
 
 pub mod flags;
 pub mod hardware;
+pub mod operator;
 pub mod samples;
 pub mod services;
 pub mod topology;
 pub mod validate;
 
 pub use flags::*;
+pub use operator::{OpCommand, OpMode, OpStatus, PointingState, Refusal};
 pub use samples::*;
 pub use validate::*;
 

@@ -219,19 +219,6 @@ impl PlantSnapshot {
     }
 }
 
-/// `ctrl/setpoint`: an operator's attitude set-point (optional input).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
-#[repr(C)]
-pub struct Setpoint {
-    pub header: Header,
-    /// Desired attitude (rad); its frame is given by `world_frame`.
-    pub theta_d: [f64; 3],
-    /// 0: relative to {O}; 1: in {S} (world hold).
-    pub world_frame: u32,
-    pub _pad: u32,
-}
-
 /// Controller identifiers on the wire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u32)]
@@ -262,7 +249,6 @@ impl_has_header!(
     EstState,
     TorqueCmd,
     WinchCmd,
-    Setpoint,
     PlantSnapshot
 );
 
@@ -283,7 +269,10 @@ mod tests {
 }
 
 /// `diag/stats`: per-process statistics, published at 10 Hz by every
-/// process (see `runtime::stats`). Latencies are cumulative since start.
+/// process (see `runtime::stats`). Counters and latencies are cumulative
+/// since start, except the `*_1s_ns` figures: those of the last completed
+/// interval of about one second (0 until one has completed, or when it
+/// held no value).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
@@ -309,6 +298,12 @@ pub struct Stats {
     pub compute_max_ns: u64,
     /// +1 per published stats sample: a frozen value means a hung process.
     pub heartbeat: u64,
+    /// Median compute time over the last completed ~1 s interval (ns).
+    pub compute_p50_1s_ns: u64,
+    /// 99th percentile of the compute time over that interval (ns).
+    pub compute_p99_1s_ns: u64,
+    /// 99th percentile of the input age on receipt over that interval (ns).
+    pub input_age_p99_1s_ns: u64,
 }
 
 impl_has_header!(Stats);

@@ -17,8 +17,10 @@ pub const SENSE_SAMPLE: &str = "stillwater/sense/sample";
 pub const EST_STATE: &str = "stillwater/est/state";
 /// Desired torque, published by `controller`.
 pub const CTRL_TORQUE: &str = "stillwater/ctrl/torque";
-/// Operator set-point (optional), subscribed by `controller`.
-pub const CTRL_SETPOINT: &str = "stillwater/ctrl/setpoint";
+/// Operator commands (`stillwater cmd`), polled by `controller`.
+pub const OP_COMMAND: &str = "stillwater/op/command";
+/// The controller's answer to each operator command, and its 10 Hz status.
+pub const OP_STATUS: &str = "stillwater/op/status";
 /// The plant's state after each cycle, published by `sim-hardware` for the
 /// supervisor (resume after a restart).
 pub const HW_STATE: &str = "stillwater/hw/state";
@@ -49,11 +51,16 @@ pub const DIAG_STATS_MAX_PUBLISHERS: usize = 16;
 /// The maximum publishers (and notifiers) of `service`: every opener of a
 /// service must ask for the same limits.
 pub fn max_publishers(service: &str) -> usize {
-    if service == DIAG_STATS {
-        DIAG_STATS_MAX_PUBLISHERS
-    } else {
-        MAX_PUBLISHERS
+    match service {
+        DIAG_STATS => DIAG_STATS_MAX_PUBLISHERS,
+        OP_COMMAND => OP_COMMAND_MAX_PUBLISHERS,
+        _ => MAX_PUBLISHERS,
     }
 }
+/// Maximum publishers of `op/command`: operators' consoles and `stillwater
+/// cmd` invocations at once.
+pub const OP_COMMAND_MAX_PUBLISHERS: usize = 8;
+/// Commands the controller keeps queued between two of its cycles.
+pub const OP_COMMAND_BUFFER: usize = 8;
 /// Samples a publisher may hold loaned at once.
 pub const MAX_LOANS: usize = 2;

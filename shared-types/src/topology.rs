@@ -14,11 +14,16 @@
 //! sim-hardware ─hw/raw─▶ sensor ─sense/sample─▶ estimator ─est/state─▶
 //!     controller ─ctrl/torque─▶ allocator ─hw/winch-cmd─▶ sim-hardware
 //! ```
+//!
+//! Beside it, the operator's channel: `op/command` comes from outside the
+//! stack (`stillwater cmd`, [`EXTERNAL_INPUTS`]), the controller polls it
+//! once per cycle and answers on `op/status`.
 
 use serde::{Deserialize, Serialize};
 
 use crate::services::{
-    CTRL_TORQUE, DIAG_STATS, EST_STATE, HW_RAW, HW_STATE, HW_TRUTH, HW_WINCH_CMD, SENSE_SAMPLE,
+    CTRL_TORQUE, DIAG_STATS, EST_STATE, HW_RAW, HW_STATE, HW_TRUTH, HW_WINCH_CMD, OP_COMMAND,
+    OP_STATUS, SENSE_SAMPLE,
 };
 
 /// `sim-hardware`: the clock and the physics (or the real drivers).
@@ -72,9 +77,11 @@ pub struct ProcessSpec {
     pub code: u32,
     /// What it is to the rest of the stack.
     pub role: Role,
-    /// The services it subscribes to.
+    /// The services it subscribes to; the first one wakes it (a stage),
+    /// the others it polls.
     pub inputs: &'static [&'static str],
-    /// The services it publishes.
+    /// The services it publishes; the first one is its control-path output
+    /// (a stage).
     pub outputs: &'static [&'static str],
     /// Start order: lower starts first; each waits for the one before to
     /// be ready.
@@ -150,8 +157,8 @@ pub const PROCESSES: &[ProcessSpec] = &[
         name: CONTROLLER,
         code: 4,
         role: Role::Stage,
-        inputs: &[EST_STATE],
-        outputs: &[CTRL_TORQUE, DIAG_STATS],
+        inputs: &[EST_STATE, OP_COMMAND],
+        outputs: &[CTRL_TORQUE, OP_STATUS, DIAG_STATS],
         start_order: 3,
         placement: chain(83),
     },
@@ -168,7 +175,7 @@ pub const PROCESSES: &[ProcessSpec] = &[
         name: RECORDER,
         code: 6,
         role: Role::Observer,
-        inputs: &[HW_TRUTH, EST_STATE, CTRL_TORQUE, HW_WINCH_CMD],
+        inputs: &[HW_TRUTH, EST_STATE, CTRL_TORQUE, HW_WINCH_CMD, OP_STATUS],
         outputs: &[],
         start_order: 0,
         placement: DefaultPlacement {
@@ -179,6 +186,10 @@ pub const PROCESSES: &[ProcessSpec] = &[
         },
     },
 ];
+
+/// Services published from outside the stack: the operator's commands
+/// (`stillwater cmd`, or the crew's own console).
+pub const EXTERNAL_INPUTS: &[&str] = &[OP_COMMAND];
 
 /// The process called `name`.
 pub fn process(name: &str) -> Option<&'static ProcessSpec> {
@@ -488,7 +499,7 @@ mod tests {
         // The table lists the control path in data-path order.
         assert_eq!(visited, control_path().map(|p| p.name).collect::<Vec<_>>());
         for p in control_path() {
-            for i in p.inputs {
+            for i in p.inputs.iter().filter(|i| !EXTERNAL_INPUTS.contains(i)) {
                 assert!(publisher_of(i).is_some(), "{i} has a publisher");
             }
         }

@@ -170,13 +170,20 @@ impl Validate for WinchCmd {
     }
 }
 
-impl Validate for Setpoint {
-    fn validate(&self, r: &Ranges) -> Result<(), Reject> {
-        within(&self.theta_d, r.angle_max, "theta_d")?;
-        if self.world_frame > 1 {
-            return Err(Reject::OutOfRange("world_frame"));
-        }
-        Ok(())
+impl Validate for crate::OpCommand {
+    /// Only that its numbers are numbers: what a command may ask for is the
+    /// controller's to judge, with a reason (`Refusal`).
+    fn validate(&self, _r: &Ranges) -> Result<(), Reject> {
+        finite(&self.target, "target")?;
+        finite(&[self.slew_rad_s], "slew_rad_s")
+    }
+}
+
+impl Validate for crate::OpStatus {
+    fn validate(&self, _r: &Ranges) -> Result<(), Reject> {
+        finite(&self.target, "target")?;
+        finite(&self.reference, "reference")?;
+        finite(&[self.slew_rad_s], "slew_rad_s")
     }
 }
 

@@ -45,6 +45,13 @@ pub enum Command {
     /// Send a signal to one process of a running `stillwater run` (fault
     /// injection by hand; the supervisor detects it and restarts it).
     Inject(InjectArgs),
+    /// Point the running platform: world-hold, carrier-hold, track-sine,
+    /// park, unpark, status (one command, its answer; exit 0 accepted,
+    /// 3 refused, 2 bad usage, 1 no answer within a second).
+    Cmd(crate::operate::CmdArgs),
+    /// A live monitor of a running stack (q quits; --once --json: one
+    /// snapshot as JSON).
+    Top(launch_monitor::TopArgs),
 }
 
 /// Options shared by every command that reads a launch file.
@@ -97,6 +104,11 @@ pub struct RunArgs {
     /// Skip the SVG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// Run until SIGTERM or SIGINT (the normal end: exit 0 with a report),
+    /// in the operator's modes, starting in world-hold at
+    /// reference.hold_deg (sets run.until_stopped; docs/operating.md).
+    #[arg(long)]
+    pub until_stopped: bool,
     /// A planned fault, in scenario time, e.g. `kill controller @5s`,
     /// `stop estimator @8s for 300ms`, `kill-supervisor @6s` (appended to
     /// the launch file's `[[faults]]`). Repeatable.
@@ -261,8 +273,12 @@ pub fn cmd_sim(a: &SimArgs) -> anyhow::Result<i32> {
 /// `stillwater run`.
 pub fn cmd_run(a: &RunArgs) -> anyhow::Result<i32> {
     // Everything is validated before anything starts.
-    let mut cfg = match a.launch.load(&[]) {
-        Ok(c) => c,
+    let mut launch = a.launch.clone();
+    if a.until_stopped {
+        launch.sets.push("run.until_stopped=true".into());
+    }
+    let mut cfg = match launch.load(&[]) {
+        Ok(c) => c.effective(),
         Err(e) => {
             eprintln!("stillwater: launch configuration refused: {e}");
             return Ok(e.exit_code());
@@ -407,6 +423,8 @@ pub fn main_with(cli: Cli) -> anyhow::Result<i32> {
         Command::Report(a) => cmd_report(&a),
         Command::Bench(a) => cmd_bench(&a),
         Command::Inject(a) => cmd_inject(&a),
+        Command::Cmd(a) => crate::operate::cmd_cmd(&a),
+        Command::Top(a) => launch_monitor::cmd_top(&a),
         Command::DefaultLaunch => {
             print!("{DEFAULT_TOML}");
             Ok(0)

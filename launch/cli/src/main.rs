@@ -3,6 +3,7 @@
 use clap::Parser;
 
 mod cli;
+mod operate;
 mod progress;
 
 fn main() {

@@ -10,7 +10,7 @@ pub mod faults;
 pub mod overlay;
 
 use allocator::AllocatorConfig;
-use controller::{ControllerConfig, ReferenceConfig};
+use controller::{ControllerConfig, OperatorConfig, ReferenceConfig};
 use estimator::EstimatorConfig;
 use platform::catamaran::CatamaranParams;
 use platform::params::{ParamError, PlatformParams};
@@ -38,6 +38,17 @@ pub struct RunConfig {
     pub duration_s: f64,
     /// Seed of the waves and the sensor errors.
     pub seed: u64,
+    /// `stillwater run` runs until SIGTERM or SIGINT, its normal end
+    /// (`duration_s` is then not used), in the operator's modes starting
+    /// with world-hold at `reference.hold_deg`.
+    pub until_stopped: bool,
+    /// Until stopped: the trace keeps one cycle in this many (1: all).
+    pub trace_decimation: u32,
+    /// Until stopped: the trace is rotated after this many seconds
+    /// (`trace.csv` becomes `trace-NNNN.csv`).
+    pub trace_segment_s: f64,
+    /// Until stopped: rotated trace segments kept (the oldest is removed).
+    pub trace_segments_kept: u32,
 }
 
 impl Default for RunConfig {
@@ -45,6 +56,10 @@ impl Default for RunConfig {
         RunConfig {
             duration_s: 15.0,
             seed: 1,
+            until_stopped: false,
+            trace_decimation: 10,
+            trace_segment_s: 600.0,
+            trace_segments_kept: 12,
         }
     }
 }
@@ -117,6 +132,7 @@ pub struct LaunchConfig {
     pub estimator: EstimatorConfig,
     pub controller: ControllerConfig,
     pub reference: ReferenceConfig,
+    pub operator: OperatorConfig,
     pub allocator: AllocatorConfig,
     pub processes: ProcessesConfig,
     pub supervisor: SupervisorConfig,
@@ -165,11 +181,31 @@ impl LaunchConfig {
         if !(d.is_finite() && d > 0.0 && d <= 86_400.0) {
             return Err(ParamError::new("run.duration_s", "must be in (0, 86400] s"));
         }
+        if !(1..=1000).contains(&self.run.trace_decimation) {
+            return Err(ParamError::new(
+                "run.trace_decimation",
+                "must be in 1..=1000",
+            ));
+        }
+        let seg = self.run.trace_segment_s;
+        if !(seg.is_finite() && (10.0..=86_400.0).contains(&seg)) {
+            return Err(ParamError::new(
+                "run.trace_segment_s",
+                "must be in [10, 86400] s",
+            ));
+        }
+        if !(1..=10_000).contains(&self.run.trace_segments_kept) {
+            return Err(ParamError::new(
+                "run.trace_segments_kept",
+                "must be in 1..=10000",
+            ));
+        }
         self.hardware().validate()?;
         self.sensor_validate()?;
         self.estimator.validate()?;
         self.controller.validate()?;
         self.reference.validate()?;
+        self.operator.validate()?;
         self.allocator.validate()?;
         self.supervisor.validate()?;
         Ok(())
@@ -193,6 +229,21 @@ impl LaunchConfig {
             },
             seed: self.run.seed,
         }
+    }
+
+    /// The configuration a run actually uses: until stopped, the scenario
+    /// is the operator's, starting in world-hold at `reference.hold_deg`.
+    pub fn effective(mut self) -> Self {
+        if self.run.until_stopped {
+            self.reference.scenario = controller::Scenario::WorldHold;
+        }
+        self
+    }
+
+    /// The disturbance a held attitude must withstand (for the operator's
+    /// reachability check): the sea state of `[waves]` and `[catamaran]`.
+    pub fn expected_disturbance(&self) -> platform::workspace::Disturbance {
+        controller::expected_disturbance(&self.waves, self.run.seed, &self.catamaran)
     }
 
     /// Number of 1 ms cycles of the scenario.

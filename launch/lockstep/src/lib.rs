@@ -44,9 +44,11 @@ impl Chain {
             hw: SimHardware::new(&cfg.hardware(), epoch)?,
             sensor: SensorStage::new(&cfg.sensor, &cfg.sensors, epoch)?,
             estimator: EstimatorStage::new(&cfg.estimator, &cfg.platform, &cfg.sensors, epoch)?,
-            controller: ControllerStage::new(
+            controller: ControllerStage::with_operator(
                 &cfg.controller,
                 &cfg.reference,
+                &cfg.operator,
+                cfg.expected_disturbance(),
                 &cfg.platform,
                 epoch,
             )?,

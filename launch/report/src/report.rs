@@ -65,7 +65,10 @@ pub struct RtEntry {
 pub struct Report {
     /// The run's iceoryx2 prefix.
     pub prefix: String,
-    /// `run.duration_s`.
+    /// The run ran until stopped (`run.until_stopped`).
+    #[serde(default)]
+    pub until_stopped: bool,
+    /// `run.duration_s`; until stopped: how long it ran (s).
     pub duration_s: f64,
     /// Cycles sim-hardware ticked.
     pub cycles: u64,
@@ -110,6 +113,10 @@ pub struct Report {
     /// (deg); see [`crate::faults::steady_bound_deg`].
     #[serde(default)]
     pub fault_steady_bound_deg: Option<f64>,
+    /// Every operator command the controller answered, in order (time,
+    /// issuer pid, command, answer), from `operator.jsonl`.
+    #[serde(default)]
+    pub operator: Vec<serde_json::Value>,
 }
 
 impl Report {

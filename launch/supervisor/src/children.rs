@@ -292,16 +292,44 @@ impl<'a> Stack<'a> {
     }
 
     /// `DIR/supervisor.json`: the supervisor's pid, the prefix and each
-    /// child's pid and epoch (rewritten at every (re)start), for
-    /// `stillwater inject` and tests.
+    /// child's pid, epoch and restarts (rewritten at every (re)start), for
+    /// `stillwater inject`, `stillwater top` and tests.
+    ///
+    /// `restarts` counts the instances of a child that replaced an earlier
+    /// one in this run (the watchdog's `restarts_of`): a child whose pid or
+    /// epoch differs from the one this run's previous `supervisor.json`
+    /// recorded is one restart more than it had there.
     pub fn write_supervisor_json(&self) {
+        let path = self.dir.join("supervisor.json");
+        // The previous file, if this run (this supervisor, this prefix) wrote it.
+        let previous = std::fs::read_to_string(&path)
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .filter(|v| {
+                v["pid"].as_u64() == Some(u64::from(std::process::id()))
+                    && v["prefix"].as_str() == Some(self.prefix.as_str())
+            });
         let children: serde_json::Map<String, serde_json::Value> = self
             .procs
             .iter()
             .map(|p| {
+                let before = previous.as_ref().map(|v| &v["children"][p.name]);
+                let restarts = match before {
+                    Some(b) if b.is_object() => {
+                        let had = b["restarts"].as_u64().unwrap_or(0);
+                        let same = b["pid"].as_u64() == Some(u64::from(p.pid))
+                            && b["epoch"].as_u64() == Some(u64::from(p.epoch));
+                        if same {
+                            had
+                        } else {
+                            had + 1
+                        }
+                    }
+                    _ => 0,
+                };
                 (
                     p.name.to_string(),
-                    serde_json::json!({ "pid": p.pid, "epoch": p.epoch }),
+                    serde_json::json!({ "pid": p.pid, "epoch": p.epoch, "restarts": restarts }),
                 )
             })
             .collect();
@@ -311,7 +339,6 @@ impl<'a> Stack<'a> {
             "run_dir": self.dir,
             "children": children,
         });
-        let path = self.dir.join("supervisor.json");
         let tmp = self.dir.join(".supervisor.json.tmp");
         let text = serde_json::to_string_pretty(&v).unwrap_or_default() + "\n";
         if let Err(e) = std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, &path)) {

@@ -66,6 +66,8 @@ fn clear_run_files(dir: &Path) -> anyhow::Result<()> {
     for e in std::fs::read_dir(dir)?.flatten() {
         let n = e.file_name().to_string_lossy().into_owned();
         let stale = n == "trace.csv"
+            || recorder::rotate::segment_index(&n).is_some()
+            || n == "operator.jsonl"
             || n == "report.json"
             || n == "supervisor.json"
             || n == "sim-hardware.resume.json"
@@ -113,9 +115,15 @@ pub fn run(cfg: &LaunchConfig, opts: &RunOpts) -> anyhow::Result<RunOutcome> {
         }
     };
     registry::register_run(&prep.dir_abs, &prefix);
-    let mut sup = Supervisor::new(&cfg.supervisor, cfg.run.duration_s, ipc, prep.plan);
+    let duration = (!cfg.run.until_stopped).then_some(cfg.run.duration_s);
+    let mut sup = Supervisor::new(&cfg.supervisor, duration, ipc, prep.plan);
     let stop = start_and_supervise(&mut stack, &mut sup);
-    let mut exit_code = stop_stack(&mut stack, stop.as_ref(), &mut warnings);
+    let mut exit_code = stop_stack(
+        &mut stack,
+        stop.as_ref(),
+        cfg.run.until_stopped,
+        &mut warnings,
+    );
     let (exits, log_warnings) = exits_and_log_warnings(&stack);
     if exit_code == 0 && exits.values().any(|e| !e.ok()) {
         exit_code = 1;
@@ -249,10 +257,22 @@ fn start_and_supervise(stack: &mut Stack<'_>, sup: &mut Supervisor<'_>) -> Optio
 }
 
 /// Stops every process (after the drain grace if the run ended well);
-/// returns the exit code the run has so far.
-fn stop_stack(stack: &mut Stack<'_>, stop: Option<&Stop>, warnings: &mut Vec<String>) -> i32 {
+/// returns the exit code the run has so far. A run `until_stopped` ends
+/// well on SIGTERM/SIGINT.
+fn stop_stack(
+    stack: &mut Stack<'_>,
+    stop: Option<&Stop>,
+    until_stopped: bool,
+    warnings: &mut Vec<String>,
+) -> i32 {
     match stop {
         None => {
+            stack.stop_all(true);
+            0
+        }
+        Some(Stop::Interrupted) if until_stopped => {
+            eprintln!("stillwater: stop requested: braking the winches and stopping the stack");
+            tracing::info!("stop requested (SIGTERM/SIGINT): the end of a run until stopped");
             stack.stop_all(true);
             0
         }

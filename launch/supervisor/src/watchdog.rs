@@ -107,7 +107,7 @@ pub enum Ended {
 
 pub struct Supervisor<'c> {
     cfg: &'c SupervisorConfig,
-    duration_s: f64,
+    duration_s: Option<f64>,
     /// Its ports (none: no hang detection, no resume).
     pub ipc: Option<Ipc>,
     /// One per child, in start order.
@@ -131,6 +131,31 @@ fn ms(ns: u64) -> f64 {
     ns as f64 / 1e6
 }
 
+/// Whether a child's exit with `st` is part of a stop of the whole stack:
+/// the supervisor's own SIGTERM/SIGINT came, or comes within 100 ms of a
+/// child's clean exit or death by SIGTERM/SIGINT (a signal to the whole
+/// process group reaches the children one by one, the supervisor among
+/// them).
+fn stop_signalled(st: ExitStatus) -> bool {
+    if runtime::shutdown::shutdown_requested() {
+        return true;
+    }
+    let by_stop_signal = st.code() == Some(0)
+        || st.signal() == Some(Signal::SIGTERM as i32)
+        || st.signal() == Some(Signal::SIGINT as i32);
+    if !by_stop_signal {
+        return false;
+    }
+    let until = monotonic_ns() + 100_000_000;
+    while monotonic_ns() < until {
+        if runtime::shutdown::shutdown_requested() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    false
+}
+
 /// True for the processes the drives depend on (an observer such as the
 /// recorder is restarted without an outage).
 fn is_on_control_path(name: &str) -> bool {
@@ -138,10 +163,11 @@ fn is_on_control_path(name: &str) -> bool {
 }
 
 impl<'c> Supervisor<'c> {
-    /// A supervisor of a run of `duration_s` with its fault `plan`.
+    /// A supervisor of a run of `duration_s` (`None`: until stopped) with
+    /// its fault `plan`.
     pub fn new(
         cfg: &'c SupervisorConfig,
-        duration_s: f64,
+        duration_s: Option<f64>,
         ipc: Option<Ipc>,
         plan: Vec<PlannedFault>,
     ) -> Self {
@@ -433,6 +459,11 @@ impl<'c> Supervisor<'c> {
             match self.watch[i].phase {
                 Phase::Running => {
                     if let Some(st) = stack.procs[i].poll() {
+                        if stop_signalled(st) {
+                            // SIGTERM to the whole group (systemd's default
+                            // KillMode): the stop, not a fault.
+                            return Err(Stop::Interrupted);
+                        }
                         let p = &stack.procs[i];
                         if p.name == topology::hardware().name && st.code() == Some(0) {
                             return Ok(true);
@@ -512,14 +543,18 @@ impl<'c> Supervisor<'c> {
         Ok(false)
     }
 
-    /// Watches the running stack until sim-hardware finishes the scenario,
-    /// the run is interrupted, or a restart budget is spent.
     /// Watches the stack until the hardware ends the scenario, the run
-    /// fails or the supervisor is interrupted.
+    /// fails or the supervisor is interrupted (a run until stopped, whose
+    /// `duration_s` is `None`, ends only so).
     pub fn run(&mut self, stack: &mut Stack<'_>) -> Ended {
-        let base = Duration::from_secs_f64(self.duration_s) + HW_EXTRA_TIMEOUT;
+        let base = self
+            .duration_s
+            .map(|d| Duration::from_secs_f64(d) + HW_EXTRA_TIMEOUT);
         let mut last = monotonic_ns();
         loop {
+            if runtime::shutdown::shutdown_requested() {
+                return Ended::Stopped(Stop::Interrupted);
+            }
             self.drain(stack);
             self.inject(stack);
             match self.check(stack) {
@@ -537,6 +572,10 @@ impl<'c> Supervisor<'c> {
                 }
             }
             last = now;
+            let Some(base) = base else {
+                std::thread::sleep(POLL);
+                continue;
+            };
             let limit = base.as_nanos() as u64 + self.hw_down_ns;
             if now - self.t0_ns > limit {
                 return Ended::Stopped(Stop::Failed(format!(

@@ -25,6 +25,7 @@ use nalgebra::{Matrix3, Matrix4x3, Vector3, Vector4};
 use platform::geometry::{null_vector, Geometry};
 use platform::params::{ParamError, PlatformParams};
 use platform::rotation::rotation;
+use platform::workspace::{eq52, shortfall, LambdaIntervals};
 use platform::{a3, v3};
 use serde::{Deserialize, Serialize};
 use shared_types::{
@@ -33,9 +34,7 @@ use shared_types::{
 };
 use thiserror::Error;
 
-/// Components of the unit null vector below this are treated as zero: such
-/// a cable is not moved by λ (`docs/model.md` R14).
-pub const NULL_EPS: f64 = 1e-9;
+pub use platform::workspace::NULL_EPS;
 
 /// The tension distribution method. Launch-file key `allocator.method`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -191,11 +190,7 @@ impl AllocatorStage {
     /// Eq. 52: `T_s + J (JᵀJ)⁻¹ (τ_o − Jᵀ T_s)`. `None` if `JᵀJ` is singular
     /// or anything is not finite.
     pub fn eq52(&self, j: &Matrix4x3<f64>, tau_o: &Vector3<f64>) -> Option<Vector4<f64>> {
-        let ts = self.t_s();
-        let jtj = j.transpose() * j;
-        let inv = jtj.try_inverse()?;
-        let t = ts + j * (inv * (tau_o - j.transpose() * ts));
-        t.iter().all(|x| x.is_finite()).then_some(t)
+        eq52(j, tau_o, 0.5 * (self.t_min + self.t_max))
     }
 
     /// Distribute the torque `tau_o` (in {O}, the frame of `j`, the 4×3
@@ -244,43 +239,18 @@ impl AllocatorStage {
     /// `max(0, c, max_{i,j} (a_i − b_j)/(1/|n_i| + 1/|n_j|))`, with `c` the
     /// violation of the cables λ cannot move.
     fn choose_lambda(&self, t52: &Vector4<f64>, n: &Vector4<f64>) -> (f64, bool) {
-        let mut a = [f64::NEG_INFINITY; 4];
-        let mut b = [f64::INFINITY; 4];
-        let mut w = [0.0f64; 4]; // 1/|n_i|, 0 for the cables λ cannot move
-        let mut fixed_violation = 0.0f64;
-        for i in 0..4 {
-            let ni = n[i];
-            if ni.abs() > NULL_EPS {
-                let lo = (self.t_min - t52[i]) / ni;
-                let hi = (self.t_max - t52[i]) / ni;
-                a[i] = lo.min(hi);
-                b[i] = lo.max(hi);
-                w[i] = 1.0 / ni.abs();
-            } else {
-                let v = (self.t_min - t52[i]).max(t52[i] - self.t_max).max(0.0);
-                fixed_violation = fixed_violation.max(v);
-            }
-        }
-        let lo = a.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let hi = b.iter().copied().fold(f64::INFINITY, f64::min);
-        if fixed_violation == 0.0 && lo <= hi {
+        let iv = LambdaIntervals::new(t52, n, self.t_min, self.t_max);
+        if let Some((lo, hi)) = iv.feasible() {
             return (nearest_zero(lo, hi), true);
         }
         // Infeasible: the λ minimising the largest violation.
-        let mut s = fixed_violation;
-        for i in 0..4 {
-            for k in 0..4 {
-                if w[i] > 0.0 && w[k] > 0.0 {
-                    s = s.max((a[i] - b[k]) / (w[i] + w[k]));
-                }
-            }
-        }
+        let s = shortfall(&iv);
         let mut lo = f64::NEG_INFINITY;
         let mut hi = f64::INFINITY;
         for i in 0..4 {
-            if w[i] > 0.0 {
-                lo = lo.max(a[i] - s * w[i]);
-                hi = hi.min(b[i] + s * w[i]);
+            if iv.w[i] > 0.0 {
+                lo = lo.max(iv.lo[i] - s * iv.w[i]);
+                hi = hi.min(iv.hi[i] + s * iv.w[i]);
             }
         }
         let lambda = if lo <= hi {

@@ -7,9 +7,11 @@
 
 pub mod config;
 pub mod laws;
+pub mod pointing;
 pub mod reference;
 
 pub use config::{ControllerConfig, Kind, SurfaceInit, Switching};
+pub use pointing::{expected_disturbance, OperatorConfig, Pointing};
 pub use reference::{CarrierAttitude, Ref, Reference, ReferenceConfig, Scenario, Shaping};
 
 use laws::{ControlLaw, Digftsmc, Gftsmc, Plant, Smc};
@@ -17,6 +19,7 @@ use nalgebra::Vector3;
 use platform::dynamics::{Body, CarrierState};
 use platform::params::{ParamError, PlatformParams};
 use platform::rotation::rotation;
+use platform::workspace::Disturbance;
 use platform::{a3, v3};
 use shared_types::*;
 
@@ -34,6 +37,7 @@ pub const START_WINDOW_CYCLES: u64 = 20;
 pub struct ControllerStage {
     cfg: ControllerConfig,
     reference: Reference,
+    pointing: Pointing,
     law: Box<dyn ControlLaw>,
     body: Body,
     inertia: Vector3<f64>,
@@ -43,18 +47,39 @@ pub struct ControllerStage {
     last_cycle: Option<u64>,
     last_good: [f64; 3],
     rejected: u64,
+    status_seq: u64,
 }
 
 impl ControllerStage {
-    /// A controller for `cfg` following `reference` on the platform `p`.
+    /// A controller for `cfg` following `reference` on the platform `p`,
+    /// with the default `[operator]` and no disturbance expected.
     pub fn new(
         cfg: &ControllerConfig,
         reference: &ReferenceConfig,
         p: &PlatformParams,
         epoch: u32,
     ) -> Result<Self, ParamError> {
+        let calm = Disturbance {
+            wave_torque_nm: 0.0,
+            carrier_tilt_rad: [0.0; 2],
+            heave_accel_mps2: 0.0,
+        };
+        Self::with_operator(cfg, reference, &OperatorConfig::default(), calm, p, epoch)
+    }
+
+    /// The same with the operator's settings `op`, a target being
+    /// reachable when it can be held against `dist`.
+    pub fn with_operator(
+        cfg: &ControllerConfig,
+        reference: &ReferenceConfig,
+        op: &OperatorConfig,
+        dist: Disturbance,
+        p: &PlatformParams,
+        epoch: u32,
+    ) -> Result<Self, ParamError> {
         cfg.validate()?;
         reference.validate()?;
+        op.validate()?;
         p.validate()?;
         let dt = PERIOD_NS as f64 * 1e-9;
         let inertia = v3(p.inertia_p_kgm2);
@@ -73,6 +98,7 @@ impl ControllerStage {
         Ok(ControllerStage {
             cfg: cfg.clone(),
             reference: Reference::new(reference),
+            pointing: Pointing::new(op, reference, p, dist),
             law,
             body: Body::new(p),
             inertia,
@@ -82,6 +108,7 @@ impl ControllerStage {
             last_cycle: None,
             last_good: [0.0; 3],
             rejected: 0,
+            status_seq: 0,
         })
     }
 
@@ -149,7 +176,11 @@ impl ControllerStage {
             omega_o: carrier.omega_o,
             alpha_o: carrier.alpha_o,
         };
-        let r = self.reference.at(t, &ca);
+        let cyc = self.pointing.cycle(t, &ca, &self.reference);
+        if cyc.restart_law {
+            self.law.start_at_zero_surface();
+        }
+        let r = cyc.reference;
         let rot = rotation(&theta);
         let plant = Plant {
             theta,
@@ -169,7 +200,7 @@ impl ControllerStage {
             return self.degraded(est, now_ns);
         }
         let lim = self.cfg.torque_limit_nm;
-        let mut flags = 0;
+        let mut flags = cyc.flags;
         let torque = out.torque_p.map(|m| {
             if m.abs() > lim {
                 flags |= FLAG_TORQUE_LIMITED;
@@ -187,6 +218,57 @@ impl ControllerStage {
             omega_d: a3(&out.omega_d),
             controller: controller_id(self.cfg.kind),
             _pad: 0,
+        }
+    }
+}
+
+impl ControllerStage {
+    /// The pointing (mode, target, moves).
+    pub fn pointing(&self) -> &Pointing {
+        &self.pointing
+    }
+
+    /// Judges and carries out the operator's command `cmd` at `now_ns`
+    /// (the clock of its stamp); the answer, with the mode and target now
+    /// in force. The change starts at the next control cycle.
+    pub fn command(&mut self, cmd: &OpCommand, now_ns: u64) -> OpStatus {
+        let answer = self.pointing.command(cmd, now_ns, &self.reference);
+        let mut s = self.status(now_ns);
+        s.command_seq = cmd.header.seq;
+        s.issuer_pid = cmd.issuer_pid;
+        s.command_mode = cmd.mode;
+        s.command_target = cmd.target;
+        s.command_slew_rad_s = cmd.slew_rad_s;
+        match answer.result {
+            Ok(()) => s.accepted = 1,
+            Err(r) => s.reason = r as u32,
+        }
+        s
+    }
+
+    /// The unprompted status at `now_ns` (`command_seq == 0`).
+    pub fn status(&mut self, now_ns: u64) -> OpStatus {
+        let p = &self.pointing;
+        let (accepted_total, refused_total) = p.totals();
+        let header = Header {
+            seq: self.status_seq,
+            cycle: self.last_cycle.unwrap_or(0),
+            origin_ns: now_ns,
+            stamp_ns: now_ns,
+            epoch: self.epoch,
+            flags: 0,
+        };
+        self.status_seq += 1;
+        OpStatus {
+            header,
+            state: p.state() as u32,
+            moving: u32::from(p.moving()),
+            target: a3(&p.target()),
+            slew_rad_s: p.slew(),
+            reference: p.last_reference().map_or([0.0; 3], |r| a3(&r.theta_d)),
+            accepted_total,
+            refused_total,
+            ..OpStatus::default()
         }
     }
 }

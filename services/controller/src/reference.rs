@@ -150,24 +150,7 @@ impl Reference {
         let c = &self.cfg;
         let d = |v: [f64; 3]| v3(v).map(f64::to_radians);
         match c.scenario {
-            Scenario::Sine => {
-                let a = c.amplitude_deg.to_radians();
-                let pi = core::f64::consts::PI;
-                let w = Vector3::new(1.0, pi, pi / 2.0);
-                let (mut th, mut thd, mut thdd) =
-                    (Vector3::zeros(), Vector3::zeros(), Vector3::zeros());
-                for i in 0..3 {
-                    let (s, co) = (w[i] * t).sin_cos();
-                    th[i] = a * co;
-                    thd[i] = -a * w[i] * s;
-                    thdd[i] = -a * w[i] * w[i] * co;
-                }
-                Ref {
-                    theta_d: th,
-                    theta_d_dot: thd,
-                    theta_d_ddot: thdd,
-                }
-            }
+            Scenario::Sine => sine_ref(c.amplitude_deg.to_radians(), t),
             Scenario::Step => {
                 let (from, to) = (d(c.step_from_deg), d(c.step_to_deg));
                 let zero = Vector3::zeros();
@@ -204,23 +187,46 @@ impl Reference {
                 theta_d_dot: Vector3::zeros(),
                 theta_d_ddot: Vector3::zeros(),
             },
-            Scenario::WorldHold => {
-                // R_d fixed in {S}; relative to {O}: Q = R_SOᵀ R_d, whose body
-                // rate is −Qᵀ ω_o and body acceleration −Qᵀ α_o.
-                let r_d = rotation(&d(c.hold_deg));
-                let r_so = rotation(&carrier.theta_o);
-                let q = r_so.transpose() * r_d;
-                let theta_d = euler_from_rotation(&q);
-                let w = -(q.transpose() * carrier.omega_o);
-                let wd = -(q.transpose() * carrier.alpha_o);
-                let (theta_d_dot, theta_d_ddot) = euler_rate_and_accel(&theta_d, &w, &wd);
-                Ref {
-                    theta_d,
-                    theta_d_dot,
-                    theta_d_ddot,
-                }
-            }
+            Scenario::WorldHold => world_hold_ref(&d(c.hold_deg), carrier),
         }
+    }
+}
+
+/// Eq. 53 with amplitude `a` (rad) at time `t` (s): α = a cos t,
+/// β = a cos πt, γ = a cos(πt/2), with its exact derivatives.
+pub fn sine_ref(a: f64, t: f64) -> Ref {
+    let pi = core::f64::consts::PI;
+    let w = Vector3::new(1.0, pi, pi / 2.0);
+    let (mut th, mut thd, mut thdd) = (Vector3::zeros(), Vector3::zeros(), Vector3::zeros());
+    for i in 0..3 {
+        let (s, co) = (w[i] * t).sin_cos();
+        th[i] = a * co;
+        thd[i] = -a * w[i] * s;
+        thdd[i] = -a * w[i] * w[i] * co;
+    }
+    Ref {
+        theta_d: th,
+        theta_d_dot: thd,
+        theta_d_ddot: thdd,
+    }
+}
+
+/// The reference relative to {O} that holds the camera at `target` (Z-Y-X
+/// Euler angles in {S}, rad) while the catamaran moves as `carrier` says.
+pub fn world_hold_ref(target: &Vector3<f64>, carrier: &CarrierAttitude) -> Ref {
+    // R_d fixed in {S}; relative to {O}: Q = R_SOᵀ R_d, whose body
+    // rate is −Qᵀ ω_o and body acceleration −Qᵀ α_o.
+    let r_d = rotation(target);
+    let r_so = rotation(&carrier.theta_o);
+    let q = r_so.transpose() * r_d;
+    let theta_d = euler_from_rotation(&q);
+    let w = -(q.transpose() * carrier.omega_o);
+    let wd = -(q.transpose() * carrier.alpha_o);
+    let (theta_d_dot, theta_d_ddot) = euler_rate_and_accel(&theta_d, &w, &wd);
+    Ref {
+        theta_d,
+        theta_d_dot,
+        theta_d_ddot,
     }
 }
 

@@ -9,4 +9,5 @@
 
 pub mod join;
 pub mod record;
+pub mod rotate;
 pub mod trace;

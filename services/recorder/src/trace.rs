@@ -271,6 +271,11 @@ impl TraceWriter {
         self.rows
     }
 
+    /// The file is now known as `path` (it was renamed).
+    pub fn set_path(&mut self, path: &Path) {
+        self.path = path.to_path_buf();
+    }
+
     /// The file being written.
     pub fn path(&self) -> &Path {
         &self.path

@@ -137,6 +137,13 @@ impl SimHardware {
                 _ => Err(Refusal::Flagged),
             });
         match checked {
+            Ok(()) if cmd.header.flags & FLAG_PARK_BRAKE != 0 => {
+                let (len, ldot) = self
+                    .plant
+                    .cable_state(&self.plant.theta(), &self.plant.omega_p());
+                self.winches.park(&len, &ldot, self.plant.time_ns());
+                self.counters.commands_applied += 1;
+            }
             Ok(()) => {
                 self.winches.command(&cmd.tension, self.plant.time_ns());
                 self.counters.commands_applied += 1;

@@ -43,6 +43,7 @@ pub struct WinchDrives {
     good_run: u32,
     last_cmd_ns: u64,
     engagements: u64,
+    parks: u64,
 }
 
 impl WinchDrives {
@@ -66,6 +67,7 @@ impl WinchDrives {
             good_run: 0,
             last_cmd_ns: 0,
             engagements: 0,
+            parks: 0,
         }
     }
 
@@ -85,6 +87,27 @@ impl WinchDrives {
                 self.applied = self.setpoint;
             }
         }
+    }
+
+    /// A fresh, valid command that carries the operator's park brake
+    /// (`FLAG_PARK_BRAKE`) at plant time `t_ns`, with the cables at
+    /// `lengths` and `rates`: the drives brake (if they do not already) and
+    /// stay braked while such commands come; the first commands without it
+    /// release them as after any brake (`release_commands`, then the blend).
+    pub fn park(&mut self, lengths: &[f64; 4], rates: &[f64; 4], t_ns: u64) {
+        if self.mode != WinchMode::Braked {
+            self.hold_tension = self.tension(lengths, rates);
+            self.hold_len = *lengths;
+            self.mode = WinchMode::Braked;
+            self.parks += 1;
+        }
+        self.good_run = 0;
+        self.last_cmd_ns = t_ns;
+    }
+
+    /// How often the park brake engaged.
+    pub fn parks(&self) -> u64 {
+        self.parks
     }
 
     /// The command timeout (ns): a command older than this on arrival is

@@ -133,7 +133,13 @@ fn rt_entry(dir: &Path, cfg: &LaunchConfig, name: &str, warnings: &mut Vec<Strin
 fn tracking(dir: &Path, cfg: &LaunchConfig, warnings: &mut Vec<String>) -> serde_json::Value {
     match trace::read_trace(&dir.join("trace.csv")) {
         Ok(rows) => {
-            let m = metrics::of_launch(&rows, cfg, cfg.run.duration_s, rows.len() as u64);
+            // a run until stopped: the rows of its current trace segment
+            let duration = if cfg.run.until_stopped {
+                rows.last().map_or(0.0, |r| r.t_s) - rows.first().map_or(0.0, |r| r.t_s)
+            } else {
+                cfg.run.duration_s
+            };
+            let m = metrics::of_launch(&rows, cfg, duration, rows.len() as u64);
             serde_json::to_value(m).unwrap_or(serde_json::Value::Null)
         }
         Err(e) => {
@@ -169,11 +175,23 @@ pub fn collect(
     let tracking = tracking(dir, cfg, &mut warnings);
 
     let hw_counters = &g.hw_counters;
+    let cycles = u64_at(hw_counters, "cycles").unwrap_or(0);
+    let until_stopped = cfg.run.until_stopped;
+    let operator = operator_log(dir, &mut warnings);
     Report {
         prefix: prefix.to_string(),
-        duration_s: cfg.run.duration_s,
-        cycles: u64_at(hw_counters, "cycles").unwrap_or(0),
-        cycles_planned: u64_at(hw_counters, "cycles_planned").unwrap_or(cfg.cycles()),
+        until_stopped,
+        duration_s: if until_stopped {
+            cycles as f64 * 1e-3
+        } else {
+            cfg.run.duration_s
+        },
+        cycles,
+        cycles_planned: if until_stopped {
+            cycles
+        } else {
+            u64_at(hw_counters, "cycles_planned").unwrap_or(cfg.cycles())
+        },
         deadline_us: cfg.processes.hardware().deadline_us,
         deadline_misses: u64_at(hw_counters, "deadline_misses").unwrap_or(0),
         missing_commands: u64_at(hw_counters, "missing_commands").unwrap_or(0),
@@ -191,5 +209,26 @@ pub fn collect(
         restarts: names.iter().map(|n| (n.to_string(), 0)).collect(),
         faults: Vec::new(),
         fault_steady_bound_deg: None,
+        operator,
     }
+}
+
+/// The operator's commands and their answers, `operator.jsonl` of the
+/// recorder (none if the file is missing; a line that is not JSON is
+/// skipped with a warning).
+pub fn operator_log(dir: &Path, warnings: &mut Vec<String>) -> Vec<serde_json::Value> {
+    let Ok(text) = std::fs::read_to_string(dir.join("operator.jsonl")) else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        match serde_json::from_str(line) {
+            Ok(v) => out.push(v),
+            Err(e) => warnings.push(format!("operator.jsonl line {}: {e}", i + 1)),
+        }
+    }
+    out
 }

@@ -2,25 +2,116 @@
 //! or SMC) tracking the reference → `ctrl/torque`. See
 //! `docs/process-contract.md`; `--help` for the arguments.
 //!
-//! The optional operator set-point (`ctrl/setpoint`) is not subscribed yet:
-//! the reference comes from the launch file's `[reference]`.
+//! Beside the control path, the operator's channel (`docs/operating.md`):
+//! after each cycle's output the controller takes the queued `op/command`
+//! samples (a polled port: no listener, so no issuer can wake or slow the
+//! control path), judges each and answers on `op/status`; it publishes its
+//! status there at 10 Hz too.
 
 use std::process::ExitCode;
 
-use controller::{ControllerConfig, ControllerStage, ReferenceConfig};
+use controller::{ControllerConfig, ControllerStage, OperatorConfig, ReferenceConfig};
+use platform::catamaran::CatamaranParams;
 use platform::params::PlatformParams;
-use runtime::process::{bad_config, process_main};
-use runtime::stage::run_stage;
+use platform::waves::WaveParams;
+use runtime::ipc::{Input, IpcError, IpcNode, Output};
+use runtime::process::{bad_config, process_main, RateLimited};
+use runtime::stage::{run_stage_with, Sidecar};
 use serde::Deserialize;
+use shared_types::services::{OP_COMMAND, OP_COMMAND_BUFFER, OP_STATUS};
 use shared_types::topology;
-use shared_types::{EstState, TorqueCmd};
+use shared_types::{EstState, OpCommand, OpStatus, TorqueCmd};
 
 /// The launch-file sections this process needs.
 #[derive(Deserialize)]
 struct Cfg {
+    run: Run,
     controller: ControllerConfig,
     reference: ReferenceConfig,
+    operator: OperatorConfig,
     platform: PlatformParams,
+    waves: WaveParams,
+    catamaran: CatamaranParams,
+}
+
+/// `[run]`: the seed of the waves (their torque bound).
+#[derive(Deserialize)]
+struct Run {
+    seed: u64,
+}
+
+/// The operator's ports.
+struct Operator {
+    commands: Input<OpCommand>,
+    status: Output<OpStatus>,
+    warn: RateLimited,
+}
+
+impl Operator {
+    fn publish(&mut self, s: OpStatus, now: u64) {
+        match self.status.publish_stamped(s, now) {
+            Ok(()) | Err(IpcError::Notify { .. }) => {}
+            Err(e) => {
+                if let Some(n) = self.warn.hit(now) {
+                    tracing::warn!(count = n, "op/status publish failed: {e}");
+                }
+            }
+        }
+    }
+}
+
+impl Sidecar<ControllerStage> for Operator {
+    fn after_cycle(&mut self, stage: &mut ControllerStage, now_ns: u64) {
+        let mut answers: [Option<OpStatus>; OP_COMMAND_BUFFER] = [None; OP_COMMAND_BUFFER];
+        let mut n = 0;
+        let taken = self.commands.drain_each(|cmd| {
+            if n == answers.len() {
+                return false;
+            }
+            answers[n] = Some(stage.command(&cmd, now_ns));
+            n += 1;
+            true
+        });
+        for a in answers.into_iter().flatten() {
+            if a.accepted == 0 {
+                tracing::warn!(
+                    issuer = a.issuer_pid,
+                    mode = a.command_mode,
+                    reason = shared_types::Refusal::from_code(a.reason).map_or("?", |r| r.name()),
+                    "operator command refused"
+                );
+            } else {
+                tracing::info!(
+                    issuer = a.issuer_pid,
+                    mode = a.command_mode,
+                    target_deg = ?a.command_target.map(f64::to_degrees),
+                    "operator command accepted"
+                );
+            }
+            self.publish(a, now_ns);
+        }
+        if let Err(e) = taken {
+            if let Some(n) = self.warn.hit(now_ns) {
+                tracing::warn!(count = n, "op/command receive failed: {e}");
+            }
+        }
+    }
+
+    fn on_tick(&mut self, stage: &mut ControllerStage, now_ns: u64) {
+        let s = stage.status(now_ns);
+        self.publish(s, now_ns);
+    }
+}
+
+fn operator_ports(node: &IpcNode, epoch: u32) -> anyhow::Result<Operator> {
+    let commands = node.input_polled::<OpCommand>(OP_COMMAND, OP_COMMAND_BUFFER)?;
+    let mut status = node.output::<OpStatus>(OP_STATUS)?;
+    status.set_epoch(epoch);
+    Ok(Operator {
+        commands,
+        status,
+        warn: RateLimited::default(),
+    })
 }
 
 // Counts heap allocations after warm-up (`allocations_after_warmup`).
@@ -29,14 +120,30 @@ runtime::count_allocations!();
 fn main() -> ExitCode {
     process_main(topology::CONTROLLER, |proc| {
         let cfg: Cfg = proc.config()?;
-        let mut stage =
-            ControllerStage::new(&cfg.controller, &cfg.reference, &cfg.platform, proc.epoch())
-                .map_err(bad_config)?;
-        run_stage(
+        let dist = controller::expected_disturbance(&cfg.waves, cfg.run.seed, &cfg.catamaran);
+        let mut stage = ControllerStage::with_operator(
+            &cfg.controller,
+            &cfg.reference,
+            &cfg.operator,
+            dist,
+            &cfg.platform,
+            proc.epoch(),
+        )
+        .map_err(bad_config)?;
+        let epoch = proc.epoch();
+        run_stage_with(
             proc,
             &mut stage,
             |s, est: &EstState, now| -> TorqueCmd { s.step(est, now) },
-            |s| serde_json::json!({ "rejected": s.rejected() }),
+            |node| operator_ports(node, epoch),
+            |s| {
+                let (accepted, refused) = s.pointing().totals();
+                serde_json::json!({
+                    "rejected": s.rejected(),
+                    "operator_accepted": accepted,
+                    "operator_refused": refused,
+                })
+            },
         )
     })
 }

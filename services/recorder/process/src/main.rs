@@ -1,5 +1,7 @@
 //! `stillwater-recorder`: records the run of the process stack as
-//! `RUN_DIR/trace.csv`, the same columns as `stillwater sim`.
+//! `RUN_DIR/trace.csv`, the same columns as `stillwater sim` (a run until
+//! stopped: decimated and rotated, `recorder::rotate`), and the operator's
+//! commands with their answers (`op/status`) as `RUN_DIR/operator.jsonl`.
 //!
 //! It only subscribes (`hw/truth`, `est/state`, `ctrl/torque`,
 //! `hw/winch-cmd`, each with the recorder buffer depth; the services
@@ -14,19 +16,53 @@
 
 use std::process::ExitCode;
 
+use std::io::Write;
+
 use recorder::join::{JoinCounters, Joiner, Part};
-use recorder::trace::{TraceRow, TraceWriter};
+use recorder::rotate::{RotatingTrace, Rotation};
+use recorder::trace::TraceRow;
 use runtime::clock::{age_ns, monotonic_ns, sleep_until_ns, Wake};
 use runtime::ipc::{Input, InputCounters, IpcNode};
 use runtime::process::{process_main, Process};
 use runtime::shutdown::shutdown_requested;
 use runtime::timing::StageTimers;
+use serde::Deserialize;
 use serde::Serialize;
 use shared_types::services::{
-    CTRL_TORQUE, EST_STATE, HW_TRUTH, HW_WINCH_CMD, RECORDER_SUBSCRIBER_BUFFER,
+    CTRL_TORQUE, EST_STATE, HW_TRUTH, HW_WINCH_CMD, OP_STATUS, RECORDER_SUBSCRIBER_BUFFER,
 };
 use shared_types::topology::RECORDER;
-use shared_types::{EstState, HasHeader, Ranges, SeqTracker, TorqueCmd, Truth, Validate, WinchCmd};
+use shared_types::{
+    EstState, HasHeader, OpMode, OpStatus, PointingState, Ranges, Refusal, SeqTracker, TorqueCmd,
+    Truth, Validate, WinchCmd,
+};
+
+/// `[run]`: how the trace is bounded in a run until stopped.
+#[derive(Deserialize)]
+struct Run {
+    until_stopped: bool,
+    trace_decimation: u32,
+    trace_segment_s: f64,
+    trace_segments_kept: u32,
+}
+
+#[derive(Deserialize)]
+struct Cfg {
+    run: Run,
+}
+
+impl Run {
+    fn rotation(&self) -> Option<Rotation> {
+        self.until_stopped.then(|| {
+            let d = self.trace_decimation.max(1);
+            Rotation {
+                decimation: d,
+                segment_rows: ((self.trace_segment_s * 1000.0) as u64 / u64::from(d)).max(1),
+                kept: self.trace_segments_kept,
+            }
+        })
+    }
+}
 
 /// `recorder.counters.json`.
 #[derive(Debug, Serialize)]
@@ -44,6 +80,8 @@ struct RecorderCounters {
     inputs: Inputs,
     /// Samples refused (not numbers, out of order, foreign), per input.
     rejected: Rejected,
+    /// Operator answers written to `operator.jsonl`.
+    operator_answers: u64,
 }
 
 #[derive(Debug, Default, Serialize)]
@@ -97,6 +135,25 @@ struct Inputs {
     cmd: InputCounters,
 }
 
+/// One answer as `operator.jsonl` records it (degrees at this edge).
+fn answer_json(s: &OpStatus) -> serde_json::Value {
+    let deg = |v: [f64; 3]| v.map(f64::to_degrees);
+    serde_json::json!({
+        "t_s": s.header.cycle as f64 / 1000.0,
+        "stamp_ns": s.header.stamp_ns,
+        "issuer_pid": s.issuer_pid,
+        "seq": s.command_seq,
+        "command": OpMode::from_code(s.command_mode).map_or("unknown", |m| m.name()),
+        "command_code": s.command_mode,
+        "target_deg": deg(s.command_target),
+        "slew_deg_s": s.command_slew_rad_s.to_degrees(),
+        "accepted": s.accepted == 1,
+        "reason": Refusal::from_code(s.reason).map(|r| r.name()),
+        "state": PointingState::from_code(s.state).map_or("unknown", |m| m.name()),
+        "state_target_deg": deg(s.target),
+    })
+}
+
 fn main() -> ExitCode {
     process_main(RECORDER, run)
 }
@@ -131,7 +188,11 @@ struct Recorder {
     /// Per input, in the order of the inputs above.
     gates: [Gate; 4],
     joiner: Joiner,
-    writer: TraceWriter,
+    writer: RotatingTrace,
+    /// `op/status`: the answers to the operator's commands.
+    status: Input<OpStatus>,
+    operator: std::io::BufWriter<std::fs::File>,
+    operator_answers: u64,
     /// input_age: how far behind the recorder runs (winch-cmd origin to its
     /// receipt); compute: one wake's drain, join and write.
     timers: StageTimers,
@@ -151,9 +212,15 @@ impl Recorder {
         let torque: Input<TorqueCmd> =
             node.input_polled(CTRL_TORQUE, RECORDER_SUBSCRIBER_BUFFER)?;
         let cmd: Input<WinchCmd> = node.input_polled(HW_WINCH_CMD, RECORDER_SUBSCRIBER_BUFFER)?;
+        let status: Input<OpStatus> = node.input_polled(OP_STATUS, RECORDER_SUBSCRIBER_BUFFER)?;
         // A restart (the supervisor removed trace.csv before the first start)
         // goes on with the trace of the earlier instance.
-        let writer = TraceWriter::append_or_create(&dir.join("trace.csv"))?;
+        let cfg: Cfg = proc.config()?;
+        let writer = RotatingTrace::open(&dir, cfg.run.rotation())?;
+        let operator = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(dir.join("operator.jsonl"))?;
         Ok(Recorder {
             truth,
             est,
@@ -162,6 +229,9 @@ impl Recorder {
             gates: Default::default(),
             joiner: Joiner::new(),
             writer,
+            status,
+            operator: std::io::BufWriter::new(operator),
+            operator_answers: 0,
             timers: StageTimers::new()?,
             receive_errors: 0,
         })
@@ -199,7 +269,29 @@ impl Recorder {
         for i in 0..4 {
             n += self.drain(i)?;
         }
+        n += self.drain_operator()?;
         Ok(n)
+    }
+
+    /// Every answer to an operator command on `op/status` (the unprompted
+    /// status, `command_seq == 0`, is left out) as one line of
+    /// `operator.jsonl`, flushed at once: they are rare and each matters.
+    fn drain_operator(&mut self) -> anyhow::Result<usize> {
+        let mut lines: Vec<serde_json::Value> = Vec::new();
+        let n = self.status.drain_each(|s| {
+            if s.command_seq != 0 && s.validate(&Ranges::default()).is_ok() {
+                lines.push(answer_json(&s));
+            }
+            true
+        });
+        for l in &lines {
+            writeln!(self.operator, "{l}")?;
+        }
+        if !lines.is_empty() {
+            self.operator.flush()?;
+            self.operator_answers += lines.len() as u64;
+        }
+        Ok(n.unwrap_or(0))
     }
 
     /// Every queued sample of input `i` (0 truth, 1 est, 2 torque, 3
@@ -269,7 +361,12 @@ impl Recorder {
             writer,
             timers,
             receive_errors,
+            status,
+            mut operator,
+            operator_answers,
         } = self;
+        operator.flush()?;
+        drop(status);
         let join = joiner.finish();
         let inputs = Inputs {
             truth: truth.counters(),
@@ -294,6 +391,7 @@ impl Recorder {
                 torque: gates[2].rejected,
                 cmd: gates[3].rejected,
             },
+            operator_answers,
         };
         let rows = writer.finish();
         proc.write_histograms(&timers)?;

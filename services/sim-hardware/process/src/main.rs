@@ -29,6 +29,9 @@ use sim_hardware::{
 struct Run {
     duration_s: f64,
     seed: u64,
+    /// Until stopped: the clock ticks until SIGTERM/SIGINT.
+    #[serde(default)]
+    until_stopped: bool,
 }
 
 /// The launch-file sections this process needs (as
@@ -54,7 +57,11 @@ fn main() -> ExitCode {
 
 fn run(proc: &Process) -> anyhow::Result<()> {
     let cfg: Cfg = proc.config()?;
-    let cycles = scenario_cycles(cfg.run.duration_s)?;
+    let cycles = if cfg.run.until_stopped {
+        u64::MAX
+    } else {
+        scenario_cycles(cfg.run.duration_s)?
+    };
     let setup = HardwareSetup {
         platform: cfg.platform,
         waves: cfg.waves,

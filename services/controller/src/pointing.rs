@@ -1,0 +1,655 @@
+//! The operator's pointing: modes, targets, and the smooth moves between
+//! them (`docs/operating.md`).
+//!
+//! What the controller follows is a *generator* ([`Gen`]): the launch
+//! file's scenario, a hold in {S} (world-hold), a hold in {O}
+//! (carrier-hold, park) or Eq. 53 (track-sine). A change of target or mode
+//! never jumps: the new generator is blended in over a profile `s(t)`
+//! rising monotonically from 0 to 1 ([`Profile`]), the output being
+//! `(1 − s) · old + s · new` in Euler angles relative to {O}, with its
+//! exact first and second derivatives. Both generators are smooth and `s`
+//! has continuous first and second derivatives (a trapezoid of rate with
+//! minimum-jerk edges), so the reference stays continuous in attitude,
+//! rate and acceleration whatever happens, and a change during a change
+//! blends from the blend (up to [`MAX_BLENDS`] at once).
+//!
+//! The profile's length makes the blend's own rate `ṡ · |new − old|` at
+//! most the slew-rate limit: `T = D / slew + ramp` for a distance `D`
+//! (the largest axis), at least `2 · ramp`. Nothing overshoots (`s` is
+//! monotone), and the reference arrives at `T`.
+//!
+//! Every command is checked before anything changes ([`Pointing::command`]):
+//! mode, numbers, time stamp, sequence number, range, the state (parked),
+//! and reachability (the tension distribution at every attitude of the
+//! move and of the hold, [`platform::workspace`]).
+
+use nalgebra::Vector3;
+use platform::catamaran::CatamaranParams;
+use platform::params::ParamError;
+use platform::v3;
+use platform::waves::{WaveParams, Waves};
+use platform::workspace::{Disturbance, Workspace};
+use serde::{Deserialize, Serialize};
+use shared_types::{OpCommand, OpMode, PointingState, Refusal, FLAG_PARK_BRAKE};
+
+use crate::reference::{
+    sine_ref, world_hold_ref, CarrierAttitude, Ref, Reference, ReferenceConfig, Scenario,
+};
+
+/// Target changes that may blend at once; one more is refused as `busy`.
+pub const MAX_BLENDS: usize = 4;
+/// Issuers whose last sequence number is remembered (the oldest is
+/// forgotten first).
+pub const ISSUERS: usize = 16;
+/// A command stamped this far (ns) after the controller's clock is refused
+/// as stale (one clock on the platform computer: only rounding, more is a
+/// forged or corrupt stamp).
+pub const FUTURE_TOLERANCE_NS: u64 = 50_000_000;
+
+/// Launch-file section `[operator]` (degrees at this edge).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OperatorConfig {
+    /// The slew-rate limit of every move (deg/s); a command may lower it.
+    pub slew_max_deg_s: f64,
+    /// The smallest slew rate a command may ask for (deg/s).
+    pub slew_min_deg_s: f64,
+    /// Length of the rate ramps at the start and end of a move (s).
+    pub ramp_s: f64,
+    /// The stow attitude of `park`, relative to the catamaran {O} (deg).
+    pub stow_deg: [f64; 3],
+    /// Time at the stow attitude before the winches brake (s).
+    pub park_settle_s: f64,
+    /// After `unpark`: time holding the stow attitude while the drives
+    /// leave the brake, before the platform moves (s).
+    pub unpark_hold_s: f64,
+    /// A command older than this on arrival is refused as stale (ms).
+    pub stale_after_ms: f64,
+}
+
+impl Default for OperatorConfig {
+    fn default() -> Self {
+        OperatorConfig {
+            slew_max_deg_s: 30.0,
+            slew_min_deg_s: 0.5,
+            ramp_s: 0.1,
+            stow_deg: [0.0; 3],
+            park_settle_s: 0.3,
+            unpark_hold_s: 0.3,
+            stale_after_ms: 1000.0,
+        }
+    }
+}
+
+impl OperatorConfig {
+    /// Refuse values that make no sense, naming the key.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let pos = |key: &str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(ParamError::new(key, format!("must be in [{lo}, {hi}]")))
+            }
+        };
+        pos("operator.slew_max_deg_s", self.slew_max_deg_s, 0.1, 360.0)?;
+        pos(
+            "operator.slew_min_deg_s",
+            self.slew_min_deg_s,
+            0.01,
+            self.slew_max_deg_s,
+        )?;
+        pos("operator.ramp_s", self.ramp_s, 0.01, 2.0)?;
+        pos("operator.park_settle_s", self.park_settle_s, 0.0, 10.0)?;
+        pos("operator.unpark_hold_s", self.unpark_hold_s, 0.0, 10.0)?;
+        pos(
+            "operator.stale_after_ms",
+            self.stale_after_ms,
+            10.0,
+            60_000.0,
+        )?;
+        if !self
+            .stow_deg
+            .iter()
+            .all(|x| x.is_finite() && x.abs() <= 20.0)
+        {
+            return Err(ParamError::new(
+                "operator.stow_deg",
+                "each angle must be in [-20, 20] deg",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The disturbance a held attitude must withstand, from the launch file's
+/// sea state: the waves' torque bound (`Waves::bound`, seed `seed`), the
+/// catamaran's roll and pitch amplitudes and its heave's acceleration.
+pub fn expected_disturbance(
+    waves: &WaveParams,
+    seed: u64,
+    catamaran: &CatamaranParams,
+) -> Disturbance {
+    let (tilt, heave) = if catamaran.enabled {
+        (
+            [
+                catamaran.roll_amplitude_deg.to_radians(),
+                catamaran.pitch_amplitude_deg.to_radians(),
+            ],
+            catamaran.heave_amplitude_m * catamaran.heave_freq_rad_s.powi(2),
+        )
+    } else {
+        ([0.0; 2], 0.0)
+    };
+    Disturbance {
+        wave_torque_nm: Waves::new(waves, seed).bound(),
+        carrier_tilt_rad: tilt,
+        heave_accel_mps2: heave,
+    }
+}
+
+/// What the controller follows.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Gen {
+    /// The launch file's `[reference]` (exactly as without an operator).
+    Scenario,
+    /// Hold this attitude in {S} (rad).
+    World(Vector3<f64>),
+    /// Hold this attitude relative to {O} (rad).
+    Carrier(Vector3<f64>),
+    /// Eq. 53 with amplitude `a` (rad), phase 0 at `t0` (s).
+    Sine { a: f64, t0: f64 },
+}
+
+impl Gen {
+    /// The reference at scenario time `t`.
+    pub fn at(&self, t: f64, ca: &CarrierAttitude, scenario: &Reference) -> Ref {
+        match *self {
+            Gen::Scenario => scenario.at(t, ca),
+            Gen::World(x) => world_hold_ref(&x, ca),
+            Gen::Carrier(x) => Ref {
+                theta_d: x,
+                theta_d_dot: Vector3::zeros(),
+                theta_d_ddot: Vector3::zeros(),
+            },
+            Gen::Sine { a, t0 } => sine_ref(a, t - t0),
+        }
+    }
+}
+
+/// A blend weight rising from 0 at `t0` to 1 at `t0 + dur`: rate a
+/// trapezoid whose edges are minimum-jerk (10x³ − 15x⁴ + 6x⁵) over `ramp`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Profile {
+    pub t0: f64,
+    pub dur: f64,
+    pub ramp: f64,
+}
+
+impl Profile {
+    /// The profile that covers `distance` (rad) at `slew` (rad/s) with
+    /// ramps of `ramp` (s).
+    pub fn new(t0: f64, distance: f64, slew: f64, ramp: f64) -> Self {
+        let dur = (distance / slew + ramp).max(2.0 * ramp);
+        Profile { t0, dur, ramp }
+    }
+
+    /// Its end (s).
+    pub fn end(&self) -> f64 {
+        self.t0 + self.dur
+    }
+
+    /// (s, ṡ, s̈) at `t`.
+    pub fn at(&self, t: f64) -> (f64, f64, f64) {
+        let x = t - self.t0;
+        if x <= 0.0 {
+            return (0.0, 0.0, 0.0);
+        }
+        if x >= self.dur {
+            return (1.0, 0.0, 0.0);
+        }
+        let (tr, tt) = (self.ramp, self.dur);
+        let r = 1.0 / (tt - tr); // the cruise rate of s
+        let u = |y: f64| y * y * y * (10.0 - 15.0 * y + 6.0 * y * y);
+        let du = |y: f64| 30.0 * y * y * (1.0 - y) * (1.0 - y);
+        let iu = |y: f64| y.powi(4) * (2.5 - 3.0 * y + y * y);
+        if x < tr {
+            let y = x / tr;
+            (r * tr * iu(y), r * u(y), r * du(y) / tr)
+        } else if x <= tt - tr {
+            (r * (0.5 * tr + (x - tr)), r, 0.0)
+        } else {
+            let y = (tt - x) / tr;
+            (1.0 - r * tr * iu(y), r * u(y), -r * du(y) / tr)
+        }
+    }
+}
+
+/// `(1 − s) a + s b` with its derivatives, for `(s, ṡ, s̈)`.
+fn blend(a: &Ref, b: &Ref, (s, sd, sdd): (f64, f64, f64)) -> Ref {
+    let d0 = b.theta_d - a.theta_d;
+    let d1 = b.theta_d_dot - a.theta_d_dot;
+    Ref {
+        theta_d: a.theta_d + d0 * s,
+        theta_d_dot: a.theta_d_dot + d1 * s + d0 * sd,
+        theta_d_ddot: a.theta_d_ddot
+            + (b.theta_d_ddot - a.theta_d_ddot) * s
+            + d1 * (2.0 * sd)
+            + d0 * sdd,
+    }
+}
+
+/// The park sequence.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Park {
+    /// Not parking.
+    None,
+    /// Slewing to stow; `arrived`: when the move ended (s).
+    Parking { arrived: Option<f64> },
+    /// Braked at stow.
+    Parked,
+    /// Released at `since`; holding stow until `since + unpark_hold_s`.
+    Unparking { since: f64 },
+}
+
+/// The mode a park returns to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Resume {
+    gen: Gen,
+    state: PointingState,
+    target: Vector3<f64>,
+}
+
+/// What one control cycle takes from the pointing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cycle {
+    /// The reference, relative to {O}.
+    pub reference: Ref,
+    /// Flags for the torque command ([`FLAG_PARK_BRAKE`] while parked).
+    pub flags: u32,
+    /// The drives were just released from the park brake: the law starts
+    /// again from s = 0 (its integrals ran against held cables).
+    pub restart_law: bool,
+}
+
+/// The answer to one command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Answer {
+    /// `Ok` accepted, else the reason it was refused.
+    pub result: Result<(), Refusal>,
+}
+
+/// The operator's pointing.
+#[derive(Debug, Clone)]
+pub struct Pointing {
+    cfg: OperatorConfig,
+    amplitude: f64,
+    workspace: Workspace,
+    tilt: [f64; 2],
+    base: Gen,
+    blends: [Option<(Gen, Profile)>; MAX_BLENDS],
+    state: PointingState,
+    target: Vector3<f64>,
+    slew: f64,
+    park: Park,
+    resume: Resume,
+    issuers: [(u32, u64); ISSUERS],
+    issuer_next: usize,
+    /// The last cycle's time, carrier and reference (what a command plans from).
+    last_t: f64,
+    last_ca: CarrierAttitude,
+    last_ref: Option<Ref>,
+    restart_pending: bool,
+    accepted: u64,
+    refused: u64,
+}
+
+impl Pointing {
+    /// The pointing of a run whose launch file says `reference` (the
+    /// initial mode: world-hold, hold and sine are the operator's modes of
+    /// the same name; step stays the scenario until a command comes).
+    /// The reachability check is that of the platform `p` against `dist`.
+    pub fn new(
+        cfg: &OperatorConfig,
+        reference: &ReferenceConfig,
+        p: &platform::params::PlatformParams,
+        dist: Disturbance,
+    ) -> Self {
+        let d = |v: [f64; 3]| v3(v).map(f64::to_radians);
+        let (state, target) = match reference.scenario {
+            Scenario::WorldHold => (PointingState::WorldHold, d(reference.hold_deg)),
+            Scenario::Hold => (PointingState::CarrierHold, d(reference.hold_deg)),
+            Scenario::Sine => (PointingState::TrackSine, Vector3::zeros()),
+            Scenario::Step => (PointingState::Scenario, d(reference.step_to_deg)),
+        };
+        let slew = cfg.slew_max_deg_s.to_radians();
+        Pointing {
+            cfg: cfg.clone(),
+            amplitude: reference.amplitude_deg.to_radians(),
+            workspace: Workspace::new(p, dist),
+            tilt: dist.carrier_tilt_rad,
+            base: Gen::Scenario,
+            blends: [None; MAX_BLENDS],
+            state,
+            target,
+            slew,
+            park: Park::None,
+            resume: Resume {
+                gen: Gen::Scenario,
+                state,
+                target,
+            },
+            issuers: [(0, 0); ISSUERS],
+            issuer_next: 0,
+            last_t: 0.0,
+            last_ca: CarrierAttitude {
+                theta_o: Vector3::zeros(),
+                omega_o: Vector3::zeros(),
+                alpha_o: Vector3::zeros(),
+            },
+            last_ref: None,
+            restart_pending: false,
+            accepted: 0,
+            refused: 0,
+        }
+    }
+
+    /// The state in force.
+    pub fn state(&self) -> PointingState {
+        self.state
+    }
+
+    /// The target in force (rad, in the frame of the state).
+    pub fn target(&self) -> Vector3<f64> {
+        self.target
+    }
+
+    /// The slew-rate limit in force (rad/s).
+    pub fn slew(&self) -> f64 {
+        self.slew
+    }
+
+    /// True while a change is still blending in.
+    pub fn moving(&self) -> bool {
+        self.blends[0].is_some()
+    }
+
+    /// The reference of the last cycle (relative to {O}), if any.
+    pub fn last_reference(&self) -> Option<Ref> {
+        self.last_ref
+    }
+
+    /// Commands accepted and refused so far.
+    pub fn totals(&self) -> (u64, u64) {
+        (self.accepted, self.refused)
+    }
+
+    /// The blended output at `t` without changing anything.
+    fn eval(&self, t: f64, ca: &CarrierAttitude, scenario: &Reference) -> Ref {
+        let mut out = self.base.at(t, ca, scenario);
+        for (g, p) in self.blends.iter().flatten() {
+            out = blend(&out, &g.at(t, ca, scenario), p.at(t));
+        }
+        out
+    }
+
+    /// Drops every blend that has ended (the newest ended one becomes the base).
+    fn prune(&mut self, t: f64) {
+        let Some(k) = (0..MAX_BLENDS)
+            .rev()
+            .find(|&k| self.blends[k].is_some_and(|(_, p)| t >= p.end()))
+        else {
+            return;
+        };
+        if let Some((g, _)) = self.blends[k] {
+            self.base = g;
+        }
+        let mut next = [None; MAX_BLENDS];
+        for (i, b) in self.blends[k + 1..].iter().enumerate() {
+            next[i] = *b;
+        }
+        self.blends = next;
+    }
+
+    /// One control cycle at scenario time `t` with the carrier estimate `ca`.
+    pub fn cycle(&mut self, t: f64, ca: &CarrierAttitude, scenario: &Reference) -> Cycle {
+        self.prune(t);
+        self.advance_park(t, ca, scenario);
+        let reference = self.eval(t, ca, scenario);
+        self.last_t = t;
+        self.last_ca = *ca;
+        self.last_ref = Some(reference);
+        let flags = if self.park == Park::Parked {
+            FLAG_PARK_BRAKE
+        } else {
+            0
+        };
+        let restart_law = std::mem::take(&mut self.restart_pending);
+        Cycle {
+            reference,
+            flags,
+            restart_law,
+        }
+    }
+
+    /// The park sequence's progress at `t`.
+    fn advance_park(&mut self, t: f64, ca: &CarrierAttitude, scenario: &Reference) {
+        match self.park {
+            Park::Parking { arrived: None } if !self.moving() => {
+                self.park = Park::Parking { arrived: Some(t) };
+            }
+            Park::Parking { arrived: Some(a) } if t - a >= self.cfg.park_settle_s => {
+                self.park = Park::Parked;
+                self.state = PointingState::Parked;
+            }
+            Park::Unparking { since } if t - since >= self.cfg.unpark_hold_s => {
+                let r = self.resume;
+                self.park = Park::None;
+                self.state = r.state;
+                self.target = r.target;
+                let from = self.eval(t, ca, scenario);
+                let to = r.gen.at(t, ca, scenario);
+                let _ = self.push(r.gen, &from, &to, t, self.cfg.slew_max_deg_s.to_radians());
+            }
+            _ => {}
+        }
+    }
+
+    /// Blends `gen` in from `from` (the output now) towards `to` (its value
+    /// now) at `slew`; `Busy` if [`MAX_BLENDS`] are in flight.
+    fn push(&mut self, gen: Gen, from: &Ref, to: &Ref, t0: f64, slew: f64) -> Result<(), Refusal> {
+        let Some(slot) = self.blends.iter().position(Option::is_none) else {
+            return Err(Refusal::Busy);
+        };
+        let d = (to.theta_d - from.theta_d).amax();
+        self.blends[slot] = Some((gen, Profile::new(t0, d, slew, self.cfg.ramp_s)));
+        Ok(())
+    }
+
+    /// Whether `cmd`'s sequence number is newer than its issuer's last one
+    /// (and remembers it).
+    fn fresh_sequence(&mut self, cmd: &OpCommand) -> bool {
+        let pid = cmd.issuer_pid;
+        let seq = cmd.header.seq;
+        if let Some(e) = self.issuers.iter_mut().find(|e| e.0 == pid && e.1 != 0) {
+            if seq <= e.1 {
+                return false;
+            }
+            e.1 = seq;
+            return true;
+        }
+        self.issuers[self.issuer_next] = (pid, seq.max(1));
+        self.issuer_next = (self.issuer_next + 1) % ISSUERS;
+        true
+    }
+
+    /// Judges and, if accepted, carries out `cmd`, at `now_ns` on the clock
+    /// of its stamps. The change starts at the next cycle; a refused
+    /// command changes nothing (but its sequence number is used up).
+    pub fn command(&mut self, cmd: &OpCommand, now_ns: u64, scenario: &Reference) -> Answer {
+        let result = self.judge(cmd, now_ns, scenario);
+        match result {
+            Ok(()) => self.accepted += 1,
+            Err(_) => self.refused += 1,
+        }
+        Answer { result }
+    }
+
+    fn judge(&mut self, cmd: &OpCommand, now_ns: u64, scenario: &Reference) -> Result<(), Refusal> {
+        let mode = OpMode::from_code(cmd.mode).ok_or(Refusal::UnknownMode)?;
+        let target = v3(cmd.target);
+        if !(target.iter().all(|x| x.is_finite()) && cmd.slew_rad_s.is_finite()) {
+            return Err(Refusal::NonFinite);
+        }
+        let stamp = cmd.header.stamp_ns;
+        let stale_ns = (self.cfg.stale_after_ms * 1e6) as u64;
+        if stamp > now_ns.saturating_add(FUTURE_TOLERANCE_NS)
+            || now_ns.saturating_sub(stamp) > stale_ns
+        {
+            return Err(Refusal::Stale);
+        }
+        if !self.fresh_sequence(cmd) {
+            return Err(Refusal::Replayed);
+        }
+        let slew = self.slew_of(cmd.slew_rad_s)?;
+        let t0 = self.last_t + shared_types::PERIOD_NS as f64 * 1e-9;
+        let ca = self.last_ca;
+        let from = self.eval(t0, &ca, scenario);
+        let (gen, state) = match mode {
+            OpMode::Status => return Ok(()),
+            OpMode::Unpark => {
+                if self.park != Park::Parked {
+                    return Err(Refusal::NotParked);
+                }
+                self.park = Park::Unparking { since: t0 };
+                self.state = PointingState::Unparking;
+                self.restart_pending = true;
+                return Ok(());
+            }
+            _ if matches!(self.park, Park::Parked | Park::Unparking { .. }) => {
+                return Err(Refusal::Parked);
+            }
+            OpMode::WorldHold => {
+                in_euler_domain(&target)?;
+                self.reachable_world(&target, &from, &ca)?;
+                (Gen::World(target), PointingState::WorldHold)
+            }
+            OpMode::CarrierHold => {
+                in_euler_domain(&target)?;
+                self.reachable_path(&from.theta_d, &target)?;
+                (Gen::Carrier(target), PointingState::CarrierHold)
+            }
+            OpMode::TrackSine => {
+                let a = self.amplitude;
+                self.reachable_sine(&from.theta_d, a)?;
+                (Gen::Sine { a, t0 }, PointingState::TrackSine)
+            }
+            OpMode::Park => {
+                let stow = v3(self.cfg.stow_deg).map(f64::to_radians);
+                self.reachable_path(&from.theta_d, &stow)?;
+                (Gen::Carrier(stow), PointingState::Parking)
+            }
+        };
+        let to = gen.at(t0, &ca, scenario);
+        self.push(gen, &from, &to, t0, slew)?;
+        if mode == OpMode::Park {
+            if self.park == Park::None {
+                self.resume = Resume {
+                    gen: self.final_gen(),
+                    state: self.state,
+                    target: self.target,
+                };
+            }
+            self.park = Park::Parking { arrived: None };
+        } else {
+            self.park = Park::None;
+        }
+        self.state = state;
+        self.target = match gen {
+            Gen::World(x) | Gen::Carrier(x) => x,
+            _ => Vector3::zeros(),
+        };
+        self.slew = slew;
+        Ok(())
+    }
+
+    /// The generator everything converges to (the newest blend's, or the base).
+    fn final_gen(&self) -> Gen {
+        self.blends
+            .iter()
+            .flatten()
+            .last()
+            .map_or(self.base, |(g, _)| *g)
+    }
+
+    /// The slew of a command: 0 means the limit; above the limit or below
+    /// the minimum is out of range.
+    fn slew_of(&self, asked: f64) -> Result<f64, Refusal> {
+        let max = self.cfg.slew_max_deg_s.to_radians();
+        let min = self.cfg.slew_min_deg_s.to_radians();
+        match asked {
+            x if x == 0.0 => Ok(max),
+            x if (min..=max * (1.0 + 1e-12)).contains(&x) => Ok(x.min(max)),
+            _ => Err(Refusal::OutOfRange),
+        }
+    }
+
+    /// Every attitude of the straight move from `from` to `to` (relative to
+    /// {O}), in eight steps, can be held.
+    fn reachable_path(&self, from: &Vector3<f64>, to: &Vector3<f64>) -> Result<(), Refusal> {
+        for k in 1..=8 {
+            let th = from + (to - from) * (k as f64 / 8.0);
+            self.workspace
+                .check(&th)
+                .map_err(|_| Refusal::Unreachable)?;
+        }
+        Ok(())
+    }
+
+    /// A hold at `target` in {S}: the move there at the present carrier
+    /// attitude, and the hold at every corner of the carrier's roll and pitch.
+    fn reachable_world(
+        &self,
+        target: &Vector3<f64>,
+        from: &Ref,
+        ca: &CarrierAttitude,
+    ) -> Result<(), Refusal> {
+        let now = world_hold_ref(target, ca).theta_d;
+        self.reachable_path(&from.theta_d, &now)?;
+        for corner in 0..4 {
+            let pm = |bit: u32| if corner & (1 << bit) != 0 { 1.0 } else { -1.0 };
+            let tilted = CarrierAttitude {
+                theta_o: Vector3::new(pm(0) * self.tilt[0], pm(1) * self.tilt[1], 0.0),
+                omega_o: Vector3::zeros(),
+                alpha_o: Vector3::zeros(),
+            };
+            let th = world_hold_ref(target, &tilted).theta_d;
+            self.workspace
+                .check(&th)
+                .map_err(|_| Refusal::Unreachable)?;
+        }
+        Ok(())
+    }
+
+    /// Eq. 53 with amplitude `a`: the move to its start and its corners.
+    fn reachable_sine(&self, from: &Vector3<f64>, a: f64) -> Result<(), Refusal> {
+        self.reachable_path(from, &Vector3::repeat(a))?;
+        for corner in 0..8 {
+            let pm = |bit: u32| if corner & (1 << bit) != 0 { a } else { -a };
+            let th = Vector3::new(pm(0), pm(1), pm(2));
+            self.workspace
+                .check(&th)
+                .map_err(|_| Refusal::Unreachable)?;
+        }
+        Ok(())
+    }
+}
+
+/// Z-Y-X Euler angles with |α|, |γ| ≤ 180° and |β| < 90°.
+fn in_euler_domain(t: &Vector3<f64>) -> Result<(), Refusal> {
+    let pi = core::f64::consts::PI;
+    if t.x.abs() <= pi && t.y.abs() < 0.5 * pi && t.z.abs() <= pi {
+        Ok(())
+    } else {
+        Err(Refusal::OutOfRange)
+    }
+}

@@ -130,6 +130,7 @@ impl Collector {
             }
         }
         self.run.check_liveness();
+        self.history.note_run(&self.run, now_ns);
         let hw = self.run.child(topology::hardware().name);
         let any_alive = self.run.children.values().any(|c| c.alive);
         let wanted = if !self.run.supervisor_alive {

@@ -64,6 +64,8 @@ struct ProcHistory {
 pub struct History {
     started_ns: u64,
     procs: BTreeMap<&'static str, ProcHistory>,
+    /// Per child: its present pid and when the monitor first saw it.
+    first_seen: BTreeMap<String, (u32, u64)>,
     torque: Option<(TorqueCmd, u64)>,
     plant: Option<(PlantSnapshot, u64)>,
     status: Option<(OpStatus, u64)>,
@@ -76,6 +78,7 @@ impl History {
         History {
             started_ns: now_ns,
             procs: BTreeMap::new(),
+            first_seen: BTreeMap::new(),
             torque: None,
             plant: None,
             status: None,
@@ -91,6 +94,21 @@ impl History {
     /// True once any `diag/stats` sample was taken.
     pub fn has_stats(&self) -> bool {
         self.procs.values().any(|p| p.last.is_some())
+    }
+
+    /// Notes the children of `run` at `now_ns`: a pid not seen before (a
+    /// start or a restart) gets its grace before it counts as stale from
+    /// now, not from when the monitor started.
+    pub fn note_run(&mut self, run: &RunInfo, now_ns: u64) {
+        for (name, c) in &run.children {
+            if self
+                .first_seen
+                .get(name)
+                .is_none_or(|(pid, _)| *pid != c.pid)
+            {
+                self.first_seen.insert(name.clone(), (c.pid, now_ns));
+            }
+        }
     }
 
     /// Takes a `diag/stats` sample received at `now_ns` if it is the
@@ -202,9 +220,17 @@ impl History {
             .procs
             .get(spec.name)
             .filter(|h| child.is_some_and(|c| c.pid == h.pid));
+        // Since the heartbeat last advanced; before the first one, since
+        // the monitor first saw this pid.
+        let first_seen = self
+            .first_seen
+            .get(spec.name)
+            .filter(|(pid, _)| child.is_some_and(|c| c.pid == *pid))
+            .map_or(self.started_ns, |(_, t)| *t);
         let since_advance = h
             .and_then(|h| h.heartbeat)
-            .map_or(self.started_ns, |(_, t)| t.max(self.started_ns));
+            .map_or(first_seen, |(_, t)| t)
+            .max(self.started_ns);
         let since_advance_ns = now_ns.saturating_sub(since_advance);
         let state = match child {
             None => ProcState::Pending,
@@ -430,6 +456,21 @@ mod tests {
         assert_eq!(e2.cycles, Some(3));
         assert_eq!(e2.cycle_rate_hz, None); // one point
         assert_eq!(e2.state, ProcState::Running);
+
+        // A restarted allocator with no heartbeat yet: its grace counts
+        // from when its pid was first seen.
+        r2.children.get_mut(topology::ALLOCATOR).unwrap().pid += 100;
+        h.note_run(&r2, t);
+        let at = |dt_ms: u64| {
+            let s = h.snapshot(&r2, Link::Connected, None, t + dt_ms * MS, Windows::LIVE);
+            s.processes
+                .iter()
+                .find(|p| p.name == topology::ALLOCATOR)
+                .unwrap()
+                .state
+        };
+        assert_eq!(at(300), ProcState::Running);
+        assert_eq!(at(600), ProcState::Stale);
     }
 
     #[test]
@@ -464,7 +505,7 @@ mod tests {
         st.command_seq = 42;
         st.issuer_pid = 777;
         st.command_mode = OpMode::CarrierHold as u32;
-        st.command_target = [0.0, 1e300, 0.0];
+        st.command_target = [0.0, 1e307, 0.0];
         st.accepted = 0;
         st.reason = Refusal::OutOfRange as u32;
         h.take_status(st, 7);
@@ -493,7 +534,7 @@ mod tests {
         assert_eq!(cmd.mode, "carrier-hold");
         assert!(!cmd.accepted);
         assert_eq!(cmd.refusal.as_deref(), Some("out-of-range"));
-        assert_eq!(cmd.target_deg[1], None); // 1e300 rad is inf degrees
+        assert_eq!(cmd.target_deg[1], None); // 1e307 rad is inf degrees
                                              // The JSON of it: nulls for what is not finite.
         let v = serde_json::to_value(&s).unwrap();
         assert_eq!(v["platform"]["attitude_deg"][1], serde_json::Value::Null);

@@ -117,8 +117,8 @@ fn process_table(s: &Snapshot, color: bool) -> Table<'static> {
     );
     let rows: Vec<Row<'static>> = s.processes.iter().map(|p| process_row(p, color)).collect();
     let title = format!(
-        " processes · compute p50/p99, input age p99: µs, last 1 s · miss, lost: {:.0} s ",
-        s.count_window_s.ceil()
+        " processes · compute p50/p99, input age p99: µs, last 1 s · miss, lost: {} s ",
+        fmt_secs(s.count_window_s)
     );
     Table::new(rows, COLUMNS.map(Constraint::Length))
         .header(header)
@@ -148,6 +148,15 @@ fn process_row(p: &ProcessRow, color: bool) -> Row<'static> {
         right(opt(p.deadline_misses.map(fmt_count))),
         right(opt(p.lost.map(fmt_count))),
     ])
+}
+
+/// Seconds, whole when they nearly are (10), else with a tenth (1.2).
+pub fn fmt_secs(s: f64) -> String {
+    if (s - s.round()).abs() < 0.05 {
+        format!("{s:.0}")
+    } else {
+        format!("{s:.1}")
+    }
 }
 
 /// A rate in Hz, whole.
@@ -182,10 +191,12 @@ pub fn fmt_count(n: u64) -> String {
     }
 }
 
-/// An angle in degrees, signed, 3 decimals, or "—".
+/// An angle in degrees, signed, 3 decimals (absurd ones in exponent
+/// form, so they keep their column), or "—".
 pub fn fmt_deg(d: Option<f64>) -> String {
     match d {
-        Some(d) if d.is_finite() => format!("{d:+.3}°"),
+        Some(d) if d.is_finite() && d.abs() < 100_000.0 => format!("{d:+.3}°"),
+        Some(d) if d.is_finite() => format!("{d:+.1e}°"),
         _ => NONE.to_string(),
     }
 }
@@ -506,11 +517,16 @@ mod tests {
         assert_eq!(fmt_us(250_000.0).as_deref(), Some("0.2s"));
         assert_eq!(fmt_us(f64::NAN), None);
         assert_eq!(fmt_rate(f64::INFINITY), None);
+        assert_eq!(
+            (fmt_secs(10.0), fmt_secs(9.98), fmt_secs(1.2)),
+            ("10".into(), "10".into(), "1.2".into())
+        );
         assert_eq!(fmt_count(99_999), "99999");
         assert_eq!(fmt_count(123_456), "123k");
         assert!(fmt_count(u64::MAX).ends_with('M'));
         assert_eq!(fmt_deg(Some(-0.5)), "-0.500°");
         assert_eq!(fmt_deg(Some(f64::NAN)), NONE);
+        assert_eq!(fmt_deg(Some(5.7e301)), "+5.7e301°");
         assert_eq!(fmt_deg(None), NONE);
     }
 }

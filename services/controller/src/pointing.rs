@@ -550,14 +550,15 @@ impl Pointing {
             }
         };
         let to = gen.at(t0, &ca, scenario);
+        let resume = Resume {
+            gen: self.final_gen(),
+            state: self.state,
+            target: self.target,
+        };
         self.push(gen, &from, &to, t0, slew)?;
         if mode == OpMode::Park {
             if self.park == Park::None {
-                self.resume = Resume {
-                    gen: self.final_gen(),
-                    state: self.state,
-                    target: self.target,
-                };
+                self.resume = resume;
             }
             self.park = Park::Parking { arrived: None };
         } else {

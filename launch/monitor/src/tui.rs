@@ -27,9 +27,41 @@ pub const WIDTH: u16 = 80;
 /// Not known, or not a finite number.
 pub const NONE: &str = "—";
 
-/// The widths of the process table's columns (with the spacing of 1, 80
-/// columns in all).
-const COLUMNS: [u16; 11] = [12, 7, 7, 10, 3, 5, 5, 5, 6, 5, 5];
+/// The process table's columns and their widths (with the spacing of 1,
+/// 80 columns in all).
+const COLUMNS: [(&str, u16); 11] = [
+    ("process", 12),
+    ("state", 7),
+    ("pid", 7),
+    ("epoch", 10),
+    ("rst", 3),
+    ("Hz", 5),
+    ("p50", 5),
+    ("p99", 5),
+    ("age99", 6),
+    ("miss", 5),
+    ("lost", 5),
+];
+/// Which columns stay, most important first, when the terminal is
+/// narrower than 80: a column that does not fit whole is left out rather
+/// than cut (a cut pid is a wrong pid).
+const COLUMN_PRIORITY: [usize; 11] = [0, 1, 5, 7, 9, 10, 2, 6, 8, 4, 3];
+
+/// The indices of the columns that fit in `width`, in table order.
+pub fn visible_columns(width: u16) -> Vec<usize> {
+    let mut used = 0u16;
+    let mut keep: Vec<usize> = Vec::with_capacity(COLUMNS.len());
+    for (k, &i) in COLUMN_PRIORITY.iter().enumerate() {
+        let need = COLUMNS[i].1 + u16::from(k > 0);
+        if k > 0 && used + need > width {
+            continue;
+        }
+        used += need;
+        keep.push(i);
+    }
+    keep.sort_unstable();
+    keep
+}
 
 /// Draws `s` on the whole frame.
 pub fn draw(f: &mut Frame<'_>, s: &Snapshot) {
@@ -42,7 +74,7 @@ pub fn draw(f: &mut Frame<'_>, s: &Snapshot) {
     ])
     .areas(f.area());
     f.render_widget(Paragraph::new(title_line(s, color)), title);
-    f.render_widget(process_table(s, color), procs);
+    f.render_widget(process_table(s, color, procs.width), procs);
     draw_platform(f, platform, s, color);
     f.render_widget(Paragraph::new(key_line(s, color)), keys);
 }
@@ -108,25 +140,38 @@ fn key_line(s: &Snapshot, color: bool) -> Line<'static> {
     Line::from(spans)
 }
 
-fn process_table(s: &Snapshot, color: bool) -> Table<'static> {
-    let header = Row::new(
-        [
-            "process", "state", "pid", "epoch", "rst", "Hz", "p50", "p99", "age99", "miss", "lost",
-        ]
-        .map(|h| Cell::from(h).style(Style::new().add_modifier(Modifier::BOLD))),
-    );
-    let rows: Vec<Row<'static>> = s.processes.iter().map(|p| process_row(p, color)).collect();
+fn process_table(s: &Snapshot, color: bool, width: u16) -> Table<'static> {
+    let cols = visible_columns(width);
+    let bold = Style::new().add_modifier(Modifier::BOLD);
+    let header = Row::new(cols.iter().map(|&i| Cell::from(COLUMNS[i].0).style(bold)));
+    let rows: Vec<Row<'static>> = s
+        .processes
+        .iter()
+        .map(|p| {
+            let mut cells = process_cells(p, color);
+            let kept: Vec<Cell<'static>> = cols
+                .iter()
+                .filter_map(|&i| cells.get_mut(i).map(std::mem::take))
+                .collect();
+            Row::new(kept)
+        })
+        .collect();
     let title = format!(
         " processes · compute p50/p99, input age p99: µs, last 1 s · miss, lost: {} s ",
         fmt_secs(s.count_window_s)
     );
-    Table::new(rows, COLUMNS.map(Constraint::Length))
+    let widths: Vec<Constraint> = cols
+        .iter()
+        .map(|&i| Constraint::Length(COLUMNS[i].1))
+        .collect();
+    Table::new(rows, widths)
         .header(header)
         .column_spacing(1)
         .block(Block::new().borders(Borders::TOP).title(title))
 }
 
-fn process_row(p: &ProcessRow, color: bool) -> Row<'static> {
+/// The cells of one process, one per entry of [`COLUMNS`].
+fn process_cells(p: &ProcessRow, color: bool) -> Vec<Cell<'static>> {
     let state_color = match p.state {
         ProcState::Running => Color::Green,
         ProcState::Stale => Color::Yellow,
@@ -135,7 +180,7 @@ fn process_row(p: &ProcessRow, color: bool) -> Row<'static> {
     };
     let opt = |v: Option<String>| v.unwrap_or_else(|| NONE.to_string());
     let right = |t: String| Cell::from(Line::from(t).right_aligned());
-    Row::new(vec![
+    vec![
         Cell::from(p.name.clone()),
         Cell::from(Span::styled(p.state.name(), style(color, state_color))),
         right(opt(p.pid.map(|x| x.to_string()))),
@@ -147,7 +192,7 @@ fn process_row(p: &ProcessRow, color: bool) -> Row<'static> {
         right(opt(p.input_age_p99_us.and_then(fmt_us))),
         right(opt(p.deadline_misses.map(fmt_count))),
         right(opt(p.lost.map(fmt_count))),
-    ])
+    ]
 }
 
 /// Seconds, whole when they nearly are (10), else with a tenth (1.2).
@@ -507,6 +552,24 @@ mod tests {
             );
             let _ = render_text(&s, w, h);
         }
+    }
+
+    #[test]
+    fn narrow_terminals_drop_whole_columns() {
+        assert_eq!(visible_columns(80), (0..11).collect::<Vec<_>>());
+        assert_eq!(visible_columns(200).len(), 11);
+        // 79: the epoch (the least important) goes.
+        assert_eq!(visible_columns(79), vec![0, 1, 2, 4, 5, 6, 7, 8, 9, 10]);
+        assert_eq!(visible_columns(40), vec![0, 1, 5, 7, 9]);
+        assert_eq!(visible_columns(0), vec![0]);
+        let lines = render_text(&snapshot(), 60, 24);
+        let row = lines
+            .iter()
+            .find(|l| l.starts_with("sim-hardware"))
+            .unwrap();
+        // Whole pids, no epoch column.
+        assert!(row.contains(" 4194304 "), "{row}");
+        assert!(!row.contains("4294967295"), "{row}");
     }
 
     #[test]

@@ -70,7 +70,8 @@ macro_rules! trace_row {
                 writeln!(w, "{}", self.flags)
             }
 
-            fn parse_csv(line: &str) -> Result<Self, String> {
+            /// One row from a CSV line as `write_csv` writes it.
+            pub fn parse_csv(line: &str) -> Result<Self, String> {
                 let mut it = line.split(',');
                 let mut field = |name: &str| {
                     it.next()

@@ -154,7 +154,18 @@ impl Collector {
                 .is_none_or(|t| now_ns.saturating_sub(t) >= RETRY_NS);
             if due {
                 self.last_attempt_ns = Some(now_ns);
-                match Ports::open(&self.run.prefix) {
+                // iceoryx2 cleans dead nodes of the prefix when a node is
+                // created, and its cleanup may panic on a torn resource
+                // (cf. iceoryx2 #1880): a failure to retry, not a crash.
+                let prefix = self.run.prefix.as_str();
+                let opened =
+                    std::panic::catch_unwind(|| Ports::open(prefix)).unwrap_or_else(|_| {
+                        Err(IpcError::Node {
+                            node: NODE_NAME.to_string(),
+                            reason: "iceoryx2 panicked while creating the node".into(),
+                        })
+                    });
+                match opened {
                     Ok(p) => {
                         self.ports = Some(p);
                         self.error = None;

@@ -65,6 +65,9 @@ pub struct TopArgs {
 /// `stillwater top`: returns the exit code (1 with a message on stderr when
 /// no stack runs or nothing arrives).
 pub fn cmd_top(a: &TopArgs) -> anyhow::Result<i32> {
+    // SIGTERM/SIGINT end the loops cleanly (the terminal restored, the
+    // node dropped), also before the node (which installs it too) exists.
+    runtime::shutdown::install();
     let dir = match run::locate(a.run.as_deref()) {
         Ok(d) => d,
         Err(msg) => return Ok(fail(&msg)),

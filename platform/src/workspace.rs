@@ -151,7 +151,8 @@ impl Workspace {
         for i in 0..4 {
             // the cable's direction in {P}, against its side at home
             let side = self.home_side[i];
-            if !(side * (r.transpose() * cables.u_o[i]).z >= min_sin) {
+            let out_of_plane = side * (r.transpose() * cables.u_o[i]).z;
+            if out_of_plane.is_nan() || out_of_plane < min_sin {
                 return Err(Unreachable::Geometry);
             }
         }

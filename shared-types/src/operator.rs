@@ -280,7 +280,7 @@ mod tests {
         assert_eq!(core::mem::size_of::<OpCommand>(), 40 + 8 + 4 * 8);
         assert_eq!(
             core::mem::size_of::<OpStatus>(),
-            40 + 8 + 8 + 4 * 8 + 16 + 8 * 8 + 16
+            40 + 8 + 8 + 3 * 8 + 8 + 16 + 3 * 8 + 8 + 3 * 8 + 16
         );
     }
 }

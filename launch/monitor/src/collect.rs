@@ -12,6 +12,10 @@
 //! it is alive; sim-hardware ends the run first, and the drain grace that
 //! follows is the monitor's time to drop its node.
 //!
+//! The operator's last answer also comes from the run's `operator.jsonl`
+//! (its last line), so a command answered before the monitor subscribed
+//! is shown too.
+//!
 //! Only the present instances' samples are taken: `diag/stats` by the pid
 //! in the sample, the others by the publisher's epoch in
 //! `supervisor.json` (the controller's for `ctrl/torque` and `op/status`,
@@ -37,6 +41,8 @@ const STATS_BUFFER: usize = 64;
 const STATUS_BUFFER: usize = 32;
 /// Buffer of the 1 kHz services: only the newest sample is wanted.
 const NEWEST_BUFFER: usize = 2;
+/// How much of the end of `operator.jsonl` is read for its last line.
+const JOURNAL_TAIL: u64 = 4096;
 /// Time between two attempts to subscribe after one failed.
 const RETRY_NS: u64 = 1_000_000_000;
 
@@ -72,6 +78,8 @@ pub struct Collector {
     link: Link,
     error: Option<String>,
     last_attempt_ns: Option<u64>,
+    /// The length of `operator.jsonl` when its last line was last read.
+    journal_len: u64,
 }
 
 impl Collector {
@@ -95,6 +103,7 @@ impl Collector {
             link: Link::Starting,
             error: None,
             last_attempt_ns: None,
+            journal_len: 0,
         })
     }
 
@@ -186,6 +195,7 @@ impl Collector {
     /// Takes everything the ports hold (the newest of each, every stats
     /// sample and every answer), received at `now_ns`.
     pub fn drain(&mut self, now_ns: u64) {
+        self.read_journal();
         let Some(p) = &self.ports else { return };
         let (history, run) = (&mut self.history, &self.run);
         let _ = p.stats.drain_each(|s| history.take_stats(&s, run, now_ns));
@@ -205,6 +215,30 @@ impl Collector {
             }
             ours
         });
+    }
+
+    /// The last line of `DIR/operator.jsonl` (the recorder's record of
+    /// every answered command) into the history, when the file grew.
+    fn read_journal(&mut self) {
+        use std::io::{Read, Seek, SeekFrom};
+        let path = self.dir.join("operator.jsonl");
+        let Ok(mut f) = std::fs::File::open(&path) else {
+            return;
+        };
+        let len = f.metadata().map_or(0, |m| m.len());
+        if len == self.journal_len {
+            return;
+        }
+        self.journal_len = len;
+        // Its tail: a line is a few hundred bytes.
+        let from = len.saturating_sub(JOURNAL_TAIL);
+        let mut tail = String::new();
+        if f.seek(SeekFrom::Start(from)).is_err() || f.read_to_string(&mut tail).is_err() {
+            return;
+        }
+        if let Some(last) = tail.lines().rev().find(|l| !l.trim().is_empty()) {
+            self.history.take_journal_line(last);
+        }
     }
 
     /// [`Self::check`], then [`Self::drain`].

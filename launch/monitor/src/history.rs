@@ -1,7 +1,9 @@
 //! What the monitor has seen of a run: per process the cumulative counters
 //! of its recent `diag/stats` samples (12 s of them) and when its heartbeat
 //! last advanced, and the newest `ctrl/torque`, `hw/state`, `op/status`
-//! and answered command. [`History::snapshot`] turns it into a
+//! and answered command (or, for one answered before the monitor looked,
+//! the last line of the run's `operator.jsonl`, which the recorder writes).
+//! [`History::snapshot`] turns it into a
 //! [`Snapshot`] with the pure functions of [`crate::snapshot`].
 //!
 //! Samples are taken by value with the monitor's time of receipt; nothing
@@ -70,6 +72,8 @@ pub struct History {
     plant: Option<(PlantSnapshot, u64)>,
     status: Option<(OpStatus, u64)>,
     answer: Option<(OpStatus, u64)>,
+    /// The last answer of `operator.jsonl`, and its stamp.
+    journal: Option<(CommandView, u64)>,
 }
 
 impl History {
@@ -83,6 +87,7 @@ impl History {
             plant: None,
             status: None,
             answer: None,
+            journal: None,
         }
     }
 
@@ -171,6 +176,14 @@ impl History {
             self.answer = Some((s, now_ns));
         }
         self.status = Some((s, now_ns));
+    }
+
+    /// Takes the last answer of the run's `operator.jsonl` (one line of
+    /// it; see [`journal_answer`]).
+    pub fn take_journal_line(&mut self, line: &str) {
+        if let Some(j) = journal_answer(line) {
+            self.journal = Some(j);
+        }
     }
 
     /// The snapshot at `now_ns` of `run` (with its liveness as last
@@ -284,9 +297,18 @@ impl History {
         if let Some((s, at)) = self.status {
             p.status = Some(status_view(&s, age(at)));
         }
-        if let Some((s, at)) = self.answer {
-            p.last_command = Some(command_view(&s, age(at)));
-        }
+        // The newer of the answer seen and the journal's last one.
+        let seen = self
+            .answer
+            .map(|(s, at)| (command_view(&s, age(at)), s.header.stamp_ns));
+        let journal = self.journal.clone().map(|(mut c, stamp)| {
+            c.age_s = age(stamp);
+            (c, stamp)
+        });
+        p.last_command = match (seen, journal) {
+            (Some(a), Some(j)) => Some(if j.1 > a.1 { j.0 } else { a.0 }),
+            (a, j) => a.or(j).map(|(c, _)| c),
+        };
         p
     }
 }
@@ -301,6 +323,35 @@ pub fn target_frame(state: Option<PointingState>) -> Option<&'static str> {
         | PointingState::Unparking => Some("O"),
         PointingState::Scenario | PointingState::TrackSine => None,
     }
+}
+
+/// One line of `operator.jsonl` (the recorder's record of an answer,
+/// degrees already) as a command view (its age 0) and its stamp
+/// (CLOCK_MONOTONIC ns of the answer); `None` if it is not one.
+pub fn journal_answer(line: &str) -> Option<(CommandView, u64)> {
+    let v: serde_json::Value = serde_json::from_str(line.trim()).ok()?;
+    let stamp = v["stamp_ns"].as_u64()?;
+    let accepted = v["accepted"].as_bool()?;
+    let num = |x: &serde_json::Value| x.as_f64().filter(|f| f.is_finite());
+    let target = |i: usize| num(&v["target_deg"][i]);
+    let mode = match v["command"].as_str() {
+        Some(m) if m != "unknown" => m.to_string(),
+        _ => format!("code {}", v["command_code"].as_u64().unwrap_or(0)),
+    };
+    let view = CommandView {
+        seq: v["seq"].as_u64().unwrap_or(0),
+        issuer_pid: v["issuer_pid"]
+            .as_u64()
+            .and_then(|p| u32::try_from(p).ok())
+            .unwrap_or(0),
+        mode,
+        target_deg: [target(0), target(1), target(2)],
+        slew_deg_s: num(&v["slew_deg_s"]),
+        accepted,
+        refusal: (!accepted).then(|| v["reason"].as_str().unwrap_or("unknown").to_string()),
+        age_s: 0.0,
+    };
+    Some((view, stamp))
 }
 
 fn status_view(s: &OpStatus, age_s: f64) -> StatusView {
@@ -540,6 +591,24 @@ mod tests {
         assert_eq!(v["platform"]["attitude_deg"][1], serde_json::Value::Null);
         assert_eq!(v["platform"]["last_command"]["refusal"], "out-of-range");
         assert_eq!(v["processes"][0]["state"], "pending");
+
+        // An older answer in the journal does not hide the one seen; a
+        // newer one does.
+        let line = |stamp: u64, cmd: &str| {
+            format!(
+                r#"{{"accepted":true,"command":"{cmd}","command_code":5,"issuer_pid":9,"reason":null,"seq":7,"slew_deg_s":0.0,"stamp_ns":{stamp},"state":"unparking","state_target_deg":[0.0,0.0,0.0],"t_s":14.4,"target_deg":[1.0,null,0.0]}}"#
+            )
+        };
+        h.take_journal_line(&line(0, "unpark"));
+        let s = h.snapshot(&r, Link::Connected, None, 1_000 * MS, Windows::LIVE);
+        assert_eq!(s.platform.last_command.unwrap().seq, 42);
+        h.take_journal_line(&line(900 * MS, "unknown"));
+        h.take_journal_line("not json"); // ignored
+        let s = h.snapshot(&r, Link::Connected, None, 1_000 * MS, Windows::LIVE);
+        let j = s.platform.last_command.unwrap();
+        assert_eq!((j.seq, j.mode.as_str(), j.accepted), (7, "code 5", true));
+        assert_eq!(j.target_deg, [Some(1.0), None, Some(0.0)]);
+        assert!((j.age_s - 0.1).abs() < 1e-9);
         assert_eq!(
             target_frame(Some(PointingState::Parked)),
             Some("O"),

@@ -588,7 +588,7 @@ impl Pointing {
         let max = self.cfg.slew_max_deg_s.to_radians();
         let min = self.cfg.slew_min_deg_s.to_radians();
         match asked {
-            x if x == 0.0 => Ok(max),
+            0.0 => Ok(max),
             x if (min..=max * (1.0 + 1e-12)).contains(&x) => Ok(x.min(max)),
             _ => Err(Refusal::OutOfRange),
         }

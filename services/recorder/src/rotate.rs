@@ -78,7 +78,7 @@ impl RotatingTrace {
             return self.writer.push(row);
         };
         let cycle = (row.t_s * 1000.0).round() as u64;
-        if cycle % u64::from(r.decimation.max(1)) != 0 {
+        if !cycle.is_multiple_of(u64::from(r.decimation.max(1))) {
             return Ok(());
         }
         self.writer.push(row)?;

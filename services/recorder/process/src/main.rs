@@ -216,7 +216,7 @@ impl Recorder {
         // A restart (the supervisor removed trace.csv before the first start)
         // goes on with the trace of the earlier instance.
         let cfg: Cfg = proc.config()?;
-        let writer = RotatingTrace::open(&dir, cfg.run.rotation())?;
+        let writer = RotatingTrace::open(dir, cfg.run.rotation())?;
         let operator = std::fs::OpenOptions::new()
             .create(true)
             .append(true)

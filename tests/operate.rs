@@ -3,8 +3,9 @@
 //! pointed with `stillwater cmd` (world-hold targets, a carrier-hold, park
 //! and unpark, each followed in the trace), refused commands of every kind
 //! (through the CLI, and crafted ones through the same client) changing
-//! nothing, `stillwater top --once --json` and the TUI in a
-//! pseudo-terminal reporting the stack, and SIGTERM ending it with exit 0,
+//! nothing, a killed controller coming back in the operator's mode,
+//! `stillwater top --once --json` and the TUI in a pseudo-terminal
+//! reporting the stack, and SIGTERM ending it with exit 0,
 //! a report with every answered command and nothing left in /dev/shm.
 //!
 //! The binaries are not built by `cargo test`: build them first with
@@ -158,6 +159,31 @@ fn an_operator_starts_points_watches_and_stops_the_platform() {
     assert_eq!(code, 0, "{err}");
     follow(&run, [1.0, 2.0, -5.0], 0.3, true, now_s(&run));
 
+    // a killed controller comes back in the operator's mode, at its target
+    let epoch =
+        |run: &Path| json(&run.join("supervisor.json"))["children"]["controller"]["epoch"].clone();
+    let before_kill = epoch(&run);
+    let inject = run_with_timeout(
+        Command::new(bin("stillwater"))
+            .args(["inject", "controller", "--signal", "KILL", "--run"])
+            .arg(&run),
+        T,
+    );
+    assert!(
+        inject.status.success(),
+        "{}",
+        String::from_utf8_lossy(&inject.stderr)
+    );
+    wait_for("the controller's restart", T, || {
+        (epoch(&run) != before_kill && status(&run)["cycle"].as_u64().unwrap_or(0) > 0)
+            .then_some(())
+    });
+    let s = status(&run);
+    assert_eq!(s["state"], "carrier-hold", "{s}");
+    let t = s["target_deg"].as_array().unwrap();
+    assert!((t[2].as_f64().unwrap() + 5.0).abs() < 1e-9, "{s}");
+    follow(&run, [1.0, 2.0, -5.0], 0.3, true, now_s(&run));
+
     // what the monitor sees
     let top = run_with_timeout(
         Command::new(bin("stillwater"))
@@ -255,6 +281,16 @@ fn an_operator_starts_points_watches_and_stops_the_platform() {
     for p in report["processes"].as_object().unwrap().values() {
         assert_eq!(p["code"], 0, "{p}");
     }
+    // the per-interval figures: at least the last interval, every process
+    let iv = std::fs::read_to_string(run.join("intervals.jsonl")).expect("intervals.jsonl");
+    let last: serde_json::Value = serde_json::from_str(iv.lines().last().unwrap()).unwrap();
+    assert!(
+        last["processes"]["controller"]["total_cycles"]
+            .as_u64()
+            .unwrap()
+            > 1000,
+        "{last}"
+    );
     assert!(shm_left(&prefix).is_empty(), "{:?}", shm_left(&prefix));
 }
 

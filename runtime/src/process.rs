@@ -89,9 +89,10 @@ pub struct ProcessArgs {
     /// absent: a fresh one is drawn).
     #[arg(long, value_name = "N")]
     pub epoch: Option<u32>,
-    /// sim-hardware only: resume the plant from this snapshot (JSON written
-    /// by the supervisor at a restart) and continue the clock at the cycle
-    /// after it, without waiting for the chain (the others are running).
+    /// A restart's state, written by the supervisor (JSON). sim-hardware:
+    /// resume the plant from this snapshot and continue the clock at the
+    /// cycle after it, without waiting for the chain (the others are
+    /// running). controller: the operator's mode and target in force.
     #[arg(long, value_name = "FILE")]
     pub resume: Option<PathBuf>,
 }

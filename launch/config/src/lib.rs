@@ -49,6 +49,9 @@ pub struct RunConfig {
     pub trace_segment_s: f64,
     /// Until stopped: rotated trace segments kept (the oldest is removed).
     pub trace_segments_kept: u32,
+    /// `stillwater run` writes one line of per-process figures to
+    /// `intervals.jsonl` this often (s).
+    pub stats_interval_s: f64,
 }
 
 impl Default for RunConfig {
@@ -60,6 +63,7 @@ impl Default for RunConfig {
             trace_decimation: 10,
             trace_segment_s: 600.0,
             trace_segments_kept: 12,
+            stats_interval_s: 60.0,
         }
     }
 }
@@ -192,6 +196,13 @@ impl LaunchConfig {
             return Err(ParamError::new(
                 "run.trace_segment_s",
                 "must be in [10, 86400] s",
+            ));
+        }
+        let iv = self.run.stats_interval_s;
+        if !(iv.is_finite() && (1.0..=3600.0).contains(&iv)) {
+            return Err(ParamError::new(
+                "run.stats_interval_s",
+                "must be in [1, 3600] s",
             ));
         }
         if !(1..=10_000).contains(&self.run.trace_segments_kept) {

@@ -40,6 +40,7 @@ use std::time::Duration;
 
 pub mod children;
 pub mod inject;
+pub mod intervals;
 pub mod logs;
 pub mod operator;
 pub mod registry;

@@ -68,9 +68,11 @@ fn clear_run_files(dir: &Path) -> anyhow::Result<()> {
         let stale = n == "trace.csv"
             || recorder::rotate::segment_index(&n).is_some()
             || n == "operator.jsonl"
+            || n == "intervals.jsonl"
             || n == "report.json"
             || n == "supervisor.json"
             || n == "sim-hardware.resume.json"
+            || n == "controller.resume.json"
             || names.iter().any(|p| {
                 n.strip_prefix(p).is_some_and(|rest| {
                     rest == ".ready"
@@ -117,6 +119,11 @@ pub fn run(cfg: &LaunchConfig, opts: &RunOpts) -> anyhow::Result<RunOutcome> {
     registry::register_run(&prep.dir_abs, &prefix);
     let duration = (!cfg.run.until_stopped).then_some(cfg.run.duration_s);
     let mut sup = Supervisor::new(&cfg.supervisor, duration, ipc, prep.plan);
+    sup.intervals = Some(crate::intervals::Intervals::new(
+        &prep.dir_abs,
+        cfg.run.stats_interval_s,
+        runtime::clock::monotonic_ns(),
+    ));
     let stop = start_and_supervise(&mut stack, &mut sup);
     let mut exit_code = stop_stack(
         &mut stack,
@@ -131,6 +138,9 @@ pub fn run(cfg: &LaunchConfig, opts: &RunOpts) -> anyhow::Result<RunOutcome> {
 
     // The supervisor's own node last: then every node is gone.
     sup.drain(&stack);
+    if let Some(iv) = sup.intervals.as_mut() {
+        iv.finish(runtime::clock::monotonic_ns());
+    }
     sup.ipc = None;
     let _ = std::fs::remove_file(registry::registry_file());
     // (A fault with no command after it at all keeps `outage_ms: null`.)

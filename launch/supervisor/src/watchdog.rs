@@ -14,9 +14,9 @@ use launch_report::faults::FaultRecord;
 use nix::sys::signal::Signal;
 use runtime::clock::monotonic_ns;
 use runtime::ipc::{remove_dead_nodes, Input, IpcError, IpcNode};
-use shared_types::services::{DIAG_STATS, HW_STATE, HW_WINCH_CMD};
+use shared_types::services::{DIAG_STATS, HW_STATE, HW_WINCH_CMD, OP_STATUS};
 use shared_types::topology;
-use shared_types::{PlantSnapshot, Stats, WinchCmd};
+use shared_types::{OpStatus, PlantSnapshot, Stats, WinchCmd};
 
 use crate::children::{describe, Stack, Stop};
 use crate::{HW_EXTRA_TIMEOUT, POLL, READY_TIMEOUT};
@@ -39,18 +39,20 @@ pub struct Ipc {
     stats: Input<Stats>,
     state: Input<PlantSnapshot>,
     cmds: Input<WinchCmd>,
+    status: Input<OpStatus>,
     // Dropped last: the ports above belong to it.
     _node: IpcNode,
 }
 
 impl Ipc {
-    /// Opens the supervisor's node and its three polled inputs.
+    /// Opens the supervisor's node and its four polled inputs.
     pub fn new(prefix: &str) -> Result<Self, IpcError> {
         let node = IpcNode::new("supervisor", Some(prefix))?;
         Ok(Ipc {
             stats: node.input_polled(DIAG_STATS, 64)?,
             state: node.input_polled(HW_STATE, 16)?,
             cmds: node.input_polled(HW_WINCH_CMD, 256)?,
+            status: node.input_polled(OP_STATUS, 16)?,
             _node: node,
         })
     }
@@ -122,6 +124,11 @@ pub struct Supervisor<'c> {
     outages: Vec<OpenOutage>,
     last_cmd_stamp: Option<u64>,
     snapshot: Option<PlantSnapshot>,
+    /// The controller's last `op/status` (its present epoch): what a
+    /// restarted controller resumes.
+    pointing: Option<OpStatus>,
+    /// `intervals.jsonl` (none: not written).
+    pub intervals: Option<crate::intervals::Intervals>,
     /// When supervision started (ns).
     pub t0_ns: u64,
     hw_down_ns: u64,
@@ -156,6 +163,17 @@ fn stop_signalled(st: ExitStatus) -> bool {
     false
 }
 
+/// The pointing a restarted controller takes up from the last status of
+/// the one that died (none for a run still on its launch scenario).
+fn pointing_resume(s: &OpStatus) -> Option<controller::PointingResume> {
+    let state = shared_types::PointingState::from_code(s.state)?;
+    (state != shared_types::PointingState::Scenario).then(|| controller::PointingResume {
+        state: state.name().to_string(),
+        target_rad: s.target,
+        slew_rad_s: s.slew_rad_s,
+    })
+}
+
 /// True for the processes the drives depend on (an observer such as the
 /// recorder is restarted without an outage).
 fn is_on_control_path(name: &str) -> bool {
@@ -185,6 +203,8 @@ impl<'c> Supervisor<'c> {
             outages: Vec::new(),
             last_cmd_stamp: None,
             snapshot: None,
+            pointing: None,
+            intervals: None,
             t0_ns: monotonic_ns(),
             hw_down_ns: 0,
         }
@@ -242,6 +262,9 @@ impl<'c> Supervisor<'c> {
             if stack.procs[i].pid != s.pid || w.phase != Phase::Running {
                 continue;
             }
+            if let Some(iv) = self.intervals.as_mut() {
+                iv.observe(&s);
+            }
             match w.heartbeat {
                 Some((hb, _)) if s.heartbeat <= hb => {}
                 _ => w.heartbeat = Some((s.heartbeat, now)),
@@ -255,6 +278,13 @@ impl<'c> Supervisor<'c> {
         let ours = |s: &PlantSnapshot| Some(s.header.epoch) == hw_epoch && s.is_finite();
         while let Ok(Some(s)) = ipc.state.drain_valid(ours) {
             self.snapshot = Some(s);
+        }
+        let ctl_epoch = stack
+            .index(topology::CONTROLLER)
+            .map(|i| stack.procs[i].epoch);
+        let theirs = |s: &OpStatus| Some(s.header.epoch) == ctl_epoch;
+        while let Ok(Some(s)) = ipc.status.drain_valid(theirs) {
+            self.pointing = Some(s);
         }
         let mut stamps: Vec<u64> = Vec::new();
         let _ = ipc.cmds.drain_each(|c| {
@@ -431,6 +461,17 @@ impl<'c> Supervisor<'c> {
                 .map_err(|e| Stop::Failed(format!("cannot write {}: {e}", file.display())))?;
             resume = Some(file);
         }
+        if name == topology::CONTROLLER {
+            // The operator's pointing in force when it died.
+            self.drain(stack);
+            if let Some(r) = self.pointing.as_ref().and_then(pointing_resume) {
+                let file = stack.dir.join("controller.resume.json");
+                let text = serde_json::to_string_pretty(&r).unwrap_or_default() + "\n";
+                std::fs::write(&file, text)
+                    .map_err(|e| Stop::Failed(format!("cannot write {}: {e}", file.display())))?;
+                resume = Some(file);
+            }
+        }
         let p = stack.start(name, resume.as_deref(), true)?;
         let now = monotonic_ns();
         tracing::info!(
@@ -556,6 +597,9 @@ impl<'c> Supervisor<'c> {
                 return Ended::Stopped(Stop::Interrupted);
             }
             self.drain(stack);
+            if let Some(iv) = self.intervals.as_mut() {
+                iv.tick(monotonic_ns());
+            }
             self.inject(stack);
             match self.check(stack) {
                 Ok(true) => return Ended::Finished,

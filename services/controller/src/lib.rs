@@ -11,7 +11,7 @@ pub mod pointing;
 pub mod reference;
 
 pub use config::{ControllerConfig, Kind, SurfaceInit, Switching};
-pub use pointing::{expected_disturbance, OperatorConfig, Pointing};
+pub use pointing::{expected_disturbance, OperatorConfig, Pointing, PointingResume};
 pub use reference::{CarrierAttitude, Ref, Reference, ReferenceConfig, Scenario, Shaping};
 
 use laws::{ControlLaw, Digftsmc, Gftsmc, Plant, Smc};
@@ -159,6 +159,14 @@ impl ControllerStage {
                 {
                     self.law.start_at_zero_surface();
                 }
+                let ca = CarrierAttitude {
+                    theta_o: v3(est.theta_o),
+                    omega_o: v3(est.omega_o),
+                    alpha_o: v3(est.alpha_o),
+                };
+                let t = cycle as f64 * period;
+                self.pointing
+                    .begin_at(&v3(est.theta), t, &ca, &self.reference);
                 period
             }
         };
@@ -226,6 +234,12 @@ impl ControllerStage {
     /// The pointing (mode, target, moves).
     pub fn pointing(&self) -> &Pointing {
         &self.pointing
+    }
+
+    /// Takes up the operator's pointing of the controller this one
+    /// replaces (see [`Pointing::resume`]), from the first estimate on.
+    pub fn resume_pointing(&mut self, r: &pointing::PointingResume) -> Result<(), String> {
+        self.pointing.resume(r)
     }
 
     /// Judges and carries out the operator's command `cmd` at `now_ns`

@@ -147,6 +147,20 @@ pub fn expected_disturbance(
     }
 }
 
+/// The operator's mode and target in force, handed to a restarted
+/// controller (`--resume FILE`, written by the supervisor from the last
+/// `op/status` of the controller that died), so that a restart does not
+/// drop the operator's pointing back to the launch file's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PointingResume {
+    /// `PointingState::name()` of the state in force.
+    pub state: String,
+    /// Its target (rad), in the state's frame.
+    pub target_rad: [f64; 3],
+    /// The slew-rate limit in force (rad/s).
+    pub slew_rad_s: f64,
+}
+
 /// What the controller follows.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Gen {
@@ -299,6 +313,8 @@ pub struct Pointing {
     last_ca: CarrierAttitude,
     last_ref: Option<Ref>,
     restart_pending: bool,
+    /// A restart's pointing, taken up at the first estimate.
+    resumed: Option<(PointingState, Vector3<f64>, f64)>,
     accepted: u64,
     refused: u64,
 }
@@ -348,9 +364,95 @@ impl Pointing {
             },
             last_ref: None,
             restart_pending: false,
+            resumed: None,
             accepted: 0,
             refused: 0,
         }
+    }
+
+    /// Takes up the pointing `r` of the controller this one replaces (a
+    /// restart). Refused, with the reason, when it names no state or its
+    /// numbers are not usable: the launch file's pointing stays.
+    pub fn resume(&mut self, r: &PointingResume) -> Result<(), String> {
+        let state = PointingState::ALL
+            .into_iter()
+            .find(|s| s.name() == r.state)
+            .ok_or_else(|| format!("unknown state {:?}", r.state))?;
+        let target = v3(r.target_rad);
+        let max = self.cfg.slew_max_deg_s.to_radians();
+        if !target.iter().all(|x| x.is_finite()) || in_euler_domain(&target).is_err() {
+            return Err(format!("target {:?} rad is not usable", r.target_rad));
+        }
+        let slew = if r.slew_rad_s.is_finite() && r.slew_rad_s > 0.0 {
+            r.slew_rad_s.min(max)
+        } else {
+            max
+        };
+        if state != PointingState::Scenario {
+            self.resumed = Some((state, target, slew));
+        }
+        Ok(())
+    }
+
+    /// The first cycle of a resumed controller, at the estimated attitude
+    /// `theta` (relative to {O}): the reference starts there (no jump
+    /// whatever the platform did while no controller ran) and is blended
+    /// into the resumed mode at its slew; a parked platform stays parked.
+    pub fn begin_at(
+        &mut self,
+        theta: &Vector3<f64>,
+        t: f64,
+        ca: &CarrierAttitude,
+        scenario: &Reference,
+    ) {
+        let Some((state, target, slew)) = self.resumed.take() else {
+            return;
+        };
+        let stow = v3(self.cfg.stow_deg).map(f64::to_radians);
+        let here = Gen::Carrier(*theta);
+        self.base = here;
+        self.blends = [None; MAX_BLENDS];
+        self.slew = slew;
+        let (gen, park, state, target) = match state {
+            PointingState::WorldHold => (Gen::World(target), Park::None, state, target),
+            PointingState::CarrierHold => (Gen::Carrier(target), Park::None, state, target),
+            PointingState::TrackSine => (
+                Gen::Sine {
+                    a: self.amplitude,
+                    t0: t,
+                },
+                Park::None,
+                state,
+                Vector3::zeros(),
+            ),
+            PointingState::Parked => {
+                // the drives hold the cables: stay braked where it is held
+                self.base = Gen::Carrier(stow);
+                self.park = Park::Parked;
+                self.state = PointingState::Parked;
+                self.target = stow;
+                return;
+            }
+            // parking goes on; unparking ends at stow, in carrier-hold
+            PointingState::Parking => (
+                Gen::Carrier(stow),
+                Park::Parking { arrived: None },
+                PointingState::Parking,
+                stow,
+            ),
+            PointingState::Unparking | PointingState::Scenario => (
+                Gen::Carrier(stow),
+                Park::None,
+                PointingState::CarrierHold,
+                stow,
+            ),
+        };
+        let from = here.at(t, ca, scenario);
+        let to = gen.at(t, ca, scenario);
+        let _ = self.push(gen, &from, &to, t, slew);
+        self.park = park;
+        self.state = state;
+        self.target = target;
     }
 
     /// The state in force.

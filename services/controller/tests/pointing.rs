@@ -320,3 +320,57 @@ fn a_launch_scenario_is_followed_exactly_until_a_command_comes() {
         scenario.at(0.3, &still())
     );
 }
+
+#[test]
+fn a_restarted_controller_resumes_the_pointing_from_where_the_platform_is() {
+    use controller::PointingResume;
+    let mut r = Rig::new();
+    let resume = PointingResume {
+        state: "carrier-hold".into(),
+        target_rad: [0.0, 0.0, 8f64.to_radians()],
+        slew_rad_s: 10f64.to_radians(),
+    };
+    assert_eq!(r.p.resume(&resume), Ok(()));
+    // the platform drifted to 7.5° while no controller ran
+    let here = Vector3::new(0.0, 0.0, 7.5f64.to_radians());
+    r.cycle = 5000;
+    let t = r.cycle as f64 * DT;
+    r.p.begin_at(&here, t, &still(), &r.scenario);
+    let rows = r.run(1.0);
+    assert!(
+        (rows[0].1.theta_d - here).amax() < 1e-6,
+        "the reference jumped"
+    );
+    let last = rows.last().unwrap().1.theta_d.z.to_degrees();
+    assert!((last - 8.0).abs() < 1e-9, "{last}");
+    assert_eq!(r.p.state(), PointingState::CarrierHold);
+    assert!((r.p.slew() - 10f64.to_radians()).abs() < 1e-12);
+
+    // a parked platform stays parked (the drives hold the cables)
+    let mut r = Rig::new();
+    let parked = PointingResume {
+        state: "parked".into(),
+        target_rad: [0.0; 3],
+        slew_rad_s: 0.0,
+    };
+    assert_eq!(r.p.resume(&parked), Ok(()));
+    r.p.begin_at(&Vector3::zeros(), 0.0, &still(), &r.scenario);
+    assert!(r.run(0.1).iter().all(|x| x.2 & FLAG_PARK_BRAKE != 0));
+    assert_eq!(r.p.state(), PointingState::Parked);
+
+    // nonsense is refused and the launch file's pointing stays
+    let mut r = Rig::new();
+    let bad = PointingResume {
+        state: "flying".into(),
+        target_rad: [0.0; 3],
+        slew_rad_s: 0.0,
+    };
+    assert!(r.p.resume(&bad).is_err());
+    let nan = PointingResume {
+        state: "world-hold".into(),
+        target_rad: [f64::NAN, 0.0, 0.0],
+        slew_rad_s: 0.0,
+    };
+    assert!(r.p.resume(&nan).is_err());
+    assert_eq!(r.p.state(), PointingState::WorldHold);
+}

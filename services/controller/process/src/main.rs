@@ -10,7 +10,9 @@
 
 use std::process::ExitCode;
 
-use controller::{ControllerConfig, ControllerStage, OperatorConfig, ReferenceConfig};
+use controller::{
+    ControllerConfig, ControllerStage, OperatorConfig, PointingResume, ReferenceConfig,
+};
 use platform::catamaran::CatamaranParams;
 use platform::params::PlatformParams;
 use platform::waves::WaveParams;
@@ -130,6 +132,23 @@ fn main() -> ExitCode {
             proc.epoch(),
         )
         .map_err(bad_config)?;
+        if let Some(path) = &proc.args().resume {
+            let resumed = std::fs::read_to_string(path)
+                .map_err(|e| e.to_string())
+                .and_then(|t| serde_json::from_str::<PointingResume>(&t).map_err(|e| e.to_string()))
+                .and_then(|r| stage.resume_pointing(&r).map(|()| r));
+            match resumed {
+                Ok(r) => tracing::info!(
+                    state = r.state,
+                    target_deg = ?r.target_rad.map(f64::to_degrees),
+                    "resuming the operator's pointing"
+                ),
+                Err(e) => tracing::warn!(
+                    "--resume {}: {e}: the launch file's pointing instead",
+                    path.display()
+                ),
+            }
+        }
         let epoch = proc.epoch();
         run_stage_with(
             proc,

@@ -76,15 +76,24 @@ fn parse_deg(s: &str) -> Result<[f64; 3], String> {
 }
 
 impl OpArgs {
+    /// The `--slew` given, if any (deg/s).
+    fn asked_slew(&self) -> Option<f64> {
+        match self {
+            OpArgs::WorldHold(t) | OpArgs::CarrierHold(t) => t.slew.slew,
+            OpArgs::TrackSine(s) | OpArgs::Park(s) => s.slew,
+            OpArgs::Unpark | OpArgs::Status => None,
+        }
+    }
+
     /// The mode code, target (rad) and slew (rad/s; 0: the limit).
     fn wire(&self) -> (OpMode, [f64; 3], f64) {
-        let slew = |s: &Slew| s.slew.map_or(0.0, f64::to_radians);
+        let slew = self.asked_slew().map_or(0.0, f64::to_radians);
         let rad = |t: &Target| t.deg.map(f64::to_radians);
         match self {
-            OpArgs::WorldHold(t) => (OpMode::WorldHold, rad(t), slew(&t.slew)),
-            OpArgs::CarrierHold(t) => (OpMode::CarrierHold, rad(t), slew(&t.slew)),
-            OpArgs::TrackSine(s) => (OpMode::TrackSine, [0.0; 3], slew(s)),
-            OpArgs::Park(s) => (OpMode::Park, [0.0; 3], slew(s)),
+            OpArgs::WorldHold(t) => (OpMode::WorldHold, rad(t), slew),
+            OpArgs::CarrierHold(t) => (OpMode::CarrierHold, rad(t), slew),
+            OpArgs::TrackSine(_) => (OpMode::TrackSine, [0.0; 3], slew),
+            OpArgs::Park(_) => (OpMode::Park, [0.0; 3], slew),
             OpArgs::Unpark => (OpMode::Unpark, [0.0; 3], 0.0),
             OpArgs::Status => (OpMode::Status, [0.0; 3], 0.0),
         }
@@ -95,16 +104,8 @@ impl OpArgs {
 /// 2 bad usage (clap), 1 no stack answered within a second.
 pub fn cmd_cmd(a: &CmdArgs) -> anyhow::Result<i32> {
     let (mode, target, slew) = a.command.wire();
-    if let Some(s) = [&a.command]
-        .iter()
-        .find_map(|c| match c {
-            OpArgs::WorldHold(t) | OpArgs::CarrierHold(t) => t.slew.slew,
-            OpArgs::TrackSine(s) | OpArgs::Park(s) => s.slew,
-            _ => None,
-        })
-        .filter(|s| *s == 0.0)
-    {
-        eprintln!("stillwater: cmd: --slew {s} would never arrive (leave it out for the limit)");
+    if a.command.asked_slew() == Some(0.0) {
+        eprintln!("stillwater: cmd: --slew 0 would never arrive (leave it out for the limit)");
         return Ok(2);
     }
     let dir = match operator::run_dir(a.run.as_deref()) {

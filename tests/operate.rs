@@ -346,3 +346,112 @@ fn tui_screen(run: &Path) -> String {
     }
     String::from_utf8_lossy(&seen).into_owned()
 }
+
+/// The resident memory of `pid` (kB), from /proc.
+fn rss_kb(pid: u64) -> Option<u64> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    s.lines()
+        .find(|l| l.starts_with("VmRSS:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()
+}
+
+/// Every child's pid from `supervisor.json`.
+fn child_pids(run: &Path) -> Vec<(String, u64)> {
+    let v = json(&run.join("supervisor.json"));
+    v["children"]
+        .as_object()
+        .map(|m| {
+            m.iter()
+                .filter_map(|(k, c)| Some((k.clone(), c["pid"].as_u64()?)))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// The short version of a long run, in its own process group, stopped by
+/// SIGTERM to the whole group (systemd's default `KillMode=control-group`):
+/// the trace rotates and forgets its oldest segment, no process's memory
+/// grows, and the stop is clean (exit 0, no fault, nothing in /dev/shm).
+#[test]
+fn a_long_run_stays_bounded_and_a_sigterm_to_the_group_stops_it_cleanly() {
+    use std::os::unix::process::CommandExt;
+    let dir = fresh_dir("operate-long");
+    let run = dir.join("run");
+    let log = |n: &str| std::fs::File::create(dir.join(n)).expect("log");
+    let child = Command::new(bin("stillwater"))
+        .args(["run", "--until-stopped", "--no-plots"])
+        .args([
+            "--set",
+            "run.trace_segment_s=10",
+            "--set",
+            "run.trace_segments_kept=1",
+        ])
+        .args([
+            "--set",
+            "run.trace_decimation=1",
+            "--set",
+            "run.stats_interval_s=5",
+        ])
+        .arg("--out")
+        .arg(&run)
+        .process_group(0)
+        .stdin(std::process::Stdio::null())
+        .stdout(log("stdout.txt"))
+        .stderr(log("stderr.txt"))
+        .spawn()
+        .expect("spawn");
+    let pgid = child.id() as i32;
+    let mut guard = stillwater_tests::ChildGuard::new(child, Some(run.clone()));
+    let prefix = stillwater_tests::run_prefix(&run);
+    wait_for("the first answer", T, || {
+        (cmd(&run, &["status"]).0 == 0).then_some(())
+    });
+    std::thread::sleep(Duration::from_secs(3));
+    let early: Vec<(String, u64, u64)> = child_pids(&run)
+        .into_iter()
+        .filter_map(|(n, p)| Some((n, p, rss_kb(p)?)))
+        .collect();
+    assert_eq!(early.len(), 6, "{early:?}");
+    // two rotations at full rate: trace-0002.csv kept, trace-0001.csv gone
+    wait_for("the second rotation", Duration::from_secs(40), || {
+        run.join("trace-0002.csv").exists().then_some(())
+    });
+    std::thread::sleep(Duration::from_secs(1));
+    assert!(
+        !run.join("trace-0001.csv").exists(),
+        "the oldest segment is kept"
+    );
+    let seg = recorder::trace::read_trace(&run.join("trace-0002.csv")).expect("segment");
+    assert_eq!(seg.len(), 10_000, "a segment of 10 s at 1 kHz");
+    // (a process restarted meanwhile, after a stall of the host, is a new
+    // process: it is left out)
+    let mut compared = 0;
+    for (name, pid, kb) in &early {
+        let Some(now) = rss_kb(*pid) else {
+            println!("{name}: restarted meanwhile");
+            continue;
+        };
+        println!("{name}: RSS {kb} kB -> {now} kB");
+        assert!(now <= kb + 1024, "{name}: RSS grew from {kb} to {now} kB");
+        compared += 1;
+    }
+    assert!(compared >= 4, "only {compared} processes ran through");
+    let restarts_before: u64 = json(&run.join("supervisor.json"))["children"]
+        .as_object()
+        .map_or(0, |m| {
+            m.values().filter_map(|c| c["restarts"].as_u64()).sum()
+        });
+    kill(Pid::from_raw(-pgid), Signal::SIGTERM).expect("SIGTERM to the group");
+    let st = guard.wait_timeout(Duration::from_secs(30));
+    assert_eq!(st.code(), Some(0), "exit after SIGTERM to the group");
+    // the stop is no fault: the faults are those before it
+    let report = json(&run.join("report.json"));
+    let faults = report["faults"].as_array().map_or(0, Vec::len) as u64;
+    assert_eq!(faults, restarts_before, "{}", report["faults"]);
+    let iv = std::fs::read_to_string(run.join("intervals.jsonl")).expect("intervals");
+    assert!(iv.lines().count() >= 4, "{iv}");
+    assert!(shm_left(&prefix).is_empty(), "{:?}", shm_left(&prefix));
+}

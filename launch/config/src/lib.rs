@@ -75,8 +75,12 @@ pub struct SupervisorConfig {
     /// A process whose `diag/stats` heartbeat has not progressed for this
     /// long is hung: SIGKILLed and restarted (ms).
     pub hang_timeout_ms: u64,
-    /// Restarts allowed per process; one more failure stops the stack.
+    /// Restarts allowed per process within `restart_window_s`; one more
+    /// failure within it stops the stack.
     pub restart_budget: u32,
+    /// The window of the restart budget (s): restarts longer ago than this
+    /// no longer count (a run until stopped survives rare faults for ever).
+    pub restart_window_s: f64,
     /// Delay before the first restart of a process (ms); doubled at each
     /// further restart of it.
     pub backoff_initial_ms: u64,
@@ -89,6 +93,7 @@ impl Default for SupervisorConfig {
         SupervisorConfig {
             hang_timeout_ms: 200,
             restart_budget: 5,
+            restart_window_s: 600.0,
             backoff_initial_ms: 20,
             backoff_max_ms: 1000,
         }
@@ -102,6 +107,13 @@ impl SupervisorConfig {
             return Err(ParamError::new(
                 "supervisor.hang_timeout_ms",
                 "must be in 50..=60000 ms (diag/stats comes at 10 Hz)",
+            ));
+        }
+        let w = self.restart_window_s;
+        if !(w.is_finite() && (1.0..=31_536_000.0).contains(&w)) {
+            return Err(ParamError::new(
+                "supervisor.restart_window_s",
+                "must be in [1, 31536000] s",
             ));
         }
         if self.backoff_initial_ms > 60_000 {

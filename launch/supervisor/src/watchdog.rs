@@ -76,10 +76,33 @@ pub struct Watch {
     pub phase: Phase,
     /// Restarts so far.
     pub restarts: u32,
+    /// Restarts within the present budget window (`supervisor.restart_window_s`).
+    pub recent: u32,
+    /// When the present budget window began (ns).
+    pub window_start_ns: u64,
     /// (heartbeat, when it last progressed) of the present instance.
     pub heartbeat: Option<(u64, u64)>,
     /// When the present instance started running (ns).
     pub running_since_ns: u64,
+}
+
+impl Watch {
+    /// A fault at `now`: whether a restart is within the budget of
+    /// `budget` restarts per `window_ns` (then it is counted). The budget is
+    /// per window: a run until stopped lives through any number of rare
+    /// faults, and stops on a process that keeps failing.
+    pub fn count_restart(&mut self, now: u64, window_ns: u64, budget: u32) -> bool {
+        if now.saturating_sub(self.window_start_ns) > window_ns {
+            self.recent = 0;
+            self.window_start_ns = now;
+        }
+        if self.recent >= budget {
+            return false;
+        }
+        self.restarts += 1;
+        self.recent += 1;
+        true
+    }
 }
 
 /// A planned fault done to a process, waiting to be seen by the detector.
@@ -219,6 +242,8 @@ impl<'c> Supervisor<'c> {
             .map(|_| Watch {
                 phase: Phase::Running,
                 restarts: 0,
+                recent: 0,
+                window_start_ns: now,
                 heartbeat: None,
                 running_since_ns: now,
             })
@@ -336,10 +361,8 @@ impl<'c> Supervisor<'c> {
         };
         let wall_s = self.wall_s(t_fault);
         let w = &mut self.watch[i];
-        let budget_spent = w.restarts >= self.cfg.restart_budget;
-        if !budget_spent {
-            w.restarts += 1;
-        }
+        let window_ns = (self.cfg.restart_window_s * 1e9) as u64;
+        let budget_spent = !w.count_restart(now, window_ns, self.cfg.restart_budget);
         let rec = FaultRecord {
             time_s: cycle.map_or(0.0, |c| c as f64 / 1000.0),
             wall_s,
@@ -369,11 +392,12 @@ impl<'c> Supervisor<'c> {
         });
         if budget_spent {
             let msg = format!(
-                "{name} failed again ({kind}, {}) after {} restart(s): its restart budget \
-                 (supervisor.restart_budget = {}) is spent; stopping the stack (the winches \
-                 brake by themselves)",
+                "{name} failed again ({kind}, {}) after {} restart(s) within {} s: its restart \
+                 budget (supervisor.restart_budget = {} per supervisor.restart_window_s) is \
+                 spent; stopping the stack (the winches brake by themselves)",
                 describe(st),
-                self.watch[i].restarts,
+                self.watch[i].recent,
+                self.cfg.restart_window_s,
                 self.cfg.restart_budget
             );
             tracing::error!(t = self.wall_s(now), "{msg}");
@@ -419,7 +443,7 @@ impl<'c> Supervisor<'c> {
 
     /// Restart `i` after an exponential back-off.
     fn schedule_restart(&mut self, i: usize, fault: usize, name: &str, now: u64) {
-        let n = self.watch[i].restarts;
+        let n = self.watch[i].recent.max(1);
         let backoff_ms = self
             .cfg
             .backoff_initial_ms
@@ -630,5 +654,30 @@ impl<'c> Supervisor<'c> {
             }
             std::thread::sleep(POLL);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_restart_budget_is_per_window() {
+        let mut w = Watch {
+            phase: Phase::Running,
+            restarts: 0,
+            recent: 0,
+            window_start_ns: 0,
+            heartbeat: None,
+            running_since_ns: 0,
+        };
+        let s = 1_000_000_000u64;
+        // two allowed per 10 s: the third within the window is refused
+        assert!(w.count_restart(s, 10 * s, 2));
+        assert!(w.count_restart(2 * s, 10 * s, 2));
+        assert!(!w.count_restart(3 * s, 10 * s, 2));
+        // a window later the budget is back, the total goes on
+        assert!(w.count_restart(12 * s, 10 * s, 2));
+        assert_eq!((w.restarts, w.recent), (3, 1));
     }
 }

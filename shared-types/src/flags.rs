@@ -38,6 +38,10 @@ pub const FLAG_LAST_CYCLE: Flags = 1 << 12;
 /// command once the stow attitude is reached, and the winch drives brake
 /// (hold the cable lengths) for as long as their commands carry it.
 pub const FLAG_PARK_BRAKE: Flags = 1 << 13;
+/// The reference left the attitudes the cables can hold (e.g. a world-hold
+/// whose heading drifted far from the catamaran's) and was held at the
+/// edge of the workspace.
+pub const FLAG_REFERENCE_LIMITED: Flags = 1 << 14;
 
 /// Flags that make a sample unusable for control: a command carrying any of
 /// these must never reach the winches. A stage that cannot produce a sound
@@ -47,7 +51,7 @@ pub const FLAG_PARK_BRAKE: Flags = 1 << 13;
 pub const FLAGS_FATAL: Flags = FLAG_DEGRADED;
 
 /// Human names of the flag bits, for logs and reports.
-pub const FLAG_NAMES: [(Flags, &str); 14] = [
+pub const FLAG_NAMES: [(Flags, &str); 15] = [
     (FLAG_NON_FINITE, "non-finite"),
     (FLAG_OUT_OF_RANGE, "out-of-range"),
     (FLAG_STUCK, "stuck"),
@@ -62,6 +66,7 @@ pub const FLAG_NAMES: [(Flags, &str); 14] = [
     (FLAG_RESTARTED, "restarted"),
     (FLAG_LAST_CYCLE, "last-cycle"),
     (FLAG_PARK_BRAKE, "park-brake"),
+    (FLAG_REFERENCE_LIMITED, "reference-limited"),
 ];
 
 /// Per-channel validity bits of a [`crate::SenseSample`] (`valid` field).

@@ -270,7 +270,11 @@ impl ControllerStage {
             origin_ns: now_ns,
             stamp_ns: now_ns,
             epoch: self.epoch,
-            flags: 0,
+            flags: if p.limited().0 {
+                FLAG_REFERENCE_LIMITED
+            } else {
+                0
+            },
         };
         self.status_seq += 1;
         OpStatus {

@@ -30,7 +30,9 @@ use platform::v3;
 use platform::waves::{WaveParams, Waves};
 use platform::workspace::{Disturbance, Workspace};
 use serde::{Deserialize, Serialize};
-use shared_types::{OpCommand, OpMode, PointingState, Refusal, FLAG_PARK_BRAKE};
+use shared_types::{
+    OpCommand, OpMode, PointingState, Refusal, FLAG_PARK_BRAKE, FLAG_REFERENCE_LIMITED,
+};
 
 use crate::reference::{
     sine_ref, world_hold_ref, CarrierAttitude, Ref, Reference, ReferenceConfig, Scenario,
@@ -298,6 +300,12 @@ pub struct Pointing {
     cfg: OperatorConfig,
     amplitude: f64,
     workspace: Workspace,
+    /// The largest |angle| per axis the reference may take (rad): 90 % of
+    /// the reach along that axis alone against the expected disturbance.
+    limit: Vector3<f64>,
+    /// Cycles whose reference was held at [`Self::limit`].
+    limited_cycles: u64,
+    limited_now: bool,
     tilt: [f64; 2],
     base: Gen,
     blends: [Option<(Gen, Profile)>; MAX_BLENDS],
@@ -338,10 +346,19 @@ impl Pointing {
             Scenario::Step => (PointingState::Scenario, d(reference.step_to_deg)),
         };
         let slew = cfg.slew_max_deg_s.to_radians();
+        let workspace = Workspace::new(p, dist);
+        let step = 0.25f64.to_radians();
+        let limit = Vector3::from_fn(|i, _| {
+            let reach = |sign| workspace.reach_along(i, sign, step, 1.5);
+            0.9 * reach(1.0).min(reach(-1.0))
+        });
         Pointing {
             cfg: cfg.clone(),
             amplitude: reference.amplitude_deg.to_radians(),
-            workspace: Workspace::new(p, dist),
+            workspace,
+            limit,
+            limited_cycles: 0,
+            limited_now: false,
             tilt: dist.carrier_tilt_rad,
             base: Gen::Scenario,
             blends: [None; MAX_BLENDS],
@@ -480,6 +497,17 @@ impl Pointing {
         self.last_ref
     }
 
+    /// The reference's limit per axis (rad).
+    pub fn limit(&self) -> Vector3<f64> {
+        self.limit
+    }
+
+    /// Whether the last cycle's reference was held at the limit, and the
+    /// cycles it was so far.
+    pub fn limited(&self) -> (bool, u64) {
+        (self.limited_now, self.limited_cycles)
+    }
+
     /// Commands accepted and refused so far.
     pub fn totals(&self) -> (u64, u64) {
         (self.accepted, self.refused)
@@ -516,15 +544,30 @@ impl Pointing {
     pub fn cycle(&mut self, t: f64, ca: &CarrierAttitude, scenario: &Reference) -> Cycle {
         self.prune(t);
         self.advance_park(t, ca, scenario);
-        let reference = self.eval(t, ca, scenario);
+        let mut reference = self.eval(t, ca, scenario);
+        self.limited_now = false;
+        for i in 0..3 {
+            let l = self.limit[i];
+            // (a NaN passes: the controller refuses what follows from it)
+            if reference.theta_d[i].abs() > l {
+                reference.theta_d[i] = reference.theta_d[i].clamp(-l, l);
+                reference.theta_d_dot[i] = 0.0;
+                reference.theta_d_ddot[i] = 0.0;
+                self.limited_now = true;
+            }
+        }
+        self.limited_cycles += u64::from(self.limited_now);
         self.last_t = t;
         self.last_ca = *ca;
         self.last_ref = Some(reference);
-        let flags = if self.park == Park::Parked {
+        let mut flags = if self.park == Park::Parked {
             FLAG_PARK_BRAKE
         } else {
             0
         };
+        if self.limited_now {
+            flags |= FLAG_REFERENCE_LIMITED;
+        }
         let restart_law = std::mem::take(&mut self.restart_pending);
         Cycle {
             reference,

@@ -374,3 +374,30 @@ fn a_restarted_controller_resumes_the_pointing_from_where_the_platform_is() {
     assert!(r.p.resume(&nan).is_err());
     assert_eq!(r.p.state(), PointingState::WorldHold);
 }
+
+#[test]
+fn a_reference_beyond_the_workspace_is_held_at_its_edge_and_flagged() {
+    use shared_types::FLAG_REFERENCE_LIMITED;
+    let mut r = Rig::new();
+    let lim = r.p.limit().map(f64::to_degrees);
+    // the default sea: roll, pitch limited by the cable angle, yaw by the tensions
+    assert!(lim.x > 30.0 && lim.y > 25.0 && lim.z > 20.0, "{lim:?}");
+    // world-hold at yaw 0 while the carrier's heading estimate drifted to 50°
+    let drifted = CarrierAttitude {
+        theta_o: Vector3::new(0.0, 0.0, 50f64.to_radians()),
+        ..still()
+    };
+    let c = r.p.cycle(0.0, &drifted, &r.scenario);
+    assert!(c.flags & FLAG_REFERENCE_LIMITED != 0);
+    assert!(
+        (c.reference.theta_d.z.to_degrees() + lim.z).abs() < 1e-9,
+        "{:?}",
+        c.reference
+    );
+    assert_eq!(c.reference.theta_d_dot.z, 0.0);
+    assert_eq!(r.p.limited(), (true, 1));
+    // back within it: not flagged
+    let c = r.p.cycle(0.001, &still(), &r.scenario);
+    assert_eq!(c.flags & FLAG_REFERENCE_LIMITED, 0);
+    assert_eq!(r.p.limited(), (false, 1));
+}

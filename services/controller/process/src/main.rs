@@ -47,6 +47,7 @@ struct Operator {
     commands: Input<OpCommand>,
     status: Output<OpStatus>,
     warn: RateLimited,
+    limit_warn: RateLimited,
 }
 
 impl Operator {
@@ -100,6 +101,18 @@ impl Sidecar<ControllerStage> for Operator {
     }
 
     fn on_tick(&mut self, stage: &mut ControllerStage, now_ns: u64) {
+        let (limited, cycles) = stage.pointing().limited();
+        if limited {
+            if let Some(n) = self.limit_warn.hit(now_ns) {
+                tracing::warn!(
+                    count = n,
+                    cycles,
+                    limit_deg = ?stage.pointing().limit().map(f64::to_degrees).as_slice(),
+                    "the reference is held at the edge of the workspace (a world-hold \
+                     heading drifted far from the catamaran's?)"
+                );
+            }
+        }
         let s = stage.status(now_ns);
         self.publish(s, now_ns);
     }
@@ -113,6 +126,7 @@ fn operator_ports(node: &IpcNode, epoch: u32) -> anyhow::Result<Operator> {
         commands,
         status,
         warn: RateLimited::default(),
+        limit_warn: RateLimited::default(),
     })
 }
 
@@ -161,6 +175,7 @@ fn main() -> ExitCode {
                     "rejected": s.rejected(),
                     "operator_accepted": accepted,
                     "operator_refused": refused,
+                    "reference_limited_cycles": s.pointing().limited().1,
                 })
             },
         )

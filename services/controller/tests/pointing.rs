@@ -380,6 +380,7 @@ fn a_reference_beyond_the_workspace_is_held_at_its_edge_and_flagged() {
     use shared_types::FLAG_REFERENCE_LIMITED;
     let mut r = Rig::new();
     let lim = r.p.limit().map(f64::to_degrees);
+    println!("reference limits (deg): {lim:.1?}");
     // the default sea: roll, pitch limited by the cable angle, yaw by the tensions
     assert!(lim.x > 30.0 && lim.y > 25.0 && lim.z > 20.0, "{lim:?}");
     // world-hold at yaw 0 while the carrier's heading estimate drifted to 50°
@@ -400,4 +401,23 @@ fn a_reference_beyond_the_workspace_is_held_at_its_edge_and_flagged() {
     let c = r.p.cycle(0.001, &still(), &r.scenario);
     assert_eq!(c.flags & FLAG_REFERENCE_LIMITED, 0);
     assert_eq!(r.p.limited(), (false, 1));
+}
+
+#[test]
+fn the_default_sea_state_leaves_a_workspace_of_tens_of_degrees() {
+    let d = controller::expected_disturbance(
+        &platform::waves::WaveParams::default(),
+        1,
+        &platform::catamaran::CatamaranParams::default(),
+    );
+    let rc = ReferenceConfig::default();
+    let p = Pointing::new(
+        &OperatorConfig::default(),
+        &rc,
+        &PlatformParams::default(),
+        d,
+    );
+    let lim = p.limit().map(f64::to_degrees);
+    println!("default sea {d:?}: reference limits (deg) {lim:.1?}");
+    assert!(lim.iter().all(|&l| l > 20.0 && l < 60.0), "{lim:?}");
 }

@@ -4,7 +4,7 @@
 //! cycles, deadline misses and lost samples of the interval, its compute
 //! p50/p99 and input-age p99 over its last second (`diag/stats`), and the
 //! totals so far. A run until stopped thus shows how it did hour by hour;
-//! one line per minute is about 1.5 MB a day.
+//! one line per minute is about 2 MB a day.
 
 use std::collections::BTreeMap;
 use std::io::Write;

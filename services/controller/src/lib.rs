@@ -253,7 +253,7 @@ impl ControllerStage {
         s.command_mode = cmd.mode;
         s.command_target = cmd.target;
         s.command_slew_rad_s = cmd.slew_rad_s;
-        match answer.result {
+        match answer {
             Ok(()) => s.accepted = 1,
             Err(r) => s.reason = r as u32,
         }

@@ -89,7 +89,7 @@ impl Rig {
 
     fn send(&mut self, c: &OpCommand) -> Result<(), Refusal> {
         let now = self.now_ns();
-        self.p.command(c, now, &self.scenario).result
+        self.p.command(c, now, &self.scenario)
     }
 }
 

@@ -23,19 +23,21 @@
 //! and reachability (the tension distribution at every attitude of the
 //! move and of the hold, [`platform::workspace`]).
 
+mod blend;
+mod config;
+
+pub use blend::{blend, Gen, Profile};
+pub use config::{expected_disturbance, OperatorConfig, PointingResume};
+
 use nalgebra::Vector3;
-use platform::catamaran::CatamaranParams;
-use platform::params::ParamError;
 use platform::v3;
-use platform::waves::{WaveParams, Waves};
 use platform::workspace::{Disturbance, Workspace};
-use serde::{Deserialize, Serialize};
 use shared_types::{
     OpCommand, OpMode, PointingState, Refusal, FLAG_PARK_BRAKE, FLAG_REFERENCE_LIMITED,
 };
 
 use crate::reference::{
-    sine_ref, world_hold_ref, CarrierAttitude, Ref, Reference, ReferenceConfig, Scenario,
+    world_hold_ref, CarrierAttitude, Ref, Reference, ReferenceConfig, Scenario,
 };
 
 /// Target changes that may blend at once; one more is refused as `busy`.
@@ -47,212 +49,6 @@ pub const ISSUERS: usize = 16;
 /// as stale (one clock on the platform computer: only rounding, more is a
 /// forged or corrupt stamp).
 pub const FUTURE_TOLERANCE_NS: u64 = 50_000_000;
-
-/// Launch-file section `[operator]` (degrees at this edge).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct OperatorConfig {
-    /// The slew-rate limit of every move (deg/s); a command may lower it.
-    pub slew_max_deg_s: f64,
-    /// The smallest slew rate a command may ask for (deg/s).
-    pub slew_min_deg_s: f64,
-    /// Length of the rate ramps at the start and end of a move (s).
-    pub ramp_s: f64,
-    /// The stow attitude of `park`, relative to the catamaran {O} (deg).
-    pub stow_deg: [f64; 3],
-    /// Time at the stow attitude before the winches brake (s).
-    pub park_settle_s: f64,
-    /// After `unpark`: time holding the stow attitude while the drives
-    /// leave the brake, before the platform moves (s).
-    pub unpark_hold_s: f64,
-    /// A command older than this on arrival is refused as stale (ms).
-    pub stale_after_ms: f64,
-}
-
-impl Default for OperatorConfig {
-    fn default() -> Self {
-        OperatorConfig {
-            slew_max_deg_s: 30.0,
-            slew_min_deg_s: 0.5,
-            ramp_s: 0.1,
-            stow_deg: [0.0; 3],
-            park_settle_s: 0.3,
-            unpark_hold_s: 0.3,
-            stale_after_ms: 1000.0,
-        }
-    }
-}
-
-impl OperatorConfig {
-    /// Refuse values that make no sense, naming the key.
-    pub fn validate(&self) -> Result<(), ParamError> {
-        let pos = |key: &str, v: f64, lo: f64, hi: f64| {
-            if v.is_finite() && (lo..=hi).contains(&v) {
-                Ok(())
-            } else {
-                Err(ParamError::new(key, format!("must be in [{lo}, {hi}]")))
-            }
-        };
-        pos("operator.slew_max_deg_s", self.slew_max_deg_s, 0.1, 360.0)?;
-        pos(
-            "operator.slew_min_deg_s",
-            self.slew_min_deg_s,
-            0.01,
-            self.slew_max_deg_s,
-        )?;
-        pos("operator.ramp_s", self.ramp_s, 0.01, 2.0)?;
-        pos("operator.park_settle_s", self.park_settle_s, 0.0, 10.0)?;
-        pos("operator.unpark_hold_s", self.unpark_hold_s, 0.0, 10.0)?;
-        pos(
-            "operator.stale_after_ms",
-            self.stale_after_ms,
-            10.0,
-            60_000.0,
-        )?;
-        if !self
-            .stow_deg
-            .iter()
-            .all(|x| x.is_finite() && x.abs() <= 20.0)
-        {
-            return Err(ParamError::new(
-                "operator.stow_deg",
-                "each angle must be in [-20, 20] deg",
-            ));
-        }
-        Ok(())
-    }
-}
-
-/// The disturbance a held attitude must withstand, from the launch file's
-/// sea state: the waves' torque bound (`Waves::bound`, seed `seed`), the
-/// catamaran's roll and pitch amplitudes and its heave's acceleration.
-pub fn expected_disturbance(
-    waves: &WaveParams,
-    seed: u64,
-    catamaran: &CatamaranParams,
-) -> Disturbance {
-    let (tilt, heave) = if catamaran.enabled {
-        (
-            [
-                catamaran.roll_amplitude_deg.to_radians(),
-                catamaran.pitch_amplitude_deg.to_radians(),
-            ],
-            catamaran.heave_amplitude_m * catamaran.heave_freq_rad_s.powi(2),
-        )
-    } else {
-        ([0.0; 2], 0.0)
-    };
-    Disturbance {
-        wave_torque_nm: Waves::new(waves, seed).bound(),
-        carrier_tilt_rad: tilt,
-        heave_accel_mps2: heave,
-    }
-}
-
-/// The operator's mode and target in force, handed to a restarted
-/// controller (`--resume FILE`, written by the supervisor from the last
-/// `op/status` of the controller that died), so that a restart does not
-/// drop the operator's pointing back to the launch file's.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PointingResume {
-    /// `PointingState::name()` of the state in force.
-    pub state: String,
-    /// Its target (rad), in the state's frame.
-    pub target_rad: [f64; 3],
-    /// The slew-rate limit in force (rad/s).
-    pub slew_rad_s: f64,
-}
-
-/// What the controller follows.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Gen {
-    /// The launch file's `[reference]` (exactly as without an operator).
-    Scenario,
-    /// Hold this attitude in {S} (rad).
-    World(Vector3<f64>),
-    /// Hold this attitude relative to {O} (rad).
-    Carrier(Vector3<f64>),
-    /// Eq. 53 with amplitude `a` (rad), phase 0 at `t0` (s).
-    Sine { a: f64, t0: f64 },
-}
-
-impl Gen {
-    /// The reference at scenario time `t`.
-    pub fn at(&self, t: f64, ca: &CarrierAttitude, scenario: &Reference) -> Ref {
-        match *self {
-            Gen::Scenario => scenario.at(t, ca),
-            Gen::World(x) => world_hold_ref(&x, ca),
-            Gen::Carrier(x) => Ref {
-                theta_d: x,
-                theta_d_dot: Vector3::zeros(),
-                theta_d_ddot: Vector3::zeros(),
-            },
-            Gen::Sine { a, t0 } => sine_ref(a, t - t0),
-        }
-    }
-}
-
-/// A blend weight rising from 0 at `t0` to 1 at `t0 + dur`: rate a
-/// trapezoid whose edges are minimum-jerk (10x³ − 15x⁴ + 6x⁵) over `ramp`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Profile {
-    pub t0: f64,
-    pub dur: f64,
-    pub ramp: f64,
-}
-
-impl Profile {
-    /// The profile that covers `distance` (rad) at `slew` (rad/s) with
-    /// ramps of `ramp` (s).
-    pub fn new(t0: f64, distance: f64, slew: f64, ramp: f64) -> Self {
-        let dur = (distance / slew + ramp).max(2.0 * ramp);
-        Profile { t0, dur, ramp }
-    }
-
-    /// Its end (s).
-    pub fn end(&self) -> f64 {
-        self.t0 + self.dur
-    }
-
-    /// (s, ṡ, s̈) at `t`.
-    pub fn at(&self, t: f64) -> (f64, f64, f64) {
-        let x = t - self.t0;
-        if x <= 0.0 {
-            return (0.0, 0.0, 0.0);
-        }
-        if x >= self.dur {
-            return (1.0, 0.0, 0.0);
-        }
-        let (tr, tt) = (self.ramp, self.dur);
-        let r = 1.0 / (tt - tr); // the cruise rate of s
-        let u = |y: f64| y * y * y * (10.0 - 15.0 * y + 6.0 * y * y);
-        let du = |y: f64| 30.0 * y * y * (1.0 - y) * (1.0 - y);
-        let iu = |y: f64| y.powi(4) * (2.5 - 3.0 * y + y * y);
-        if x < tr {
-            let y = x / tr;
-            (r * tr * iu(y), r * u(y), r * du(y) / tr)
-        } else if x <= tt - tr {
-            (r * (0.5 * tr + (x - tr)), r, 0.0)
-        } else {
-            let y = (tt - x) / tr;
-            (1.0 - r * tr * iu(y), r * u(y), -r * du(y) / tr)
-        }
-    }
-}
-
-/// `(1 − s) a + s b` with its derivatives, for `(s, ṡ, s̈)`.
-fn blend(a: &Ref, b: &Ref, (s, sd, sdd): (f64, f64, f64)) -> Ref {
-    let d0 = b.theta_d - a.theta_d;
-    let d1 = b.theta_d_dot - a.theta_d_dot;
-    Ref {
-        theta_d: a.theta_d + d0 * s,
-        theta_d_dot: a.theta_d_dot + d1 * s + d0 * sd,
-        theta_d_ddot: a.theta_d_ddot
-            + (b.theta_d_ddot - a.theta_d_ddot) * s
-            + d1 * (2.0 * sd)
-            + d0 * sdd,
-    }
-}
 
 /// The park sequence.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -285,13 +81,6 @@ pub struct Cycle {
     /// The drives were just released from the park brake: the law starts
     /// again from s = 0 (its integrals ran against held cables).
     pub restart_law: bool,
-}
-
-/// The answer to one command.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Answer {
-    /// `Ok` accepted, else the reason it was refused.
-    pub result: Result<(), Refusal>,
 }
 
 /// The operator's pointing.
@@ -630,13 +419,18 @@ impl Pointing {
     /// Judges and, if accepted, carries out `cmd`, at `now_ns` on the clock
     /// of its stamps. The change starts at the next cycle; a refused
     /// command changes nothing (but its sequence number is used up).
-    pub fn command(&mut self, cmd: &OpCommand, now_ns: u64, scenario: &Reference) -> Answer {
+    pub fn command(
+        &mut self,
+        cmd: &OpCommand,
+        now_ns: u64,
+        scenario: &Reference,
+    ) -> Result<(), Refusal> {
         let result = self.judge(cmd, now_ns, scenario);
         match result {
             Ok(()) => self.accepted += 1,
             Err(_) => self.refused += 1,
         }
-        Answer { result }
+        result
     }
 
     fn judge(&mut self, cmd: &OpCommand, now_ns: u64, scenario: &Reference) -> Result<(), Refusal> {

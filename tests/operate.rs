@@ -184,19 +184,24 @@ fn an_operator_starts_points_watches_and_stops_the_platform() {
     assert!((t[2].as_f64().unwrap() + 5.0).abs() < 1e-9, "{s}");
     follow(&run, [1.0, 2.0, -5.0], 0.3, true, now_s(&run));
 
-    // what the monitor sees
-    let top = run_with_timeout(
-        Command::new(bin("stillwater"))
-            .args(["top", "--once", "--json", "--run"])
-            .arg(&run),
-        T,
-    );
-    assert!(
-        top.status.success(),
-        "{}",
-        String::from_utf8_lossy(&top.stderr)
-    );
-    let snap: serde_json::Value = serde_json::from_slice(&top.stdout).expect("top JSON");
+    // what the monitor sees (a stall of the whole host brakes the drives
+    // for a moment by design: the snapshot is taken again until it shows
+    // them released, within T)
+    let snap = wait_for("top to show the drives released", T, || {
+        let top = run_with_timeout(
+            Command::new(bin("stillwater"))
+                .args(["top", "--once", "--json", "--run"])
+                .arg(&run),
+            T,
+        );
+        assert!(
+            top.status.success(),
+            "{}",
+            String::from_utf8_lossy(&top.stderr)
+        );
+        let snap: serde_json::Value = serde_json::from_slice(&top.stdout).expect("top JSON");
+        (snap["platform"]["braked"] == false).then_some(snap)
+    });
     let names: Vec<&str> = snap["processes"]
         .as_array()
         .expect("processes")

@@ -1,5 +1,6 @@
 //! The catamaran's motion in waves (`docs/model.md` R6): roll, pitch and heave
-//! as sinusoids, with exact rates and accelerations.
+//! as sinusoids, with exact rates and accelerations; and its heading: a
+//! steady turn plus a yaw oscillation (both off in the paper's sea state).
 
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -32,6 +33,16 @@ pub struct CatamaranParams {
     pub heave_freq_rad_s: f64,
     /// Heave phase (rad).
     pub heave_phase_rad: f64,
+    /// Yaw (heading) oscillation amplitude (deg), about Z of {O}; 0 in the
+    /// paper's sea state.
+    pub yaw_amplitude_deg: f64,
+    /// Yaw oscillation angular frequency (rad/s).
+    pub yaw_freq_rad_s: f64,
+    /// Yaw oscillation phase (rad).
+    pub yaw_phase_rad: f64,
+    /// A steady turn (deg/s): the heading changes at this rate; 0 = a
+    /// straight course.
+    pub turn_rate_deg_s: f64,
 }
 
 impl Default for CatamaranParams {
@@ -47,6 +58,10 @@ impl Default for CatamaranParams {
             heave_amplitude_m: 0.10,
             heave_freq_rad_s: 2.2,
             heave_phase_rad: 1.3,
+            yaw_amplitude_deg: 0.0,
+            yaw_freq_rad_s: 0.3,
+            yaw_phase_rad: 0.0,
+            turn_rate_deg_s: 0.0,
         }
     }
 }
@@ -69,6 +84,8 @@ impl CatamaranParams {
             ("catamaran.roll_freq_rad_s", self.roll_freq_rad_s, 50.0),
             ("catamaran.pitch_freq_rad_s", self.pitch_freq_rad_s, 50.0),
             ("catamaran.heave_freq_rad_s", self.heave_freq_rad_s, 50.0),
+            ("catamaran.yaw_amplitude_deg", self.yaw_amplitude_deg, 90.0),
+            ("catamaran.yaw_freq_rad_s", self.yaw_freq_rad_s, 50.0),
         ];
         for (key, v, max) in fields {
             if !(v.is_finite() && (0.0..=max).contains(&v)) {
@@ -79,10 +96,17 @@ impl CatamaranParams {
             ("catamaran.roll_phase_rad", self.roll_phase_rad),
             ("catamaran.pitch_phase_rad", self.pitch_phase_rad),
             ("catamaran.heave_phase_rad", self.heave_phase_rad),
+            ("catamaran.yaw_phase_rad", self.yaw_phase_rad),
         ] {
             if !v.is_finite() {
                 return Err(ParamError::new(key, "must be finite"));
             }
+        }
+        if !(self.turn_rate_deg_s.is_finite() && self.turn_rate_deg_s.abs() <= 30.0) {
+            return Err(ParamError::new(
+                "catamaran.turn_rate_deg_s",
+                "must be in [-30, 30] deg/s",
+            ));
         }
         Ok(())
     }
@@ -146,11 +170,18 @@ impl Catamaran {
             p.pitch_phase_rad,
         );
         let (_, _, zdd) = sine(p.heave_amplitude_m, p.heave_freq_rad_s, p.heave_phase_rad);
-        let theta_o = Vector3::new(r, q, 0.0);
+        let (y, yd, ydd) = sine(
+            p.yaw_amplitude_deg.to_radians(),
+            p.yaw_freq_rad_s,
+            p.yaw_phase_rad,
+        );
+        let turn = p.turn_rate_deg_s.to_radians();
+        let yaw = crate::rotation::wrap_pi(y + turn * t);
+        let theta_o = Vector3::new(r, q, yaw);
         let (omega_o, alpha_o) = body_rate_and_accel(
             &theta_o,
-            &Vector3::new(rd, qd, 0.0),
-            &Vector3::new(rdd, qdd, 0.0),
+            &Vector3::new(rd, qd, yd + turn),
+            &Vector3::new(rdd, qdd, ydd),
         );
         let r_so = rotation(&theta_o);
         let accel_o_s = Vector3::new(0.0, 0.0, zdd);

@@ -88,6 +88,21 @@ pub fn euler_rate_and_accel(
     (theta_dot, theta_ddot)
 }
 
+/// An angle wrapped to (−π, π] (0 for a non-finite one).
+pub fn wrap_pi(a: f64) -> f64 {
+    use core::f64::consts::PI;
+    if !a.is_finite() {
+        return 0.0;
+    }
+    let mut x = a % (2.0 * PI);
+    if x > PI {
+        x -= 2.0 * PI;
+    } else if x <= -PI {
+        x += 2.0 * PI;
+    }
+    x
+}
+
 /// The skew-symmetric cross-product matrix `[v]×`.
 pub fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)

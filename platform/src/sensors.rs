@@ -114,7 +114,8 @@ impl Default for EncoderSpec {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorSpecs {
-    /// The single switch: every sensor perfect (no noise, bias or quantisation).
+    /// The single switch: every sensor perfect (no noise, bias or quantisation;
+    /// the IMU offsets of `[sensor]` are then not applied).
     pub ideal: bool,
     /// Platform IMU gyro, in {P} (rad/s).
     pub platform_gyro: ImuAxisSpec,
@@ -126,6 +127,38 @@ pub struct SensorSpecs {
     pub carrier_accel: ImuAxisSpec,
     /// Winch encoders.
     pub encoder: EncoderSpec,
+    /// Where the carrier IMU is mounted, in {O} from O, the centre the
+    /// catamaran rotates about (m): its accelerometer feels the tangential
+    /// and centripetal accelerations of this lever arm.
+    pub carrier_imu_position_m: [f64; 3],
+    /// An optional heading source on the catamaran (a GNSS compass or a
+    /// magnetometer), on its own service `hw/heading`.
+    pub heading: HeadingSpec,
+}
+
+/// Launch-file section `[sensors.heading]`: a heading source measuring the
+/// yaw of {O} in {S}.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HeadingSpec {
+    /// The platform has one (sim-hardware simulates it, the estimator
+    /// fuses it).
+    pub enabled: bool,
+    /// Samples per second.
+    pub rate_hz: f64,
+    /// White noise per sample, standard deviation (deg): a dual-antenna
+    /// GNSS compass with a 1 m baseline gives about 0.2°.
+    pub noise_deg: f64,
+}
+
+impl Default for HeadingSpec {
+    fn default() -> Self {
+        HeadingSpec {
+            enabled: false,
+            rate_hz: 10.0,
+            noise_deg: 0.2,
+        }
+    }
 }
 
 impl Default for SensorSpecs {
@@ -137,6 +170,8 @@ impl Default for SensorSpecs {
             carrier_gyro: ImuAxisSpec::gyro(),
             carrier_accel: ImuAxisSpec::accel(),
             encoder: EncoderSpec::default(),
+            carrier_imu_position_m: [0.5, 0.3, -0.2],
+            heading: HeadingSpec::default(),
         }
     }
 }
@@ -156,6 +191,11 @@ impl SensorSpecs {
             encoder: EncoderSpec {
                 resolution_m: 0.0,
                 noise_m: 0.0,
+            },
+            carrier_imu_position_m: self.carrier_imu_position_m,
+            heading: HeadingSpec {
+                noise_deg: 0.0,
+                ..self.heading.clone()
             },
         }
     }
@@ -177,6 +217,29 @@ impl SensorSpecs {
             return Err(ParamError::new(
                 "sensors.encoder.noise_m",
                 "must be in [0, 0.01) m",
+            ));
+        }
+        if !self
+            .carrier_imu_position_m
+            .iter()
+            .all(|x| x.is_finite() && x.abs() <= 20.0)
+        {
+            return Err(ParamError::new(
+                "sensors.carrier_imu_position_m",
+                "must be within 20 m of O on every axis",
+            ));
+        }
+        let h = &self.heading;
+        if !(h.rate_hz.is_finite() && (0.1..=1000.0).contains(&h.rate_hz)) {
+            return Err(ParamError::new(
+                "sensors.heading.rate_hz",
+                "must be in [0.1, 1000] Hz",
+            ));
+        }
+        if !(h.noise_deg.is_finite() && (0.0..=30.0).contains(&h.noise_deg)) {
+            return Err(ParamError::new(
+                "sensors.heading.noise_deg",
+                "must be in [0, 30] deg",
             ));
         }
         Ok(())

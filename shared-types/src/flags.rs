@@ -42,6 +42,10 @@ pub const FLAG_PARK_BRAKE: Flags = 1 << 13;
 /// whose heading drifted far from the catamaran's) and was held at the
 /// edge of the workspace.
 pub const FLAG_REFERENCE_LIMITED: Flags = 1 << 14;
+/// The estimator found a sensor channel faulty by itself (a reading its
+/// filter rejects, cycle after cycle: a jump, a knock) and leaves it out;
+/// `EstState::sensor_faults` says which.
+pub const FLAG_SENSOR_FAULT: Flags = 1 << 15;
 
 /// Flags that make a sample unusable for control: a command carrying any of
 /// these must never reach the winches. A stage that cannot produce a sound
@@ -51,7 +55,7 @@ pub const FLAG_REFERENCE_LIMITED: Flags = 1 << 14;
 pub const FLAGS_FATAL: Flags = FLAG_DEGRADED;
 
 /// Human names of the flag bits, for logs and reports.
-pub const FLAG_NAMES: [(Flags, &str); 15] = [
+pub const FLAG_NAMES: [(Flags, &str); 16] = [
     (FLAG_NON_FINITE, "non-finite"),
     (FLAG_OUT_OF_RANGE, "out-of-range"),
     (FLAG_STUCK, "stuck"),
@@ -67,6 +71,7 @@ pub const FLAG_NAMES: [(Flags, &str); 15] = [
     (FLAG_LAST_CYCLE, "last-cycle"),
     (FLAG_PARK_BRAKE, "park-brake"),
     (FLAG_REFERENCE_LIMITED, "reference-limited"),
+    (FLAG_SENSOR_FAULT, "sensor-fault"),
 ];
 
 /// Per-channel validity bits of a [`crate::SenseSample`] (`valid` field).

@@ -86,6 +86,16 @@ pub struct Truth {
     pub wave_torque_p: [f64; 3],
     /// Tensions the drives apply (N).
     pub tension: [f64; 4],
+    /// The sensors' present biases (the simulated errors, for judging the
+    /// estimator): platform gyro in {P} (rad/s), platform accelerometer in
+    /// {P} (m/s²), carrier gyro in {O} (rad/s), carrier accelerometer in
+    /// {O} (m/s²).
+    pub gyro_bias_p: [f64; 3],
+    pub accel_bias_p: [f64; 3],
+    pub gyro_bias_o: [f64; 3],
+    pub accel_bias_o: [f64; 3],
+    /// Their difference as the estimator sees it, `b_ap − Rᵀ b_ao` in {P}.
+    pub accel_bias_diff_p: [f64; 3],
     /// Non-zero while the drives are braked.
     pub braked: u32,
     pub _pad: u32,
@@ -124,6 +134,15 @@ pub struct EstState {
     pub omega_p: [f64; 3],
     /// Estimated platform gyro bias, in {P} (rad/s).
     pub gyro_bias_p: [f64; 3],
+    /// Estimated carrier gyro bias, in {O} (rad/s).
+    pub gyro_bias_o: [f64; 3],
+    /// Estimated difference of the accelerometers' biases, `b_ap − Rᵀ b_ao`
+    /// in {P} (m/s²): the part of them that is observable (their common
+    /// part looks like a tilt; the launch file's calibration removes it).
+    pub accel_bias_diff_p: [f64; 3],
+    /// Variance of the carrier attitude `theta_o` per axis (rad²): yaw's
+    /// grows without bound without a heading source.
+    pub theta_o_var: [f64; 3],
     /// Variance of the attitude estimate per axis (rad²).
     pub theta_var: [f64; 3],
     /// Attitude of {O} in {S}, Z-Y-X Euler angles (rad).
@@ -138,7 +157,15 @@ pub struct EstState {
     pub fk_residual_m: f64,
     /// Gauss-Newton iterations forward kinematics used this cycle.
     pub fk_iterations: u32,
-    pub _pad: u32,
+    /// The channels (`CH_*` bits) the estimator itself finds faulty this
+    /// cycle (stopped, stuck or jumped) and leaves out.
+    pub sensor_faults: u32,
+    /// How many times a channel was found faulty since the start.
+    pub sensor_fault_count: u32,
+    /// Non-zero while the yaw of `theta_o` is held to a heading source
+    /// (a fresh heading sample fused within `estimator.heading_timeout_s`);
+    /// 0: yaw from the gyros alone.
+    pub heading_aided: u32,
 }
 
 /// `ctrl/torque`: the torque the controller wants on the end-effector.

@@ -113,6 +113,10 @@ impl Validate for Truth {
         finite(&self.theta_o, "theta_o")?;
         finite(&self.omega_o, "omega_o")?;
         finite(&self.wave_torque_p, "wave_torque_p")?;
+        finite(&self.gyro_bias_p, "gyro_bias_p")?;
+        finite(&self.accel_bias_p, "accel_bias_p")?;
+        finite(&self.gyro_bias_o, "gyro_bias_o")?;
+        finite(&self.accel_bias_o, "accel_bias_o")?;
         finite(&self.tension, "tension")
     }
 }
@@ -136,7 +140,10 @@ impl Validate for EstState {
         within(&self.theta, r.angle_max, "theta")?;
         within(&self.omega_p, r.gyro_max, "omega_p")?;
         finite(&self.gyro_bias_p, "gyro_bias_p")?;
+        finite(&self.gyro_bias_o, "gyro_bias_o")?;
+        finite(&self.accel_bias_diff_p, "accel_bias_diff_p")?;
         finite(&self.theta_var, "theta_var")?;
+        finite(&self.theta_o_var, "theta_o_var")?;
         within(&self.theta_o, core::f64::consts::PI, "theta_o")?;
         within(&self.omega_o, r.gyro_max, "omega_o")?;
         within(&self.alpha_o, 100.0 * r.gyro_max, "alpha_o")?;

@@ -60,10 +60,13 @@ proptest! {
         let e = EstState {
             header: h, theta: a3(0), omega_p: a3(3), gyro_bias_p: a3(6), theta_var: a3(9),
             theta_o: a3(12), omega_o: a3(15), alpha_o: a3(18), specific_force_o: a3(21),
-            fk_residual_m: v[24], fk_iterations: 3, _pad: 0,
+            gyro_bias_o: a3(25), accel_bias_diff_p: a3(28), theta_o_var: a3(34),
+            fk_residual_m: v[24], fk_iterations: 3, sensor_faults: 0, sensor_fault_count: 0,
+            heading_aided: 0,
         };
         if e.validate(&Ranges::default()).is_ok() {
             prop_assert!(e.theta.iter().chain(&e.omega_p).chain(&e.alpha_o).all(|x| x.is_finite()));
+            prop_assert!(e.gyro_bias_o.iter().chain(&e.accel_bias_diff_p).chain(&e.theta_o_var).all(|x| x.is_finite()));
         }
         let s = SenseSample {
             header: h, gyro_p: a3(25), accel_p: a3(28), gyro_o: a3(31), accel_o: a3(34),

@@ -52,6 +52,27 @@ pub enum Command {
     /// A live monitor of a running stack (q quits; --once --json: one
     /// snapshot as JSON).
     Top(launch_monitor::TopArgs),
+    /// Calibrate the IMUs: hold the platform still at home on a catamaran
+    /// at rest (the simulated hardware of the launch file, at the dock) and
+    /// print the `[sensor]` offsets of both gyros and accelerometers, to
+    /// paste into the launch file (docs/model.md, "Calibration").
+    Calibrate(CalibrateArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    #[command(flatten)]
+    pub launch: LaunchArgs,
+    /// Seconds at the start of the still period that are left out (the
+    /// platform settles).
+    #[arg(long, default_value_t = 2.0)]
+    pub settle: f64,
+    /// Also write the `[sensor]` lines into this file.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print the calibration as JSON instead of TOML.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Options shared by every command that reads a launch file.
@@ -415,6 +436,36 @@ pub fn cmd_inject(a: &InjectArgs) -> anyhow::Result<i32> {
     }
 }
 
+/// `stillwater calibrate`: the still period lasts `--duration` (default
+/// 30 s).
+pub fn cmd_calibrate(a: &CalibrateArgs) -> anyhow::Result<i32> {
+    let cfg = match a.launch.load(&[]) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("stillwater: launch configuration refused: {e}");
+            return Ok(e.exit_code());
+        }
+    };
+    let duration = a.launch.duration.unwrap_or(30.0);
+    let cal = match sim::calibrate::calibrate(&cfg, duration, a.settle) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("stillwater: calibrate: {e:#}");
+            return Ok(2);
+        }
+    };
+    let text = cal.to_toml();
+    if let Some(p) = &a.out {
+        std::fs::write(p, &text).with_context(|| format!("writing {}", p.display()))?;
+    }
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&cal)?);
+    } else {
+        print!("{text}");
+    }
+    Ok(0)
+}
+
 /// Run the command line; returns the process exit code.
 pub fn main_with(cli: Cli) -> anyhow::Result<i32> {
     match cli.command {
@@ -425,6 +476,7 @@ pub fn main_with(cli: Cli) -> anyhow::Result<i32> {
         Command::Inject(a) => cmd_inject(&a),
         Command::Cmd(a) => crate::operate::cmd_cmd(&a),
         Command::Top(a) => launch_monitor::cmd_top(&a),
+        Command::Calibrate(a) => cmd_calibrate(&a),
         Command::DefaultLaunch => {
             print!("{DEFAULT_TOML}");
             Ok(0)

@@ -133,7 +133,7 @@ impl SupervisorConfig {
 }
 
 /// The whole launch file.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LaunchConfig {
     pub run: RunConfig,
@@ -156,6 +156,71 @@ pub struct LaunchConfig {
     /// [`crate::faults`]); checked by [`crate::faults::plan`].
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub faults: Vec<crate::faults::FaultEntry>,
+}
+
+/// The calibration of the default launch file's simulated IMUs, as
+/// `stillwater calibrate --seed 1` measures it (28 s at the dock): the
+/// `[sensor]` offsets of the platform gyro, platform accelerometer,
+/// carrier gyro and carrier accelerometer. Known to 2.6e-5 rad/s and
+/// 1.9e-4 m/s² (1 σ); `tests/heading.rs` measures it again.
+pub const DEFAULT_CALIBRATION: [[f64; 3]; 4] = [
+    [
+        8.449928571428594e-4,
+        -5.514082142857149e-4,
+        3.252160714285717e-4,
+    ],
+    [
+        1.9786820584587528e-2,
+        -1.4989279016789462e-2,
+        1.0100386011561501e-2,
+    ],
+    [
+        8.791696428571391e-4,
+        -4.994921428571425e-4,
+        2.831835714285695e-4,
+    ],
+    [
+        2.021765714285717e-2,
+        -1.504167499999995e-2,
+        9.989385714285513e-3,
+    ],
+];
+
+impl Default for LaunchConfig {
+    /// The paper's Section V set-up on the simulated hardware, its IMUs
+    /// calibrated ([`DEFAULT_CALIBRATION`]) and the estimator told how well.
+    fn default() -> Self {
+        let [gp, ap, go, ao] = DEFAULT_CALIBRATION;
+        LaunchConfig {
+            run: RunConfig::default(),
+            platform: PlatformParams::default(),
+            waves: WaveParams::default(),
+            catamaran: CatamaranParams::default(),
+            sensors: SensorSpecs::default(),
+            sim: SimConfig::default(),
+            winch: WinchConfig::default(),
+            initial: InitialState::default(),
+            sensor: SensorConfig {
+                gyro_p_offset: gp,
+                accel_p_offset: ap,
+                gyro_o_offset: go,
+                accel_o_offset: ao,
+                ..SensorConfig::default()
+            },
+            estimator: EstimatorConfig {
+                gyro_bias_sigma_rad_s: 1e-4,
+                accel_bias_sigma_mps2: 2e-3,
+                ..EstimatorConfig::default()
+            },
+            controller: ControllerConfig::default(),
+            reference: ReferenceConfig::default(),
+            operator: OperatorConfig::default(),
+            allocator: AllocatorConfig::default(),
+            processes: ProcessesConfig::default(),
+            supervisor: SupervisorConfig::default(),
+            faults: Vec::new(),
+        }
+    }
 }
 
 /// Why a launch configuration was refused.

@@ -10,12 +10,14 @@ use controller::ControllerStage;
 use estimator::EstimatorStage;
 use sensor::SensorStage;
 use shared_types::hardware::{Arrival, Hardware, Tick};
-use shared_types::{EstState, TorqueCmd, PERIOD_NS};
+use shared_types::{EstState, RawHw, TorqueCmd, Truth, WinchCmd, PERIOD_NS};
 use sim_hardware::SimHardware;
 
 use launch_config::LaunchConfig;
 use recorder::record;
 use recorder::trace::TraceRow;
+
+pub mod calibrate;
 
 /// The five stages of one run.
 pub struct Chain {
@@ -25,6 +27,15 @@ pub struct Chain {
     pub controller: ControllerStage,
     pub allocator: AllocatorStage,
     delay_ns: u64,
+}
+
+/// The samples of one cycle.
+struct Samples {
+    raw: RawHw,
+    truth: Truth,
+    est: EstState,
+    torque: TorqueCmd,
+    cmd: WinchCmd,
 }
 
 /// Counters of a lockstep run.
@@ -43,7 +54,8 @@ impl Chain {
         Ok(Chain {
             hw: SimHardware::new(&cfg.hardware(), epoch)?,
             sensor: SensorStage::new(&cfg.sensor, &cfg.sensors, epoch)?,
-            estimator: EstimatorStage::new(&cfg.estimator, &cfg.platform, &cfg.sensors, epoch)?,
+            estimator: EstimatorStage::new(&cfg.estimator, &cfg.platform, &cfg.sensors, epoch)?
+                .with_calibration(cfg.sensor.for_specs(&cfg.sensors).imu_offsets()),
             controller: ControllerStage::with_operator(
                 &cfg.controller,
                 &cfg.reference,
@@ -70,6 +82,21 @@ impl Chain {
         &mut self,
         control: impl FnOnce(&mut ControllerStage, &EstState, u64) -> TorqueCmd,
     ) -> TraceRow {
+        let s = self.step(control);
+        record::row(&s.truth, &s.est, &s.torque, &s.cmd)
+    }
+
+    /// [`Chain::cycle`], returning the raw readings and the estimate of
+    /// the cycle (for a calibration).
+    pub fn cycle_raw(&mut self) -> (RawHw, EstState) {
+        let s = self.step(|controller, est, t| controller.step(est, t));
+        (s.raw, s.est)
+    }
+
+    fn step(
+        &mut self,
+        control: impl FnOnce(&mut ControllerStage, &EstState, u64) -> TorqueCmd,
+    ) -> Samples {
         // The hardware seam, as the process's tick loop drives it, on the
         // simulated clock: scenario time and header time are one.
         let t = self.hw.time_ns();
@@ -93,7 +120,13 @@ impl Chain {
             },
         );
         self.hw.hold_until(t + PERIOD_NS);
-        record::row(&truth, &est, &torque, &cmd)
+        Samples {
+            raw,
+            truth,
+            est,
+            torque,
+            cmd,
+        }
     }
 
     /// The counters so far.

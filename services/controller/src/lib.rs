@@ -6,6 +6,7 @@
 //! defaults) and the reference of [`reference`].
 
 pub mod config;
+pub mod heading;
 pub mod laws;
 pub mod pointing;
 pub mod reference;
@@ -48,6 +49,8 @@ pub struct ControllerStage {
     last_good: [f64; 3],
     rejected: u64,
     status_seq: u64,
+    /// The frame world-hold holds the camera in (`[operator] heading`).
+    heading: heading::HeadingFrame,
 }
 
 impl ControllerStage {
@@ -109,6 +112,7 @@ impl ControllerStage {
             last_good: [0.0; 3],
             rejected: 0,
             status_seq: 0,
+            heading: heading::HeadingFrame::new(op.heading, op.follow_tau_s),
         })
     }
 
@@ -159,11 +163,14 @@ impl ControllerStage {
                 {
                     self.law.start_at_zero_surface();
                 }
-                let ca = CarrierAttitude {
-                    theta_o: v3(est.theta_o),
-                    omega_o: v3(est.omega_o),
-                    alpha_o: v3(est.alpha_o),
-                };
+                let ca = self.heading.apply(
+                    &CarrierAttitude {
+                        theta_o: v3(est.theta_o),
+                        omega_o: v3(est.omega_o),
+                        alpha_o: v3(est.alpha_o),
+                    },
+                    0.0,
+                );
                 let t = cycle as f64 * period;
                 self.pointing
                     .begin_at(&v3(est.theta), t, &ca, &self.reference);
@@ -179,11 +186,14 @@ impl ControllerStage {
             alpha_o: v3(est.alpha_o),
             specific_force_o: v3(est.specific_force_o),
         };
-        let ca = CarrierAttitude {
-            theta_o: v3(est.theta_o),
-            omega_o: carrier.omega_o,
-            alpha_o: carrier.alpha_o,
-        };
+        let ca = self.heading.apply(
+            &CarrierAttitude {
+                theta_o: v3(est.theta_o),
+                omega_o: carrier.omega_o,
+                alpha_o: carrier.alpha_o,
+            },
+            dt,
+        );
         let cyc = self.pointing.cycle(t, &ca, &self.reference);
         if cyc.restart_law {
             self.law.start_at_zero_surface();

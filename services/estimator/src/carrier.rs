@@ -1,44 +1,23 @@
-//! The carrier (catamaran) estimate from the carrier IMU alone: its rate,
-//! angular acceleration, specific force and attitude in {S}.
+//! The carrier (catamaran) rate, angular acceleration and specific force
+//! from the carrier IMU (its attitude and the biases are
+//! [`crate::carrier_ekf`]'s).
 //!
-//! - `omega_o` is the carrier gyro as it is: there is no carrier-gyro bias
-//!   estimate (nothing observes it; a carrier-gyro bias therefore shows up
-//!   in the platform filter's bias estimate as `b_p − Rᵀ b_o`).
-//! - `alpha_o` is the 3-point backward difference of the gyro (2-point at a
-//!   start), written for unequal steps, then an optional first-order
-//!   low-pass (`estimator.carrier_accel_tau_s`; none for an ideal gyro).
+//! - `omega_o` is the carrier gyro as read (the caller removes the
+//!   estimated bias; the derivative is taken of the raw reading, so that a
+//!   moving bias estimate never enters `alpha_o`).
+//! - `alpha_o`: from a noisy gyro, a steady-state α-β tracker ([`Tracker`],
+//!   the Kalman filter of a rate whose derivative is a random walk of
+//!   intensity `estimator.carrier_jerk_psd`): far less noise than a
+//!   difference of noisy readings, and the variance of its error is known,
+//!   which the carrier filter needs for the lever arms. From an exact gyro,
+//!   the 3-point backward difference (2-point at a start), written for
+//!   unequal steps.
 //! - `specific_force_o` is the accelerometer through an optional first-order
 //!   low-pass (`estimator.carrier_accel_lp_tau_s`; none when ideal).
-//! - `theta_o`: roll and pitch by a complementary filter of the gyro
-//!   (θ̇_o = J_p(θ_o) ω_o) and the accelerometer tilt (roll = atan2(f_y, f_z),
-//!   pitch = atan2(−f_x, √(f_y² + f_z²))) with time constant
-//!   `estimator.carrier_tilt_tau_s`; an ideal accelerometer is trusted fully.
-//!   The tilt reading assumes the specific force is vertical in {S} (true
-//!   for heave; horizontal surge/sway accelerations would tilt it, which the
-//!   complementary filter's time constant attenuates). Yaw is integrated
-//!   gyro only, from 0: nothing observes it.
-
-use core::f64::consts::PI;
 
 use nalgebra::Vector3;
-use platform::rotation::jp;
 
-/// Largest |pitch| kept (rad): J_p stays finite.
-const PITCH_LIMIT: f64 = PI / 2.0 - 1e-6;
-
-/// Wrap an angle to (−π, π].
-pub fn wrap_pi(a: f64) -> f64 {
-    if !a.is_finite() {
-        return 0.0;
-    }
-    let mut x = a % (2.0 * PI);
-    if x > PI {
-        x -= 2.0 * PI;
-    } else if x <= -PI {
-        x += 2.0 * PI;
-    }
-    x
-}
+pub use platform::rotation::wrap_pi;
 
 /// Roll and pitch of a specific-force reading, if it has a usable direction.
 pub fn tilt_of(f: &Vector3<f64>) -> Option<(f64, f64)> {
@@ -68,21 +47,65 @@ fn blend(y: &mut Vector3<f64>, x: &Vector3<f64>, k: f64) {
     }
 }
 
+/// A steady-state α-β tracker of the rate and its derivative, per axis:
+/// the Kalman filter of `ω̇ = α, α̇ = w` (w white, intensity `q`) from rate
+/// readings of variance `r` every `dt`, at its steady-state gains.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tracker {
+    /// Gain on the rate and on its derivative (per step).
+    pub g_rate: f64,
+    pub g_alpha: f64,
+    /// The steady-state variance of the derivative's estimate ((rad/s²)²).
+    pub alpha_var: f64,
+}
+
+impl Tracker {
+    /// The steady state for `q` (rad²/s⁵), `r` ((rad/s)²) and `dt` (s); None
+    /// when they make no filter (r = 0: the rate is exact, difference it).
+    pub fn steady(q: f64, r: f64, dt: f64) -> Option<Tracker> {
+        if !(q > 0.0 && r > 0.0 && dt > 0.0 && (q * r * dt).is_finite()) {
+            return None;
+        }
+        let (q11, q12, q22) = (q * dt.powi(3) / 3.0, q * dt * dt / 2.0, q * dt);
+        let (mut p11, mut p12, mut p22) = (r, 0.0, q);
+        let (mut k1, mut k2) = (0.0, 0.0);
+        for _ in 0..100_000 {
+            // predict with F = [[1, dt], [0, 1]]
+            let a11 = p11 + 2.0 * dt * p12 + dt * dt * p22 + q11;
+            let a12 = p12 + dt * p22 + q12;
+            let a22 = p22 + q22;
+            let sv = a11 + r;
+            let (n1, n2) = (a11 / sv, a12 / sv);
+            p11 = (1.0 - n1) * a11;
+            p12 = (1.0 - n1) * a12;
+            p22 = a22 - n2 * a12;
+            let done = (n1 - k1).abs() < 1e-12 && (n2 - k2).abs() < 1e-9;
+            (k1, k2) = (n1, n2);
+            if done {
+                break;
+            }
+        }
+        (k1.is_finite() && k2.is_finite() && p22.is_finite()).then_some(Tracker {
+            g_rate: k1,
+            g_alpha: k2,
+            alpha_var: p22,
+        })
+    }
+}
+
 /// Settings of the carrier estimate (already resolved against the specs).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CarrierSettings {
-    /// Low-pass time constant of `alpha_o` (s); 0 = none.
-    pub alpha_tau_s: f64,
+    /// `alpha_o` from a tracker (a noisy gyro), or None: the 3-point
+    /// difference (an exact gyro).
+    pub tracker: Option<Tracker>,
     /// Low-pass time constant of `specific_force_o` (s); 0 = none.
     pub force_tau_s: f64,
-    /// Complementary-filter time constant (s); 0 = accelerometer only.
-    pub tilt_tau_s: f64,
 }
 
 /// What the carrier estimate outputs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CarrierOut {
-    pub theta_o: Vector3<f64>,
     pub omega_o: Vector3<f64>,
     pub alpha_o: Vector3<f64>,
     pub specific_force_o: Vector3<f64>,
@@ -101,12 +124,10 @@ pub struct CarrierEstimator {
     omega: Vector3<f64>,
     alpha: Vector3<f64>,
     have_alpha: bool,
+    /// The tracker's rate.
+    tracked: Vector3<f64>,
     force: Vector3<f64>,
     have_force: bool,
-    theta: Vector3<f64>,
-    have_tilt: bool,
-    /// A rate was ever received (the held rate is meaningful).
-    have_omega: bool,
 }
 
 impl CarrierEstimator {
@@ -120,18 +141,22 @@ impl CarrierEstimator {
             omega: Vector3::zeros(),
             alpha: Vector3::zeros(),
             have_alpha: false,
+            tracked: Vector3::zeros(),
             force: Vector3::zeros(),
             have_force: false,
-            theta: Vector3::zeros(),
-            have_tilt: false,
-            have_omega: false,
         }
+    }
+
+    /// The angular acceleration is as good as it gets: the tracker's from
+    /// the first reading, the exact gyro's 3-point difference from the
+    /// third (the lever arms' accelerations need it).
+    pub fn alpha_ready(&self) -> bool {
+        self.have_alpha && (self.s.tracker.is_some() || self.n_hist >= 2)
     }
 
     /// The present output.
     pub fn out(&self) -> CarrierOut {
         CarrierOut {
-            theta_o: self.theta,
             omega_o: self.omega,
             alpha_o: self.alpha,
             specific_force_o: self.force,
@@ -141,11 +166,27 @@ impl CarrierEstimator {
     /// One step of length `dt` with the carrier gyro and accelerometer
     /// readings, each `None` when invalid (then its outputs are held).
     pub fn step(&mut self, gyro: Option<&Vector3<f64>>, accel: Option<&Vector3<f64>>, dt: f64) {
-        let prev_omega = self.omega;
-        let prev_valid = self.n_hist > 0;
-        let had_omega = self.have_omega;
         // rate and its derivative
         match gyro {
+            Some(w) if self.s.tracker.is_some() => {
+                let t = self.s.tracker.unwrap_or(Tracker {
+                    g_rate: 1.0,
+                    g_alpha: 0.0,
+                    alpha_var: 0.0,
+                });
+                if self.have_alpha {
+                    let pred = self.tracked + self.alpha * dt;
+                    let e = w - pred;
+                    self.tracked = pred + e * t.g_rate;
+                    self.alpha += e * t.g_alpha;
+                } else {
+                    self.tracked = *w;
+                    self.alpha = Vector3::zeros();
+                    self.have_alpha = true;
+                }
+                self.n_hist = (self.n_hist + 1).min(2);
+                self.omega = *w;
+            }
             Some(w) => {
                 let raw_alpha = match self.n_hist {
                     0 => None,
@@ -161,19 +202,14 @@ impl CarrierEstimator {
                     }
                 };
                 if let Some(a) = raw_alpha {
-                    if self.have_alpha {
-                        blend(&mut self.alpha, &a, lp_gain(dt, self.s.alpha_tau_s));
-                    } else {
-                        self.alpha = a;
-                        self.have_alpha = true;
-                    }
+                    self.alpha = a;
+                    self.have_alpha = true;
                 }
                 self.hist[1] = self.hist[0];
                 self.hist[0] = *w;
                 self.hist_dt = dt;
                 self.n_hist = (self.n_hist + 1).min(2);
                 self.omega = *w;
-                self.have_omega = true;
             }
             None => {
                 // a hole in the rate: restart the difference afterwards
@@ -189,33 +225,6 @@ impl CarrierEstimator {
                 self.have_force = true;
             }
         }
-        // attitude: gyro prediction over the step that ends now (trapezoidal
-        // rate; the held rate while the gyro is invalid), then the tilt
-        if had_omega {
-            let w = if gyro.is_some() && prev_valid {
-                (self.omega + prev_omega) * 0.5
-            } else {
-                self.omega
-            };
-            self.theta += jp(&self.theta) * w * dt;
-        }
-        if let Some((roll, pitch)) = accel.and_then(tilt_of) {
-            let k = if self.have_tilt {
-                lp_gain(dt, self.s.tilt_tau_s)
-            } else {
-                1.0
-            };
-            self.theta.x += k * wrap_pi(roll - self.theta.x);
-            self.theta.y += k * (pitch - self.theta.y);
-            self.have_tilt = true;
-        }
-        self.theta.x = wrap_pi(self.theta.x);
-        self.theta.y = if self.theta.y.is_finite() {
-            self.theta.y.clamp(-PITCH_LIMIT, PITCH_LIMIT)
-        } else {
-            0.0
-        };
-        self.theta.z = wrap_pi(self.theta.z);
         if !self.is_finite() {
             *self = CarrierEstimator::new(self.s);
         }
@@ -223,12 +232,7 @@ impl CarrierEstimator {
 
     fn is_finite(&self) -> bool {
         let f = |v: &Vector3<f64>| v.iter().all(|x| x.is_finite());
-        f(&self.omega)
-            && f(&self.alpha)
-            && f(&self.force)
-            && f(&self.theta)
-            && f(&self.hist[0])
-            && f(&self.hist[1])
+        f(&self.omega) && f(&self.alpha) && f(&self.force) && f(&self.hist[0]) && f(&self.hist[1])
     }
 }
 
@@ -236,6 +240,7 @@ impl CarrierEstimator {
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
+    use core::f64::consts::PI;
 
     #[test]
     fn wrap_and_tilt() {
@@ -252,9 +257,8 @@ mod tests {
     #[test]
     fn three_point_difference_is_exact_for_quadratics() {
         let s = CarrierSettings {
-            alpha_tau_s: 0.0,
+            tracker: None,
             force_tau_s: 0.0,
-            tilt_tau_s: 0.0,
         };
         let mut c = CarrierEstimator::new(s);
         let w = |t: f64| Vector3::new(1.0 + 2.0 * t - 3.0 * t * t, 0.5 * t * t, -t);

@@ -30,18 +30,36 @@ pub struct EstimatorConfig {
     /// platform / carrier gyro) after which the output is flagged
     /// `FLAG_DEGRADED`.
     pub max_predict_cycles: u32,
-    /// Time constant of the first-order low-pass on the carrier angular
-    /// acceleration `alpha_o` (s); 0 = none. Not applied when the carrier
-    /// gyro is ideal.
-    pub carrier_accel_tau_s: f64,
+    /// The catamaran's angular jerk as white noise, intensity (rad²/s⁵):
+    /// the motion model of the tracker that gives `alpha_o` from the
+    /// carrier gyro (larger follows faster, with more noise). An exact gyro
+    /// is differenced instead.
+    pub carrier_jerk_psd: f64,
+    /// Time constant of the accelerometers' bias-difference estimate (s).
+    pub accel_difference_tau_s: f64,
     /// Time constant of the first-order low-pass on the carrier specific
     /// force (s); 0 = none. Not applied when the carrier accelerometer is
     /// ideal.
     pub carrier_accel_lp_tau_s: f64,
-    /// Time constant of the carrier roll/pitch complementary filter (s):
-    /// below it the gyro is trusted, above it the accelerometer tilt. An
-    /// ideal accelerometer is trusted fully.
-    pub carrier_tilt_tau_s: f64,
+    /// Accelerations of the catamaran the carrier filter has no model for
+    /// (surge, sway, vibration), 1 σ per axis (m/s²): the tilt measurement
+    /// noise beyond the accelerometer's own. Not applied to ideal sensors.
+    pub horizontal_accel_sigma_mps2: f64,
+    /// The heave acceleration, 1 σ (m/s²): the variance each accelerometer
+    /// gets along the vertical, so heave never tilts the estimate.
+    pub vertical_accel_sigma_mps2: f64,
+    /// How well the calibration knows the gyro biases, 1 σ per axis
+    /// (rad/s): the filter's initial bias uncertainty. 0 = as the data
+    /// sheet's bias (an uncalibrated IMU).
+    pub gyro_bias_sigma_rad_s: f64,
+    /// How well the calibration knows the accelerometer biases, 1 σ per
+    /// axis (m/s²); 0 = as the data sheet's bias.
+    pub accel_bias_sigma_mps2: f64,
+    /// The accelerometer-bias estimates are clamped to ±this (m/s²).
+    pub accel_bias_limit_mps2: f64,
+    /// A heading sample older than this is not fused (s), and without one
+    /// for this long the yaw is the gyros' alone (`heading_aided` = 0).
+    pub heading_timeout_s: f64,
     /// Gauss-Newton iterations of forward kinematics per cycle (a cold start
     /// gets four times as many).
     pub fk_max_iterations: u32,
@@ -65,9 +83,15 @@ impl Default for EstimatorConfig {
             dt_s: shared_types::PERIOD_NS as f64 * 1e-9,
             max_gap_cycles: 100,
             max_predict_cycles: 50,
-            carrier_accel_tau_s: 0.01,
+            carrier_jerk_psd: 0.1,
+            accel_difference_tau_s: 30.0,
             carrier_accel_lp_tau_s: 0.005,
-            carrier_tilt_tau_s: 1.0,
+            horizontal_accel_sigma_mps2: 0.05,
+            vertical_accel_sigma_mps2: 1.0,
+            gyro_bias_sigma_rad_s: 0.0,
+            accel_bias_sigma_mps2: 0.0,
+            accel_bias_limit_mps2: 1.0,
+            heading_timeout_s: 1.0,
             fk_max_iterations: 12,
             fk_residual_tol_m: 1e-4,
             hold_rate_sigma_rad_s: 0.5,
@@ -105,10 +129,17 @@ impl EstimatorConfig {
         }
         let tau = "must be in [0, 100] s";
         in_range(
-            "estimator.carrier_accel_tau_s",
-            self.carrier_accel_tau_s,
+            "estimator.carrier_jerk_psd",
+            self.carrier_jerk_psd,
+            1e-9,
+            1e6,
+            "must be in (0, 1e6] rad²/s⁵",
+        )?;
+        in_range(
+            "estimator.accel_difference_tau_s",
+            self.accel_difference_tau_s,
             0.0,
-            100.0,
+            1e5,
             tau,
         )?;
         in_range(
@@ -118,12 +149,43 @@ impl EstimatorConfig {
             100.0,
             tau,
         )?;
+        for (key, v, hi) in [
+            (
+                "estimator.horizontal_accel_sigma_mps2",
+                self.horizontal_accel_sigma_mps2,
+                10.0,
+            ),
+            (
+                "estimator.vertical_accel_sigma_mps2",
+                self.vertical_accel_sigma_mps2,
+                50.0,
+            ),
+            (
+                "estimator.gyro_bias_sigma_rad_s",
+                self.gyro_bias_sigma_rad_s,
+                1.0,
+            ),
+            (
+                "estimator.accel_bias_sigma_mps2",
+                self.accel_bias_sigma_mps2,
+                10.0,
+            ),
+        ] {
+            in_range(key, v, 0.0, hi, &format!("must be in [0, {hi}]"))?;
+        }
         in_range(
-            "estimator.carrier_tilt_tau_s",
-            self.carrier_tilt_tau_s,
-            0.0,
-            1000.0,
-            "must be in [0, 1000] s",
+            "estimator.accel_bias_limit_mps2",
+            self.accel_bias_limit_mps2,
+            1e-6,
+            10.0,
+            "must be in (0, 10] m/s²",
+        )?;
+        in_range(
+            "estimator.heading_timeout_s",
+            self.heading_timeout_s,
+            1e-3,
+            3600.0,
+            "must be in (0, 3600] s",
         )?;
         if !(1..=100).contains(&self.fk_max_iterations) {
             return Err(ParamError::new(
@@ -191,12 +253,12 @@ mod tests {
     fn unknown_keys_and_bad_values_are_refused_by_name() {
         assert!(toml::from_str::<EstimatorConfig>("dt = 0.001").is_err());
         let c = EstimatorConfig {
-            carrier_tilt_tau_s: f64::NAN,
+            horizontal_accel_sigma_mps2: f64::NAN,
             ..EstimatorConfig::default()
         };
         assert_eq!(
             c.validate().unwrap_err().key,
-            "estimator.carrier_tilt_tau_s"
+            "estimator.horizontal_accel_sigma_mps2"
         );
         let c = EstimatorConfig {
             dt_s: 0.0,

@@ -69,6 +69,7 @@
 //! restart) counts as one.
 
 pub mod carrier;
+pub mod carrier_ekf;
 pub mod config;
 pub mod ekf;
 pub mod stage;

@@ -8,11 +8,13 @@ use platform::rotation::rotation;
 use platform::sensors::{ImuAxisSpec, SensorSpecs};
 use platform::{a3, v3};
 use shared_types::{
-    EstState, Flags, Header, Ranges, SenseSample, CH_ACCEL_O, CH_ENCODER_0, CH_GYRO_O, CH_GYRO_P,
-    FLAG_DEGRADED, FLAG_EST_INIT, FLAG_EST_PREDICT_ONLY, FLAG_FK_POOR,
+    EstState, Flags, Header, Ranges, SenseSample, CH_ACCEL_O, CH_ACCEL_P, CH_ENCODER_0, CH_GYRO_O,
+    CH_GYRO_P, FLAG_DEGRADED, FLAG_EST_INIT, FLAG_EST_PREDICT_ONLY, FLAG_FK_POOR,
+    FLAG_SENSOR_FAULT,
 };
 
-use crate::carrier::{CarrierEstimator, CarrierSettings};
+use crate::carrier::{tilt_of, CarrierEstimator, CarrierSettings, Tracker};
+use crate::carrier_ekf::{lever, AccelDifference, CarrierEkf, CarrierNoise, Update};
 use crate::config::{ConfigError, EstimatorConfig};
 use crate::ekf::{AttitudeEkf, EkfNoise};
 
@@ -42,6 +44,24 @@ pub struct EstimatorStage {
     fk_cold_opts: FkOptions,
     ekf: AttitudeEkf,
     carrier: CarrierEstimator,
+    /// The attitude of {O} in {S} and both IMUs' biases.
+    carrier_ekf: CarrierEkf,
+    /// The carrier IMU's mount and the joint centre, in {O} (m).
+    carrier_imu_at: Vector3<f64>,
+    joint_at: Vector3<f64>,
+    /// The bias-corrected carrier rate of the previous cycle.
+    prev_omega_o: Option<Vector3<f64>>,
+    /// The accelerometers' bias difference.
+    accel_diff: AccelDifference,
+    /// Accelerometer readings the carrier filter gated out in a row, per
+    /// accelerometer (platform, carrier).
+    gated_run: [u32; 2],
+    sensor_faults: u32,
+    sensor_fault_count: u32,
+    /// The calibration the sensor stage removed (platform gyro, platform
+    /// accelerometer, carrier gyro, carrier accelerometer): the published
+    /// biases are it plus what the filters find left.
+    calibration: [Vector3<f64>; 4],
     epoch: u32,
     seq: u64,
     last_cycle: Option<u64>,
@@ -112,23 +132,18 @@ impl EstimatorStage {
             bias_limit: cfg.bias_limit_rad_s,
             angle_limit: ranges.angle_max,
         };
+        // the carrier gyro's per-sample variance: the tracker's r
+        let gyro_o_var = cg.noise_density.powi(2) / cfg.dt_s + cg.resolution.powi(2) / 12.0;
+        let tracker = Tracker::steady(cfg.carrier_jerk_psd, gyro_o_var, cfg.dt_s);
         let settings = CarrierSettings {
-            alpha_tau_s: if is_ideal(cg) {
-                0.0
-            } else {
-                cfg.carrier_accel_tau_s
-            },
+            tracker,
             force_tau_s: if is_ideal(&sp.carrier_accel) {
                 0.0
             } else {
                 cfg.carrier_accel_lp_tau_s
             },
-            tilt_tau_s: if is_ideal(&sp.carrier_accel) {
-                0.0
-            } else {
-                cfg.carrier_tilt_tau_s
-            },
         };
+        let carrier_noise = carrier_noise(cfg, &sp, &platform.joint_o_m, tracker);
         Ok(EstimatorStage {
             cfg: cfg.clone(),
             geom,
@@ -137,6 +152,15 @@ impl EstimatorStage {
             fk_cold_opts,
             ekf: AttitudeEkf::new(noise),
             carrier: CarrierEstimator::new(settings),
+            carrier_ekf: CarrierEkf::new(carrier_noise),
+            carrier_imu_at: v3(sp.carrier_imu_position_m),
+            joint_at: v3(platform.joint_o_m),
+            prev_omega_o: None,
+            accel_diff: AccelDifference::new(cfg.accel_difference_tau_s),
+            gated_run: [0; 2],
+            sensor_faults: 0,
+            sensor_fault_count: 0,
+            calibration: [Vector3::zeros(); 4],
             epoch,
             seq: 0,
             last_cycle: None,
@@ -150,6 +174,21 @@ impl EstimatorStage {
     }
 
     /// The configuration in use.
+    /// The sensor stage's offsets (`[sensor] gyro_p_offset, accel_p_offset,
+    /// gyro_o_offset, accel_o_offset`), so that the published biases are
+    /// the sensors' whole biases, comparable with a data sheet or a
+    /// simulation (non-finite offsets are taken as 0).
+    pub fn with_calibration(mut self, offsets: [[f64; 3]; 4]) -> Self {
+        for (c, o) in self.calibration.iter_mut().zip(offsets) {
+            *c = if o.iter().all(|x| x.is_finite()) {
+                v3(o)
+            } else {
+                Vector3::zeros()
+            };
+        }
+        self
+    }
+
     pub fn config(&self) -> &EstimatorConfig {
         &self.cfg
     }
@@ -198,15 +237,26 @@ impl EstimatorStage {
         let gyro_p = usable(CH_GYRO_P, &s.gyro_p, r.gyro_max);
         let gyro_o = usable(CH_GYRO_O, &s.gyro_o, r.gyro_max);
         let accel_o = usable(CH_ACCEL_O, &s.accel_o, r.accel_max);
+        let accel_p = usable(CH_ACCEL_P, &s.accel_p, r.accel_max);
         let enc_ok = (0..4).all(|i| s.valid & (CH_ENCODER_0 << i) != 0)
             && s.cable_len
                 .iter()
                 .all(|&l| l.is_finite() && l > 0.0 && l <= r.cable_len_max);
 
-        // the carrier: its rate is needed by the platform filter
+        // the carrier: its bias-corrected rate is needed by the platform
+        // filter; its attitude is predicted with it
+        // (the angular acceleration is differentiated from the raw gyro: a
+        // bias estimate that moves must not enter it)
         self.carrier.step(gyro_o.as_ref(), accel_o.as_ref(), dt);
         let car = self.carrier.out();
-        let omega_o = car.omega_o;
+        let omega_o = self.carrier_ekf.rate(&car.omega_o);
+        let carrier_started = self.predict_carrier(
+            &omega_o,
+            &car.alpha_o,
+            accel_o.as_ref(),
+            gyro_o.is_none(),
+            dt,
+        );
 
         let mut flags: Flags = 0;
         // prediction
@@ -240,6 +290,12 @@ impl EstimatorStage {
             }
         }
         self.prev_gyros = gyro_p.map(|g| (g, omega_o));
+        if !carrier_started && self.carrier.alpha_ready() {
+            self.update_carrier(accel_o.as_ref(), accel_p.as_ref(), &omega_o, &car.alpha_o);
+        }
+        if self.sensor_faults != 0 {
+            flags |= FLAG_SENSOR_FAULT;
+        }
         if gyro_p.is_some() && gyro_o.is_some() {
             self.no_rate_cycles = 0;
         } else {
@@ -262,9 +318,13 @@ impl EstimatorStage {
             header: Header::default(),
             theta: a3(&self.ekf.theta()),
             omega_p: a3(&self.omega_p),
-            gyro_bias_p: a3(&self.ekf.bias()),
+            gyro_bias_p: a3(&(self.ekf.bias() + self.calibration[0])),
             theta_var: a3(&theta_var),
-            theta_o: a3(&car.theta_o),
+            gyro_bias_o: a3(&(self.carrier_ekf.gyro_bias() + self.calibration[2])),
+            accel_bias_diff_p: a3(&(self.accel_diff.value() + self.calibration[1]
+                - self.rotation_po().transpose() * self.calibration[3])),
+            theta_o_var: a3(&self.carrier_ekf.theta_var()),
+            theta_o: a3(&self.carrier_ekf.theta()),
             omega_o: a3(&omega_o),
             alpha_o: a3(&car.alpha_o),
             specific_force_o: a3(&car.specific_force_o),
@@ -274,13 +334,16 @@ impl EstimatorStage {
                 f64::MAX
             },
             fk_iterations,
-            _pad: 0,
+            sensor_faults: self.sensor_faults,
+            sensor_fault_count: self.sensor_fault_count,
+            heading_aided: 0,
         };
         if sanitise(&mut out) {
             // a non-finite number got through: never publish it, and
             // start the filters afresh
             flags |= FLAG_DEGRADED;
             self.reset_filter();
+            self.carrier_ekf.reset();
             self.omega_p = Vector3::zeros();
         }
         out.header = Header::derived(&s.header, self.seq, self.epoch, now_ns, flags);
@@ -328,6 +391,78 @@ impl EstimatorStage {
         (updated, fk.residual_rms, iterations)
     }
 
+    /// The carrier filter's prediction over the step that ends now (its
+    /// first tilt from the carrier accelerometer when it has none yet:
+    /// true then, and that reading is not fused again).
+    fn predict_carrier(
+        &mut self,
+        omega_o: &Vector3<f64>,
+        alpha_o: &Vector3<f64>,
+        accel_o: Option<&Vector3<f64>>,
+        held: bool,
+        dt: f64,
+    ) -> bool {
+        let mut started = false;
+        if self.carrier_ekf.is_initialised() {
+            let w0 = self.prev_omega_o.unwrap_or(*omega_o);
+            self.carrier_ekf.predict(&w0, omega_o, dt, held);
+        } else if let Some(f) = accel_o {
+            let l = lever(omega_o, alpha_o, &self.carrier_imu_at);
+            if let Some((roll, pitch)) = tilt_of(&(f - l)) {
+                self.carrier_ekf.init(roll, pitch);
+                started = true;
+            }
+        }
+        self.prev_omega_o = Some(*omega_o);
+        started
+    }
+
+    /// The accelerometers' updates of the carrier filter; a reading gated
+    /// out for `estimator.max_predict_cycles` cycles in a row marks its
+    /// channel faulty (until one is fused again).
+    fn update_carrier(
+        &mut self,
+        accel_o: Option<&Vector3<f64>>,
+        accel_p: Option<&Vector3<f64>>,
+        omega_o: &Vector3<f64>,
+        alpha_o: &Vector3<f64>,
+    ) {
+        let (c, p) = (self.carrier_imu_at, self.joint_at);
+        let upd_o = accel_o.map(|f| self.carrier_ekf.update_accel_o(f, omega_o, alpha_o, &c));
+        let upd_p = match (accel_p, accel_o, self.initialised) {
+            (Some(fp), Some(fo), true) => {
+                let r = rotation(&self.ekf.theta());
+                self.accel_diff
+                    .step(fp, fo, &r, omega_o, alpha_o, &c, &p, self.cfg.dt_s);
+                Some(
+                    self.carrier_ekf
+                        .update_accel_p(fp, &r, fo, omega_o, alpha_o, &c, &p),
+                )
+            }
+            _ => None,
+        };
+        let max = self.cfg.max_predict_cycles;
+        for (i, (upd, ch)) in [(upd_p, CH_ACCEL_P), (upd_o, CH_ACCEL_O)]
+            .into_iter()
+            .enumerate()
+        {
+            match upd {
+                Some(Update::Gated) => {
+                    self.gated_run[i] = self.gated_run[i].saturating_add(1);
+                    if self.gated_run[i] > max && self.sensor_faults & ch == 0 {
+                        self.sensor_faults |= ch;
+                        self.sensor_fault_count = self.sensor_fault_count.saturating_add(1);
+                    }
+                }
+                Some(Update::Fused) => {
+                    self.gated_run[i] = 0;
+                    self.sensor_faults &= !ch;
+                }
+                _ => {}
+            }
+        }
+    }
+
     fn reset_filter(&mut self) {
         self.ekf = AttitudeEkf::new(*self.ekf.noise());
         self.initialised = false;
@@ -340,6 +475,57 @@ impl EstimatorStage {
     }
 }
 
+/// The carrier filter's noise figures from the data sheets (`sp`, already
+/// effective) and `[estimator]`; `joint` is the joint centre in {O},
+/// `tracker` the angular-acceleration tracker (None: an exact gyro).
+fn carrier_noise(
+    cfg: &EstimatorConfig,
+    sp: &SensorSpecs,
+    joint: &[f64; 3],
+    tracker: Option<Tracker>,
+) -> CarrierNoise {
+    let (cg, ca, pa) = (&sp.carrier_gyro, &sp.carrier_accel, &sp.platform_accel);
+    let dt = cfg.dt_s;
+    let sample_var = |a: &ImuAxisSpec| a.noise_density.powi(2) / dt + a.resolution.powi(2) / 12.0;
+    let ideal = is_ideal(ca) && is_ideal(pa);
+    let horizontal_var = if ideal {
+        0.0
+    } else {
+        cfg.horizontal_accel_sigma_mps2.powi(2)
+    };
+    // the lever arms' accelerations use the tracked angular acceleration:
+    // its error enters each accelerometer's reading times the arm
+    let alpha_var = tracker.map_or(0.0, |t| t.alpha_var);
+    let arm2 = |c: &[f64; 3]| c.iter().map(|x| x * x).sum::<f64>();
+    let bias0 = |given: f64, spec: &ImuAxisSpec| {
+        if given > 0.0 {
+            given * given
+        } else {
+            max_abs(&spec.bias).powi(2)
+        }
+    };
+    // a floor under each accelerometer's variance: the model is exact only
+    // to the lever arms' and the rate's rounding
+    let floor = 1e-10;
+    CarrierNoise {
+        gyro_psd: cg.noise_density.powi(2) + cg.resolution.powi(2) * dt / 12.0,
+        gyro_bias_walk_psd: cg.bias_walk.powi(2),
+        accel_o_var: sample_var(ca) + alpha_var * arm2(&sp.carrier_imu_position_m) + floor,
+        accel_p_var: sample_var(pa) + alpha_var * arm2(joint) + floor,
+        horizontal_var,
+        vertical_var: cfg.vertical_accel_sigma_mps2.powi(2),
+        gyro_bias0_var: bias0(cfg.gyro_bias_sigma_rad_s, cg),
+        accel_bias0_var: bias0(cfg.accel_bias_sigma_mps2, ca)
+            .max(bias0(cfg.accel_bias_sigma_mps2, pa)),
+        heading_var: sp.heading.noise_deg.to_radians().powi(2),
+        yaw0_var: if sp.heading.enabled { 10.0 } else { 0.0 },
+        // the first tilt may be read before the angular acceleration is
+        // known: up to |c| · 1 rad/s² of lever-arm acceleration in it
+        tilt0_var: arm2(&sp.carrier_imu_position_m) / (9.8 * 9.8),
+        gyro_bias_limit: cfg.bias_limit_rad_s,
+    }
+}
+
 /// Replace every non-finite number of `e` by 0; true if there was one.
 fn sanitise(e: &mut EstState) -> bool {
     let mut bad = false;
@@ -347,7 +533,10 @@ fn sanitise(e: &mut EstState) -> bool {
         &mut e.theta,
         &mut e.omega_p,
         &mut e.gyro_bias_p,
+        &mut e.gyro_bias_o,
+        &mut e.accel_bias_diff_p,
         &mut e.theta_var,
+        &mut e.theta_o_var,
         &mut e.theta_o,
         &mut e.omega_o,
         &mut e.alpha_o,

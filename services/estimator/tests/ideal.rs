@@ -50,8 +50,10 @@ fn ideal_sensors_give_the_truth_every_cycle() {
         let tilt = (e.theta_o[0] - tr.theta_o.x)
             .abs()
             .max((e.theta_o[1] - tr.theta_o.y).abs());
-        worst_tilt = worst_tilt.max(tilt);
         if k >= 2 {
+            // exact once the angular acceleration is (the lever arm of the
+            // carrier IMU needs it)
+            worst_tilt = worst_tilt.max(tilt);
             // the 3-point difference is O(dt²)
             worst_alpha = worst_alpha.max(max_abs_diff(&e.alpha_o, &tr.alpha_o));
         }
@@ -64,7 +66,9 @@ fn ideal_sensors_give_the_truth_every_cycle() {
     );
     assert!(worst_th < 1e-9, "{worst_th}");
     assert!(worst_w < 1e-9, "{worst_w}");
-    assert!(worst_tilt < 1e-9, "{worst_tilt}");
+    // the carrier IMU's lever arm (0.62 m) is removed with the 3-point
+    // difference's α, exact to O(dt²): the tilt is exact to that
+    assert!(worst_tilt < 1e-5, "{worst_tilt}");
     assert!(worst_alpha < 1e-3, "{worst_alpha}");
 }
 
@@ -84,9 +88,12 @@ fn restarted_estimator_converges_in_its_first_cycle() {
             let e = est.step(&s, k * PERIOD_NS);
             assert!(max_abs_diff(&e.theta, &tr.theta) < 1e-9, "cycle {k}");
             assert!(max_abs_diff(&e.omega_p, &tr.omega_p) < 1e-9, "cycle {k}");
-            // carrier roll and pitch too
-            assert!((e.theta_o[0] - tr.theta_o.x).abs() < 1e-9);
-            assert!((e.theta_o[1] - tr.theta_o.y).abs() < 1e-9);
+            // carrier roll and pitch too, from the third cycle (the lever
+            // arm of the carrier IMU needs the angular acceleration)
+            if k >= start + 2 {
+                assert!((e.theta_o[0] - tr.theta_o.x).abs() < 1e-5, "cycle {k}");
+                assert!((e.theta_o[1] - tr.theta_o.y).abs() < 1e-5, "cycle {k}");
+            }
             assert_eq!(e.header.flags, 0, "cycle {k}");
             assert_eq!(e.header.seq, k - start);
         }

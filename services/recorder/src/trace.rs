@@ -154,6 +154,46 @@ trace_row! {
     cat_roll_deg,
     /// Catamaran pitch, deg.
     cat_pitch_deg,
+    /// Catamaran yaw (heading), deg.
+    cat_yaw_deg,
+    /// Estimated catamaran roll, deg.
+    cat_roll_est_deg,
+    /// Estimated catamaran pitch, deg.
+    cat_pitch_est_deg,
+    /// Estimated catamaran yaw, deg.
+    cat_yaw_est_deg,
+    /// Carrier gyro bias about x of {O}, simulated, deg/s.
+    bgo_x_dps,
+    /// Carrier gyro bias about y of {O}, simulated, deg/s.
+    bgo_y_dps,
+    /// Carrier gyro bias about z of {O}, simulated, deg/s.
+    bgo_z_dps,
+    /// Carrier gyro bias about x of {O}, estimated, deg/s.
+    bgo_x_est_dps,
+    /// Carrier gyro bias about y of {O}, estimated, deg/s.
+    bgo_y_est_dps,
+    /// Carrier gyro bias about z of {O}, estimated, deg/s.
+    bgo_z_est_dps,
+    /// Platform gyro bias about x of {P}, simulated, deg/s.
+    bgp_x_dps,
+    /// Platform gyro bias about y of {P}, simulated, deg/s.
+    bgp_y_dps,
+    /// Platform gyro bias about z of {P}, simulated, deg/s.
+    bgp_z_dps,
+    /// Platform gyro bias about x of {P}, estimated, deg/s.
+    bgp_x_est_dps,
+    /// Platform gyro bias about y of {P}, estimated, deg/s.
+    bgp_y_est_dps,
+    /// Platform gyro bias about z of {P}, estimated, deg/s.
+    bgp_z_est_dps,
+    /// Accelerometer bias difference b_ap − Rᵀ b_ao along x of {P}, simulated, m/s².
+    dab_x_mps2,
+    /// Accelerometer bias difference along y of {P}, simulated, m/s².
+    dab_y_mps2,
+    /// Accelerometer bias difference along x of {P}, estimated, m/s².
+    dab_x_est_mps2,
+    /// Accelerometer bias difference along y of {P}, estimated, m/s².
+    dab_y_est_mps2,
 }
 
 impl TraceRow {
@@ -395,7 +435,10 @@ mod tests {
         let expected = "t_s,alpha_d_deg,beta_d_deg,gamma_d_deg,alpha_deg,beta_deg,gamma_deg,\
 alpha_est_deg,beta_est_deg,gamma_est_deg,wx_dps,wy_dps,wz_dps,mx_nm,my_nm,mz_nm,\
 t1_n,t2_n,t3_n,t4_n,mex_nm,mey_nm,mez_nm,cam_alpha_s_deg,cam_beta_s_deg,cam_gamma_s_deg,\
-cat_roll_deg,cat_pitch_deg,flags";
+cat_roll_deg,cat_pitch_deg,cat_yaw_deg,cat_roll_est_deg,cat_pitch_est_deg,cat_yaw_est_deg,\
+bgo_x_dps,bgo_y_dps,bgo_z_dps,bgo_x_est_dps,bgo_y_est_dps,bgo_z_est_dps,\
+bgp_x_dps,bgp_y_dps,bgp_z_dps,bgp_x_est_dps,bgp_y_est_dps,bgp_z_est_dps,\
+dab_x_mps2,dab_y_mps2,dab_x_est_mps2,dab_y_est_mps2,flags";
         assert_eq!(TraceRow::header_line(), expected);
     }
 

@@ -111,6 +111,32 @@ fn check_offset(key: &str, v: &[f64]) -> Result<(), ParamError> {
 }
 
 impl SensorConfig {
+    /// This calibration for the sensors `specs`: with `sensors.ideal`
+    /// (perfect sensors, no bias) the IMU offsets are 0.
+    pub fn for_specs(&self, specs: &SensorSpecs) -> SensorConfig {
+        if !specs.ideal {
+            return self.clone();
+        }
+        SensorConfig {
+            gyro_p_offset: [0.0; 3],
+            accel_p_offset: [0.0; 3],
+            gyro_o_offset: [0.0; 3],
+            accel_o_offset: [0.0; 3],
+            ..self.clone()
+        }
+    }
+
+    /// The IMU offsets: platform gyro, platform accelerometer, carrier
+    /// gyro, carrier accelerometer.
+    pub fn imu_offsets(&self) -> [[f64; 3]; 4] {
+        [
+            self.gyro_p_offset,
+            self.accel_p_offset,
+            self.gyro_o_offset,
+            self.accel_o_offset,
+        ]
+    }
+
     /// Refuse values that make no sense, naming the launch-file key.
     pub fn validate(&self) -> Result<(), ParamError> {
         check_scale("sensor.gyro_p_scale", &self.gyro_p_scale)?;
@@ -271,6 +297,9 @@ impl SensorStage {
         let s = specs.effective();
         let r = Ranges::default();
         let stuck = |noisy: bool| if noisy { cfg.stuck_cycles } else { 0 };
+        // perfect sensors (`sensors.ideal`) have no bias to calibrate away:
+        // the IMU offsets are for the real (or realistically simulated) ones
+        let cfg = &cfg.for_specs(specs);
         let imu =
             |offset: [f64; 3], scale: [f64; 3], spec: &platform::sensors::ImuAxisSpec, max| {
                 Channel::new(

@@ -188,7 +188,17 @@ impl SimHardware {
 
     /// The truth of the present instant under `header`.
     pub fn truth(&mut self, header: Header) -> Truth {
-        self.plant.truth(header, &self.winches)
+        let [gp, ap, go, ao] = self.imus.biases();
+        let rt = self.plant.rotation().transpose();
+        let diff = platform::v3(ap) - rt * platform::v3(ao);
+        Truth {
+            accel_bias_diff_p: platform::a3(&diff),
+            gyro_bias_p: gp,
+            accel_bias_p: ap,
+            gyro_bias_o: go,
+            accel_bias_o: ao,
+            ..self.plant.truth(header, &self.winches)
+        }
     }
 
     /// The plant.

@@ -228,7 +228,7 @@ impl Plant {
                 winches.tension(&len, &ldot)
             },
             braked: u32::from(winches.braked()),
-            _pad: 0,
+            ..Truth::default()
         }
     }
 

@@ -64,6 +64,8 @@ pub struct SensorModel {
     accel_o: Imu,
     enc_res: f64,
     enc_noise: f64,
+    /// Where the carrier IMU sits in {O}, from O (m).
+    carrier_imu_at: Vector3<f64>,
     rng: ChaCha8Rng,
 }
 
@@ -77,6 +79,7 @@ impl SensorModel {
             accel_o: Imu::new(&specs.carrier_accel),
             enc_res: specs.encoder.resolution_m,
             enc_noise: specs.encoder.noise_m,
+            carrier_imu_at: platform::v3(specs.carrier_imu_position_m),
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5345_4e53_4f52_5321),
         }
     }
@@ -93,6 +96,10 @@ impl SensorModel {
         let p = plant.body().joint_o;
         let w = car.omega_o;
         let f_p = rt * (car.specific_force_o + car.alpha_o.cross(&p) + w.cross(&w.cross(&p)));
+        // carrier accelerometer where it is mounted: plus the tangential
+        // and centripetal accelerations of its lever arm
+        let c = self.carrier_imu_at;
+        let f_o = car.specific_force_o + car.alpha_o.cross(&c) + w.cross(&w.cross(&c));
         let cables = plant.geometry().cables(&r);
         let mut cable_len = cables.len;
         for l in cable_len.iter_mut() {
@@ -107,7 +114,7 @@ impl SensorModel {
             gyro_p: self.gyro_p.read(&big_omega, dt, &mut self.rng),
             accel_p: self.accel_p.read(&f_p, dt, &mut self.rng),
             gyro_o: self.gyro_o.read(&car.omega_o, dt, &mut self.rng),
-            accel_o: self.accel_o.read(&car.specific_force_o, dt, &mut self.rng),
+            accel_o: self.accel_o.read(&f_o, dt, &mut self.rng),
             cable_len,
             tension_meas: *winches.applied(),
         }
@@ -116,5 +123,16 @@ impl SensorModel {
     /// The platform gyro's present bias (for tests of the estimator).
     pub fn platform_gyro_bias(&self) -> [f64; 3] {
         a3(&self.gyro_p.bias)
+    }
+
+    /// The present biases: platform gyro, platform accelerometer, carrier
+    /// gyro, carrier accelerometer (the truth the estimator is judged by).
+    pub fn biases(&self) -> [[f64; 3]; 4] {
+        [
+            a3(&self.gyro_p.bias),
+            a3(&self.accel_p.bias),
+            a3(&self.gyro_o.bias),
+            a3(&self.accel_o.bias),
+        ]
     }
 }

@@ -26,6 +26,12 @@ pub struct OperatorConfig {
     pub unpark_hold_s: f64,
     /// A command older than this on arrival is refused as stale (ms).
     pub stale_after_ms: f64,
+    /// The heading world-hold holds: `lock` (the camera's heading in the
+    /// world) or `follow` (its pan follows the catamaran's heading through
+    /// a low-pass of `follow_tau_s`); see `controller::heading`.
+    pub heading: crate::heading::HeadingPolicy,
+    /// The time constant of `follow` (s).
+    pub follow_tau_s: f64,
 }
 
 impl Default for OperatorConfig {
@@ -38,6 +44,8 @@ impl Default for OperatorConfig {
             park_settle_s: 0.3,
             unpark_hold_s: 0.3,
             stale_after_ms: 1000.0,
+            heading: crate::heading::HeadingPolicy::Lock,
+            follow_tau_s: 5.0,
         }
     }
 }
@@ -68,6 +76,7 @@ impl OperatorConfig {
             10.0,
             60_000.0,
         )?;
+        pos("operator.follow_tau_s", self.follow_tau_s, 0.1, 600.0)?;
         if !self
             .stow_deg
             .iter()

@@ -19,6 +19,35 @@ struct Cfg {
     estimator: EstimatorConfig,
     platform: PlatformParams,
     sensors: SensorSpecs,
+    #[serde(default)]
+    sensor: Calibration,
+}
+
+impl Calibration {
+    /// The offsets, none for perfect sensors (`sensors.ideal`, as the
+    /// sensor stage does).
+    fn offsets(&self, specs: &SensorSpecs) -> [[f64; 3]; 4] {
+        if specs.ideal {
+            return [[0.0; 3]; 4];
+        }
+        [
+            self.gyro_p_offset,
+            self.accel_p_offset,
+            self.gyro_o_offset,
+            self.accel_o_offset,
+        ]
+    }
+}
+
+/// The IMU offsets of `[sensor]` (the sensor stage removes them; the
+/// estimator adds them back to the biases it publishes).
+#[derive(Deserialize, Default)]
+#[serde(default)]
+struct Calibration {
+    gyro_p_offset: [f64; 3],
+    accel_p_offset: [f64; 3],
+    gyro_o_offset: [f64; 3],
+    accel_o_offset: [f64; 3],
 }
 
 // Counts heap allocations after warm-up (`allocations_after_warmup`).
@@ -29,7 +58,8 @@ fn main() -> ExitCode {
         let cfg: Cfg = proc.config()?;
         let mut stage =
             EstimatorStage::new(&cfg.estimator, &cfg.platform, &cfg.sensors, proc.epoch())
-                .map_err(bad_config)?;
+                .map_err(bad_config)?
+                .with_calibration(cfg.sensor.offsets(&cfg.sensors));
         run_stage(
             proc,
             &mut stage,

@@ -29,6 +29,9 @@ pub struct Truth {
 pub struct Trajectory {
     pub geom: Geometry,
     pub cat: Catamaran,
+    /// The carrier IMU's mount and the joint centre, in {O} (m).
+    pub imu_at: Vector3<f64>,
+    pub joint_at: Vector3<f64>,
 }
 
 impl Trajectory {
@@ -37,6 +40,8 @@ impl Trajectory {
         Trajectory {
             geom: Geometry::new(&p),
             cat: Catamaran::new(CatamaranParams::default(), p.gravity_mps2),
+            imu_at: platform::v3(platform::sensors::SensorSpecs::default().carrier_imu_position_m),
+            joint_at: platform::v3(p.joint_o_m),
         }
     }
 
@@ -70,6 +75,10 @@ impl Trajectory {
         let tr = self.truth(t);
         let r = rotation(&tr.theta);
         let gyro_p = tr.omega_p + r.transpose() * tr.omega_o;
+        // each accelerometer where it is: the lever arms' accelerations
+        let arm = |c: &Vector3<f64>| tr.alpha_o.cross(c) + tr.omega_o.cross(&tr.omega_o.cross(c));
+        let accel_o = tr.specific_force_o + arm(&self.imu_at);
+        let accel_p = r.transpose() * (tr.specific_force_o + arm(&self.joint_at));
         let s = SenseSample {
             header: Header {
                 seq: k,
@@ -80,9 +89,9 @@ impl Trajectory {
                 flags: 0,
             },
             gyro_p: a3(&gyro_p),
-            accel_p: [0.0, 0.0, 9.8],
+            accel_p: a3(&accel_p),
             gyro_o: a3(&tr.omega_o),
-            accel_o: a3(&tr.specific_force_o),
+            accel_o: a3(&accel_o),
             cable_len: self.geom.cables(&r).len,
             valid: CH_ALL,
             _pad: 0,

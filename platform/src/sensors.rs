@@ -27,7 +27,10 @@ pub struct ImuAxisSpec {
 }
 
 impl ImuAxisSpec {
-    /// A typical MEMS gyro (rad/s): 0.005 °/s/√Hz, 0.05 °/s bias on X.
+    /// A typical industrial MEMS gyro (rad/s): 0.005 °/s/√Hz of noise
+    /// (0.3°/√h of angle random walk), an uncalibrated bias of up to
+    /// 0.05 °/s, and a bias random walk of 0.00005 °/s/√s (10°/h/√h): the
+    /// class of an ADIS16470 (0.34°/√h, 8°/h in-run bias stability).
     pub fn gyro() -> Self {
         ImuAxisSpec {
             noise_density: 0.005f64.to_radians(),
@@ -36,7 +39,7 @@ impl ImuAxisSpec {
                 -0.03f64.to_radians(),
                 0.02f64.to_radians(),
             ],
-            bias_walk: 0.0005f64.to_radians(),
+            bias_walk: 0.00005f64.to_radians(),
             resolution: 1e-5,
             full_scale: 2000f64.to_radians(),
         }

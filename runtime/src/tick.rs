@@ -37,9 +37,9 @@ use std::time::Duration;
 
 use serde::Serialize;
 use shared_types::hardware::{Arrival, Hardware, Refusal, Tick};
-use shared_types::services::{HW_RAW, HW_STATE, HW_TRUTH, HW_WINCH_CMD};
+use shared_types::services::{HW_HEADING, HW_RAW, HW_STATE, HW_TRUTH, HW_WINCH_CMD};
 use shared_types::{
-    PlantSnapshot, RawHw, Truth, WinchCmd, FLAG_BRAKED, FLAG_LAST_CYCLE, PERIOD_NS,
+    HeadingSample, PlantSnapshot, RawHw, Truth, WinchCmd, FLAG_BRAKED, FLAG_LAST_CYCLE, PERIOD_NS,
 };
 
 use crate::clock::{age_ns, monotonic_ns, sleep_until_ns, Wake};
@@ -123,6 +123,8 @@ pub struct HwPorts {
     pub cmd: Input<WinchCmd>,
     /// `hw/truth`, for hardware that knows its ground truth.
     pub truth: Option<Output<Truth>>,
+    /// `hw/heading`, for hardware with a heading source.
+    pub heading: Option<Output<HeadingSample>>,
     /// `hw/state`, the snapshot a restart resumes from.
     pub state: Option<Output<PlantSnapshot>>,
     /// `diag/stats`.
@@ -138,6 +140,7 @@ impl HwPorts {
             raw,
             cmd: node.input::<WinchCmd>(HW_WINCH_CMD)?,
             truth: None,
+            heading: None,
             state: None,
             stats: None,
         })
@@ -150,7 +153,10 @@ impl HwPorts {
         truth.set_epoch(proc.epoch());
         let mut state = node.output::<PlantSnapshot>(HW_STATE)?;
         state.set_epoch(proc.epoch());
+        let mut heading = node.output::<HeadingSample>(HW_HEADING)?;
+        heading.set_epoch(proc.epoch());
         p.truth = Some(truth);
+        p.heading = Some(heading);
         p.state = Some(state);
         p.stats = Some(StatsPublisher::new(node, proc.spec())?);
         Ok(p)
@@ -160,6 +166,7 @@ impl HwPorts {
     pub fn notify_failures(&self) -> u64 {
         self.raw.notify_failures()
             + self.truth.as_ref().map_or(0, Output::notify_failures)
+            + self.heading.as_ref().map_or(0, Output::notify_failures)
             + self.state.as_ref().map_or(0, Output::notify_failures)
     }
 }
@@ -281,6 +288,7 @@ impl<H: Hardware> TickLoop<'_, H> {
         // not on the control path, and the sensor runs as soon as this
         // blocks.
         let truth = self.hw.truth(raw.header);
+        let heading = self.hw.heading();
         self.timers
             .record(StageTimers::OUTPUT_AGE, age_ns(stamp, now));
         self.timers
@@ -303,6 +311,10 @@ impl<H: Hardware> TickLoop<'_, H> {
 
         if let (Some(t), Some(out)) = (truth, self.ports.truth.as_mut()) {
             let result = out.publish_stamped(t, published);
+            self.published(result, published);
+        }
+        if let (Some(h), Some(out)) = (heading, self.ports.heading.as_mut()) {
+            let result = out.publish_stamped(h, published);
             self.published(result, published);
         }
         self.housekeeping(k);

@@ -86,6 +86,9 @@ pub const CH_ACCEL_O: u32 = 1 << 3;
 pub const CH_ENCODER_0: u32 = 1 << 4;
 /// All channels valid.
 pub const CH_ALL: u32 = 0xFF;
+/// The heading source (`hw/heading`): not a channel of `SenseSample`, but a
+/// bit of `EstState::sensor_faults` when the estimator rejects it.
+pub const CH_HEADING: u32 = 1 << 8;
 
 /// Names of the set bits of `flags`, joined with `,` (for logs; allocates).
 pub fn flag_names(flags: Flags) -> String {

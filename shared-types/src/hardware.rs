@@ -74,6 +74,13 @@ pub trait Hardware {
     /// on a platform that only has its sensors.
     fn truth(&mut self, header: Header) -> Option<Truth>;
 
+    /// A heading sample, when the platform has a heading source and it has
+    /// a new one since the last call (called once per tick, after
+    /// [`Self::read`]); `None` otherwise, and always on a platform without.
+    fn heading(&mut self) -> Option<crate::HeadingSample> {
+        None
+    }
+
     /// Apply a winch command that arrived at `at`. The drives never trust
     /// the rest of the stack: a command that is broken, stale, out of
     /// order, from a foreign publisher or flagged degraded is refused, and

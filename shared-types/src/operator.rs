@@ -28,17 +28,24 @@ pub enum OpMode {
     Unpark = 5,
     /// Change nothing; answer with the mode and target in force.
     Status = 6,
+    /// world-hold holds the heading it has now in the world (`lock`).
+    HeadingLock = 7,
+    /// world-hold's pan follows the catamaran's heading through a low-pass
+    /// of time constant `target[0]` (s; 0: the launch file's).
+    HeadingFollow = 8,
 }
 
 impl OpMode {
     /// Every mode, in code order.
-    pub const ALL: [OpMode; 6] = [
+    pub const ALL: [OpMode; 8] = [
         OpMode::WorldHold,
         OpMode::CarrierHold,
         OpMode::TrackSine,
         OpMode::Park,
         OpMode::Unpark,
         OpMode::Status,
+        OpMode::HeadingLock,
+        OpMode::HeadingFollow,
     ];
 
     /// The mode with wire code `code`.
@@ -55,6 +62,8 @@ impl OpMode {
             OpMode::Park => "park",
             OpMode::Unpark => "unpark",
             OpMode::Status => "status",
+            OpMode::HeadingLock => "heading-lock",
+            OpMode::HeadingFollow => "heading-follow",
         }
     }
 
@@ -193,7 +202,8 @@ pub struct OpCommand {
     /// `OpMode as u32`.
     pub mode: u32,
     /// The target attitude, Z-Y-X Euler [α, β, γ] (rad), in the mode's
-    /// frame; unused by track-sine, park, unpark and status.
+    /// frame; unused by track-sine, park, unpark, status and heading-lock;
+    /// heading-follow: [time constant (s), 0, 0].
     pub target: [f64; 3],
     /// Slew-rate limit of this move (rad/s); 0: the launch file's
     /// `operator.slew_max_deg_s`, which a command may lower, not raise.
@@ -229,11 +239,16 @@ pub struct OpStatus {
     pub target: [f64; 3],
     /// The slew-rate limit now in force (rad/s).
     pub slew_rad_s: f64,
+    /// The follow time constant in force (s).
+    pub follow_tau_s: f64,
     /// The reference of the last control cycle, relative to {O} (rad).
     pub reference: [f64; 3],
     /// Commands accepted and refused since the controller started.
     pub accepted_total: u64,
     pub refused_total: u64,
+    /// The heading world-hold holds: 0 lock, 1 follow.
+    pub heading: u32,
+    pub _pad: u32,
 }
 
 impl HasHeader for OpCommand {
@@ -280,7 +295,7 @@ mod tests {
         assert_eq!(core::mem::size_of::<OpCommand>(), 40 + 8 + 4 * 8);
         assert_eq!(
             core::mem::size_of::<OpStatus>(),
-            40 + 8 + 8 + 3 * 8 + 8 + 16 + 3 * 8 + 8 + 3 * 8 + 16
+            40 + 8 + 8 + 3 * 8 + 8 + 16 + 3 * 8 + 8 + 3 * 8 + 16 + 16
         );
     }
 }

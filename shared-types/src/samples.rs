@@ -101,6 +101,19 @@ pub struct Truth {
     pub _pad: u32,
 }
 
+/// `hw/heading`: a heading source on the catamaran (a GNSS compass, a
+/// magnetometer), at its own rate.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[repr(C)]
+pub struct HeadingSample {
+    pub header: Header,
+    /// Yaw of {O} in {S}, Z-Y-X (rad, in (−π, π]).
+    pub heading_rad: f64,
+    /// Its 1-σ uncertainty as the source states it (rad).
+    pub sigma_rad: f64,
+}
+
 /// `sense/sample`: calibrated, validated sensor readings in SI units.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
@@ -271,6 +284,7 @@ macro_rules! impl_has_header {
 }
 impl_has_header!(
     RawHw,
+    HeadingSample,
     Truth,
     SenseSample,
     EstState,

@@ -11,6 +11,10 @@
 pub const HW_RAW: &str = "stillwater/hw/raw";
 /// Simulated ground truth (recorder and tests only).
 pub const HW_TRUTH: &str = "stillwater/hw/truth";
+/// A heading source's samples (GNSS compass, magnetometer), published by
+/// `sim-hardware` (or the real drivers) when the platform has one; polled
+/// by `estimator`.
+pub const HW_HEADING: &str = "stillwater/hw/heading";
 /// Calibrated, validated sensor samples, published by `sensor`.
 pub const SENSE_SAMPLE: &str = "stillwater/sense/sample";
 /// Estimated state, published by `estimator`.

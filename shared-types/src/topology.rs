@@ -22,8 +22,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::services::{
-    CTRL_TORQUE, DIAG_STATS, EST_STATE, HW_RAW, HW_STATE, HW_TRUTH, HW_WINCH_CMD, OP_COMMAND,
-    OP_STATUS, SENSE_SAMPLE,
+    CTRL_TORQUE, DIAG_STATS, EST_STATE, HW_HEADING, HW_RAW, HW_STATE, HW_TRUTH, HW_WINCH_CMD,
+    OP_COMMAND, OP_STATUS, SENSE_SAMPLE,
 };
 
 /// `sim-hardware`: the clock and the physics (or the real drivers).
@@ -131,7 +131,7 @@ pub const PROCESSES: &[ProcessSpec] = &[
         code: 1,
         role: Role::Hardware,
         inputs: &[HW_WINCH_CMD],
-        outputs: &[HW_RAW, HW_TRUTH, HW_STATE, DIAG_STATS],
+        outputs: &[HW_RAW, HW_HEADING, HW_TRUTH, HW_STATE, DIAG_STATS],
         start_order: 5,
         placement: chain(90),
     },
@@ -148,7 +148,7 @@ pub const PROCESSES: &[ProcessSpec] = &[
         name: ESTIMATOR,
         code: 3,
         role: Role::Stage,
-        inputs: &[SENSE_SAMPLE],
+        inputs: &[SENSE_SAMPLE, HW_HEADING],
         outputs: &[EST_STATE, DIAG_STATS],
         start_order: 2,
         placement: chain(84),

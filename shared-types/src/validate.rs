@@ -121,6 +121,16 @@ impl Validate for Truth {
     }
 }
 
+impl Validate for crate::HeadingSample {
+    fn validate(&self, _r: &Ranges) -> Result<(), Reject> {
+        within(&[self.heading_rad], core::f64::consts::PI, "heading_rad")?;
+        if !(self.sigma_rad.is_finite() && self.sigma_rad > 0.0 && self.sigma_rad < 1.0) {
+            return Err(Reject::OutOfRange("sigma_rad"));
+        }
+        Ok(())
+    }
+}
+
 impl Validate for SenseSample {
     fn validate(&self, r: &Ranges) -> Result<(), Reject> {
         within(&self.gyro_p, r.gyro_max, "gyro_p")?;

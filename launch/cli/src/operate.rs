@@ -36,6 +36,20 @@ pub enum OpArgs {
     Unpark,
     /// Change nothing: print the mode and target in force.
     Status,
+    /// The heading world-hold holds: `lock` (keep the camera's heading in
+    /// the world) or `follow` (its pan follows the catamaran's heading
+    /// through a low-pass of --tau seconds).
+    Heading(HeadingArgs),
+}
+
+/// `heading lock|follow [--tau S]`.
+#[derive(Debug, Args)]
+pub struct HeadingArgs {
+    #[arg(value_parser = ["lock", "follow"])]
+    pub policy: String,
+    /// The follow time constant (s, 0.1–600); default: the one in force.
+    #[arg(long, value_name = "SECONDS")]
+    pub tau: Option<f64>,
 }
 
 /// A target attitude.
@@ -81,7 +95,7 @@ impl OpArgs {
         match self {
             OpArgs::WorldHold(t) | OpArgs::CarrierHold(t) => t.slew.slew,
             OpArgs::TrackSine(s) | OpArgs::Park(s) => s.slew,
-            OpArgs::Unpark | OpArgs::Status => None,
+            OpArgs::Unpark | OpArgs::Status | OpArgs::Heading(_) => None,
         }
     }
 
@@ -96,6 +110,10 @@ impl OpArgs {
             OpArgs::Park(_) => (OpMode::Park, [0.0; 3], slew),
             OpArgs::Unpark => (OpMode::Unpark, [0.0; 3], 0.0),
             OpArgs::Status => (OpMode::Status, [0.0; 3], 0.0),
+            OpArgs::Heading(h) if h.policy == "follow" => {
+                (OpMode::HeadingFollow, [h.tau.unwrap_or(0.0), 0.0, 0.0], 0.0)
+            }
+            OpArgs::Heading(_) => (OpMode::HeadingLock, [0.0; 3], 0.0),
         }
     }
 }
@@ -104,6 +122,12 @@ impl OpArgs {
 /// 2 bad usage (clap), 1 no stack answered within a second.
 pub fn cmd_cmd(a: &CmdArgs) -> anyhow::Result<i32> {
     let (mode, target, slew) = a.command.wire();
+    if let OpArgs::Heading(HeadingArgs { tau: Some(t), .. }) = &a.command {
+        if !(0.1..=600.0).contains(t) {
+            eprintln!("stillwater: cmd: --tau must be in [0.1, 600] s");
+            return Ok(2);
+        }
+    }
     if a.command.asked_slew() == Some(0.0) {
         eprintln!("stillwater: cmd: --slew 0 would never arrive (leave it out for the limit)");
         return Ok(2);

@@ -106,8 +106,14 @@ impl Chain {
         });
         // The ground truth, which only a simulation has, for the trace.
         let truth = self.hw.truth(raw.header);
+        // a heading sample goes to the estimator as its process polls it:
+        // after the cycle it came in, fused at the next
+        let heading = self.hw.heading();
         let sense = self.sensor.step(&raw, t);
         let est = self.estimator.step(&sense, t);
+        if let Some(h) = heading {
+            self.estimator.heading(&h);
+        }
         let torque = control(&mut self.controller, &est, t);
         let cmd = self.allocator.step(&torque, t);
         let t_apply = t + self.delay_ns;

@@ -168,8 +168,13 @@ pub fn describe(s: &OpStatus) -> String {
     };
     let cmd = OpMode::from_code(s.command_mode).map_or("unknown-mode", |m| m.name());
     let state = PointingState::from_code(s.state).map_or("unknown", |m| m.name());
+    let heading = if s.heading == 1 {
+        format!("heading follow (τ {:.1} s)", s.follow_tau_s)
+    } else {
+        "heading lock".to_string()
+    };
     let now = format!(
-        "now {state}, target {}, slew {:.1}°/s{}",
+        "now {state}, target {}, slew {:.1}°/s, {heading}{}",
         deg(s.target),
         s.slew_rad_s.to_degrees(),
         if s.moving != 0 { ", moving" } else { "" }
@@ -193,6 +198,8 @@ pub fn answer_json(s: &OpStatus) -> serde_json::Value {
         "target_deg": deg(s.target),
         "slew_deg_s": s.slew_rad_s.to_degrees(),
         "moving": s.moving != 0,
+        "heading": if s.heading == 1 { "follow" } else { "lock" },
+        "follow_tau_s": s.follow_tau_s,
         "reference_deg": deg(s.reference),
         "cycle": s.header.cycle,
     })

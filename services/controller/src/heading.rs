@@ -2,9 +2,10 @@
 //! absolute heading, so the yaw of "the world" the camera is held in is a
 //! choice.
 //!
-//! - `lock`: the world frame {S} of the estimator. Its yaw is the gyros'
-//!   (or the heading source's, when the platform has one): without a
-//!   heading source it drifts as the gyros' bias about the vertical does
+//! - `lock`: the world frame {S} of the estimator (or, after a `follow`, a
+//!   frame frozen at the yaw it had then). Its yaw is the gyros' (or the
+//!   heading source's, when the platform has one): without a heading
+//!   source it drifts as the gyros' bias about the vertical does
 //!   (`docs/model.md`, "Heading").
 //! - `follow`: a frame {F} level in {S} whose yaw follows the catamaran's
 //!   heading through a first-order low-pass of time constant
@@ -75,6 +76,27 @@ impl HeadingFrame {
         self.policy
     }
 
+    /// The follow time constant (s).
+    pub fn tau_s(&self) -> f64 {
+        self.tau_s
+    }
+
+    /// Switch to `policy` (an operator's command), with the time constant
+    /// `tau_s` when it is > 0. Continuous: `lock` freezes the frame where
+    /// it is (the camera keeps the heading it has), `follow` low-passes it
+    /// on from there toward the catamaran's heading.
+    pub fn set(&mut self, policy: HeadingPolicy, tau_s: f64) {
+        if tau_s.is_finite() && tau_s > 0.0 {
+            self.tau_s = tau_s;
+        }
+        if policy == HeadingPolicy::Follow && self.policy == HeadingPolicy::Lock {
+            // from a lock the frame starts where the lock held it
+            self.started = true;
+        }
+        self.policy = policy;
+        self.psi_dot = 0.0;
+    }
+
     /// The yaw of {F} in {S} (rad).
     pub fn yaw(&self) -> f64 {
         self.psi
@@ -84,7 +106,13 @@ impl HeadingFrame {
     /// `follow` the frame starts at the catamaran's heading.
     pub fn apply(&mut self, ca: &CarrierAttitude, dt: f64) -> CarrierAttitude {
         if self.policy == HeadingPolicy::Lock {
-            return *ca;
+            if self.psi == 0.0 {
+                return *ca;
+            }
+            // a lock after a follow: the frame frozen at its yaw
+            let mut out = *ca;
+            out.theta_o.z = wrap_pi(ca.theta_o.z - self.psi);
+            return out;
         }
         let yaw_rate = (jp(&ca.theta_o) * ca.omega_o).z;
         let tau = self.tau_s;
@@ -124,6 +152,33 @@ mod tests {
             omega_o: Vector3::new(0.0, 0.0, rate),
             alpha_o: Vector3::zeros(),
         }
+    }
+
+    /// Switching is continuous: follow → lock freezes the frame, lock →
+    /// follow starts from the frozen frame.
+    #[test]
+    fn switching_keeps_the_frame() {
+        let (tau, rate, dt) = (1.0, 0.2, 1e-3);
+        let mut f = HeadingFrame::new(HeadingPolicy::Follow, tau);
+        let mut k = 0;
+        let mut step = |f: &mut HeadingFrame, n: usize| {
+            let mut out = turning(0.0, rate);
+            for _ in 0..n {
+                out = f.apply(&turning(k as f64 * dt, rate), dt);
+                k += 1;
+            }
+            out
+        };
+        let before = step(&mut f, 5000);
+        f.set(HeadingPolicy::Lock, 0.0);
+        let yaw = f.yaw();
+        let after = step(&mut f, 1);
+        assert!((after.theta_o.z - before.theta_o.z).abs() < 1e-3);
+        step(&mut f, 1000);
+        assert_eq!(f.yaw(), yaw);
+        f.set(HeadingPolicy::Follow, 0.0);
+        step(&mut f, 1);
+        assert!((f.yaw() - yaw).abs() < 1e-2, "{} {yaw}", f.yaw());
     }
 
     #[test]

@@ -264,7 +264,20 @@ impl ControllerStage {
         s.command_target = cmd.target;
         s.command_slew_rad_s = cmd.slew_rad_s;
         match answer {
-            Ok(()) => s.accepted = 1,
+            Ok(()) => {
+                s.accepted = 1;
+                match OpMode::from_code(cmd.mode) {
+                    Some(OpMode::HeadingLock) => {
+                        self.heading.set(heading::HeadingPolicy::Lock, 0.0)
+                    }
+                    Some(OpMode::HeadingFollow) => self
+                        .heading
+                        .set(heading::HeadingPolicy::Follow, cmd.target[0]),
+                    _ => {}
+                }
+                s.heading = u32::from(self.heading.policy() == heading::HeadingPolicy::Follow);
+                s.follow_tau_s = self.heading.tau_s();
+            }
             Err(r) => s.reason = r as u32,
         }
         s
@@ -296,6 +309,8 @@ impl ControllerStage {
             reference: p.last_reference().map_or([0.0; 3], |r| a3(&r.theta_d)),
             accepted_total,
             refused_total,
+            heading: u32::from(self.heading.policy() == heading::HeadingPolicy::Follow),
+            follow_tau_s: self.heading.tau_s(),
             ..OpStatus::default()
         }
     }

@@ -323,12 +323,14 @@ impl CarrierEkf {
         self.fuse(&res, &h, &cov, GATE_3)
     }
 
-    /// A heading sample `psi` (rad): the yaw of {O} in {S}.
-    pub fn update_heading(&mut self, psi: f64) -> Update {
-        if !self.initialised || !psi.is_finite() {
+    /// A heading sample `psi` (rad): the yaw of {O} in {S}, with the
+    /// variance `var` (rad²) its source states (the data sheet's when
+    /// that is larger).
+    pub fn update_heading(&mut self, psi: f64, var: f64) -> Update {
+        if !self.initialised || !psi.is_finite() || !var.is_finite() {
             return Update::Invalid;
         }
-        let var = self.noise.heading_var.max(1e-12);
+        let var = var.max(self.noise.heading_var).max(1e-12);
         let r = wrap_pi(psi - self.x[2]);
         let s = self.p[(2, 2)] + var;
         if r * r / s > GATE_1 && self.p[(2, 2)] < 0.1 {
@@ -536,13 +538,13 @@ mod tests {
             Update::Gated
         );
         let near_pi = core::f64::consts::PI - 5e-4;
-        assert_eq!(f.update_heading(near_pi), Update::Fused);
+        assert_eq!(f.update_heading(near_pi, 0.0), Update::Fused);
         assert!((f.theta().z - near_pi).abs() < 1e-3, "{}", f.theta());
         // across ±π: the shorter way
-        assert_eq!(f.update_heading(-near_pi), Update::Fused);
+        assert_eq!(f.update_heading(-near_pi, 0.0), Update::Fused);
         assert!(f.theta().z.abs() > near_pi - 1e-3, "{}", f.theta().z);
         // a heading far from a converged yaw is a jump
-        assert_eq!(f.update_heading(1.0), Update::Gated);
-        assert_eq!(f.update_heading(f64::NAN), Update::Invalid);
+        assert_eq!(f.update_heading(1.0, 0.0), Update::Gated);
+        assert_eq!(f.update_heading(f64::NAN, 0.0), Update::Invalid);
     }
 }

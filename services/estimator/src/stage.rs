@@ -8,9 +8,9 @@ use platform::rotation::rotation;
 use platform::sensors::{ImuAxisSpec, SensorSpecs};
 use platform::{a3, v3};
 use shared_types::{
-    EstState, Flags, Header, Ranges, SenseSample, CH_ACCEL_O, CH_ACCEL_P, CH_ENCODER_0, CH_GYRO_O,
-    CH_GYRO_P, FLAG_DEGRADED, FLAG_EST_INIT, FLAG_EST_PREDICT_ONLY, FLAG_FK_POOR,
-    FLAG_SENSOR_FAULT,
+    EstState, Flags, Header, HeadingSample, Ranges, SenseSample, Validate, CH_ACCEL_O, CH_ACCEL_P,
+    CH_ENCODER_0, CH_GYRO_O, CH_GYRO_P, CH_HEADING, FLAG_DEGRADED, FLAG_EST_INIT,
+    FLAG_EST_PREDICT_ONLY, FLAG_FK_POOR, FLAG_SENSOR_FAULT,
 };
 
 use crate::carrier::{tilt_of, CarrierEstimator, CarrierSettings, Tracker};
@@ -62,6 +62,12 @@ pub struct EstimatorStage {
     /// accelerometer, carrier gyro, carrier accelerometer): the published
     /// biases are it plus what the filters find left.
     calibration: [Vector3<f64>; 4],
+    /// The newest heading sample not yet fused.
+    heading: Option<HeadingSample>,
+    /// The cycle of the last heading fused.
+    heading_fused_cycle: Option<u64>,
+    /// Heading samples gated out in a row.
+    heading_gated: u32,
     epoch: u32,
     seq: u64,
     last_cycle: Option<u64>,
@@ -161,6 +167,9 @@ impl EstimatorStage {
             sensor_faults: 0,
             sensor_fault_count: 0,
             calibration: [Vector3::zeros(); 4],
+            heading: None,
+            heading_fused_cycle: None,
+            heading_gated: 0,
             epoch,
             seq: 0,
             last_cycle: None,
@@ -187,6 +196,15 @@ impl EstimatorStage {
             };
         }
         self
+    }
+
+    /// A heading sample (`hw/heading`): fused at the next step, if it is
+    /// no older than `estimator.heading_timeout_s` then. An invalid one is
+    /// dropped.
+    pub fn heading(&mut self, h: &HeadingSample) {
+        if h.validate(&self.ranges).is_ok() {
+            self.heading = Some(*h);
+        }
     }
 
     pub fn config(&self) -> &EstimatorConfig {
@@ -293,6 +311,7 @@ impl EstimatorStage {
         if !carrier_started && self.carrier.alpha_ready() {
             self.update_carrier(accel_o.as_ref(), accel_p.as_ref(), &omega_o, &car.alpha_o);
         }
+        let heading_aided = self.fuse_heading(s.header.cycle);
         if self.sensor_faults != 0 {
             flags |= FLAG_SENSOR_FAULT;
         }
@@ -336,7 +355,7 @@ impl EstimatorStage {
             fk_iterations,
             sensor_faults: self.sensor_faults,
             sensor_fault_count: self.sensor_fault_count,
-            heading_aided: 0,
+            heading_aided: u32::from(heading_aided),
         };
         if sanitise(&mut out) {
             // a non-finite number got through: never publish it, and
@@ -415,6 +434,40 @@ impl EstimatorStage {
         }
         self.prev_omega_o = Some(*omega_o);
         started
+    }
+
+    /// The pending heading sample into the carrier filter; whether the yaw
+    /// is held to a heading source (one fused within the timeout). A
+    /// heading gated out `max_predict_cycles` times in a row (seconds at a
+    /// compass's rate) marks the source faulty.
+    fn fuse_heading(&mut self, cycle: u64) -> bool {
+        let timeout = (self.cfg.heading_timeout_s / self.cfg.dt_s).ceil() as u64;
+        if let Some(h) = self.heading.take() {
+            if cycle.saturating_sub(h.header.cycle) <= timeout {
+                match self
+                    .carrier_ekf
+                    .update_heading(h.heading_rad, h.sigma_rad * h.sigma_rad)
+                {
+                    Update::Fused => {
+                        self.heading_fused_cycle = Some(cycle);
+                        self.heading_gated = 0;
+                        self.sensor_faults &= !CH_HEADING;
+                    }
+                    Update::Gated => {
+                        self.heading_gated = self.heading_gated.saturating_add(1);
+                        if self.heading_gated > self.cfg.max_predict_cycles
+                            && self.sensor_faults & CH_HEADING == 0
+                        {
+                            self.sensor_faults |= CH_HEADING;
+                            self.sensor_fault_count = self.sensor_fault_count.saturating_add(1);
+                        }
+                    }
+                    Update::Invalid => {}
+                }
+            }
+        }
+        self.heading_fused_cycle
+            .is_some_and(|c| cycle.saturating_sub(c) <= timeout)
     }
 
     /// The accelerometers' updates of the carrier filter; a reading gated

@@ -75,6 +75,8 @@ pub struct SimHardware {
     last_cmd: SeqTracker,
     ranges: Ranges,
     counters: HardwareCounters,
+    /// The header of the last read (a heading sample carries it).
+    last_header: Header,
 }
 
 impl SimHardware {
@@ -98,6 +100,7 @@ impl SimHardware {
             last_cmd: SeqTracker::default(),
             ranges,
             counters: HardwareCounters::default(),
+            last_header: Header::default(),
         })
     }
 
@@ -182,8 +185,15 @@ impl SimHardware {
         };
         self.seq += 1;
         self.counters.samples += 1;
+        self.last_header = header;
         let dt = self.period_ns as f64 * 1e-9;
         self.imus.read(&self.plant, &self.winches, header, dt)
+    }
+
+    /// The heading source's sample, when the launch file gives the platform
+    /// one (`sensors.heading.enabled`) and one is due now.
+    pub fn heading_sample(&mut self) -> Option<HeadingSample> {
+        self.imus.heading(&self.plant, self.last_header)
     }
 
     /// The truth of the present instant under `header`.

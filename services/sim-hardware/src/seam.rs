@@ -8,7 +8,7 @@
 //! the drives holding their set-points.
 
 use shared_types::hardware::{Arrival, Hardware, Refusal, ResumeError, Tick};
-use shared_types::{Header, PlantSnapshot, RawHw, Truth, WinchCmd, PERIOD_NS};
+use shared_types::{Header, HeadingSample, PlantSnapshot, RawHw, Truth, WinchCmd, PERIOD_NS};
 
 use crate::{PlantState, SimHardware};
 
@@ -20,6 +20,10 @@ impl Hardware for SimHardware {
 
     fn truth(&mut self, header: Header) -> Option<Truth> {
         Some(SimHardware::truth(self, header))
+    }
+
+    fn heading(&mut self) -> Option<HeadingSample> {
+        self.heading_sample()
     }
 
     fn write(&mut self, cmd: &WinchCmd, at: Arrival) -> Result<(), Refusal> {

@@ -8,7 +8,7 @@ use platform::sensors::{ImuAxisSpec, SensorSpecs};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use shared_types::{Header, RawHw};
+use shared_types::{Header, HeadingSample, RawHw};
 
 use crate::plant::Plant;
 use crate::winch::WinchDrives;
@@ -67,6 +67,19 @@ pub struct SensorModel {
     /// Where the carrier IMU sits in {O}, from O (m).
     carrier_imu_at: Vector3<f64>,
     rng: ChaCha8Rng,
+    heading: Option<HeadingSource>,
+}
+
+/// The simulated heading source: the catamaran's true yaw plus white noise,
+/// every `period_ns`, from a noise stream of its own (switching it on
+/// changes no other sensor's noise).
+#[derive(Debug, Clone)]
+struct HeadingSource {
+    period_ns: u64,
+    sigma_rad: f64,
+    next_ns: u64,
+    seq: u64,
+    rng: ChaCha8Rng,
 }
 
 impl SensorModel {
@@ -81,6 +94,13 @@ impl SensorModel {
             enc_noise: specs.encoder.noise_m,
             carrier_imu_at: platform::v3(specs.carrier_imu_position_m),
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5345_4e53_4f52_5321),
+            heading: specs.heading.enabled.then(|| HeadingSource {
+                period_ns: (1e9 / specs.heading.rate_hz).round().max(1.0) as u64,
+                sigma_rad: specs.heading.noise_deg.to_radians(),
+                next_ns: 0,
+                seq: 0,
+                rng: ChaCha8Rng::seed_from_u64(seed ^ 0x4845_4144_494e_4721),
+            }),
         }
     }
 
@@ -118,6 +138,29 @@ impl SensorModel {
             cable_len,
             tension_meas: *winches.applied(),
         }
+    }
+
+    /// A heading sample when one is due at the plant's present instant
+    /// (the heading source's rate), under `header` (of the last read).
+    pub fn heading(&mut self, plant: &Plant, header: Header) -> Option<HeadingSample> {
+        let h = self.heading.as_mut()?;
+        let t = plant.time_ns();
+        if t < h.next_ns {
+            return None;
+        }
+        h.next_ns = t + h.period_ns;
+        let yaw = plant.catamaran(t).theta_o.z;
+        let noise = h.sigma_rad * h.rng.sample::<f64, _>(StandardNormal);
+        h.seq += 1;
+        Some(HeadingSample {
+            header: Header {
+                seq: h.seq - 1,
+                ..header
+            },
+            heading_rad: platform::rotation::wrap_pi(yaw + noise),
+            // a source states its accuracy; an exact one still says a little
+            sigma_rad: h.sigma_rad.max(1e-6),
+        })
     }
 
     /// The platform gyro's present bias (for tests of the estimator).

@@ -449,12 +449,26 @@ impl Pointing {
         if !self.fresh_sequence(cmd) {
             return Err(Refusal::Replayed);
         }
+        match mode {
+            // the heading policy is the controller's frame, not a move:
+            // the caller applies it (`ControllerStage::command`)
+            OpMode::HeadingLock => return Ok(()),
+            OpMode::HeadingFollow => {
+                let tau = target.x;
+                return if tau == 0.0 || (0.1..=600.0).contains(&tau) {
+                    Ok(())
+                } else {
+                    Err(Refusal::OutOfRange)
+                };
+            }
+            _ => {}
+        }
         let slew = self.slew_of(cmd.slew_rad_s)?;
         let t0 = self.last_t + shared_types::PERIOD_NS as f64 * 1e-9;
         let ca = self.last_ca;
         let from = self.eval(t0, &ca, scenario);
         let (gen, state) = match mode {
-            OpMode::Status => return Ok(()),
+            OpMode::Status | OpMode::HeadingLock | OpMode::HeadingFollow => return Ok(()),
             OpMode::Unpark => {
                 if self.park != Park::Parked {
                     return Err(Refusal::NotParked);

@@ -7,11 +7,13 @@ use std::process::ExitCode;
 use estimator::{EstimatorConfig, EstimatorStage};
 use platform::params::PlatformParams;
 use platform::sensors::SensorSpecs;
-use runtime::process::{bad_config, process_main};
-use runtime::stage::run_stage;
+use runtime::ipc::{Input, IpcNode};
+use runtime::process::{bad_config, process_main, RateLimited};
+use runtime::stage::{run_stage_with, Sidecar};
 use serde::Deserialize;
+use shared_types::services::{CONTROL_SUBSCRIBER_BUFFER, HW_HEADING};
 use shared_types::topology;
-use shared_types::{EstState, SenseSample};
+use shared_types::{EstState, HeadingSample, Ranges, SenseSample, Validate};
 
 /// The launch-file sections this process needs.
 #[derive(Deserialize)]
@@ -50,6 +52,52 @@ struct Calibration {
     accel_o_offset: [f64; 3],
 }
 
+/// The heading source's samples, polled after each cycle (they come at the
+/// source's rate, a few per second, and wake nobody).
+struct Heading {
+    input: Input<HeadingSample>,
+    warn: RateLimited,
+    rejected: u64,
+}
+
+impl Sidecar<EstimatorStage> for Heading {
+    fn after_cycle(&mut self, stage: &mut EstimatorStage, now_ns: u64) {
+        let ranges = Ranges::default();
+        let mut rejected = 0;
+        match self.input.drain_valid(|h| {
+            let ok = h.validate(&ranges).is_ok();
+            rejected += u64::from(!ok);
+            ok
+        }) {
+            Ok(Some(h)) => stage.heading(&h),
+            Ok(None) => {}
+            Err(e) => {
+                if let Some(n) = self.warn.hit(now_ns) {
+                    tracing::warn!(count = n, "hw/heading receive failed: {e}");
+                }
+            }
+        }
+        if rejected > 0 {
+            self.rejected += rejected;
+            if let Some(n) = self.warn.hit(now_ns) {
+                tracing::warn!(
+                    count = n,
+                    total = self.rejected,
+                    "invalid heading sample refused"
+                );
+            }
+        }
+    }
+}
+
+fn heading_port(node: &IpcNode) -> anyhow::Result<Heading> {
+    Ok(Heading {
+        input: node.input_polled::<HeadingSample>(HW_HEADING, CONTROL_SUBSCRIBER_BUFFER)?,
+        warn: RateLimited::default(),
+        rejected: 0,
+    })
+}
+
 // Counts heap allocations after warm-up (`allocations_after_warmup`).
 runtime::count_allocations!();
 
@@ -60,10 +108,11 @@ fn main() -> ExitCode {
             EstimatorStage::new(&cfg.estimator, &cfg.platform, &cfg.sensors, proc.epoch())
                 .map_err(bad_config)?
                 .with_calibration(cfg.sensor.offsets(&cfg.sensors));
-        run_stage(
+        run_stage_with(
             proc,
             &mut stage,
             |s, sample: &SenseSample, now| -> EstState { s.step(sample, now) },
+            heading_port,
             |s| {
                 serde_json::json!({
                     "initialised": s.is_initialised(),

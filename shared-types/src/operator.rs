@@ -280,7 +280,7 @@ mod tests {
             assert_eq!(OpMode::from_name(m.name()), Some(m));
         }
         assert_eq!(OpMode::from_code(0), None);
-        assert_eq!(OpMode::from_code(7), None);
+        assert_eq!(OpMode::from_code(9), None);
         for s in PointingState::ALL {
             assert_eq!(PointingState::from_code(s as u32), Some(s));
         }

@@ -276,20 +276,9 @@ impl CarrierEkf {
         alpha: &Vector3<f64>,
         c: &Vector3<f64>,
     ) -> Update {
-        if !self.initialised {
-            return Update::Invalid;
-        }
-        let n = self.noise;
         let l = lever(omega, alpha, c);
-        let y = f - l;
-        let s = y.norm();
-        let (v, dv) = up_in_body(&self.theta());
-        let r = y - v * s;
-        let mut h = Obs::zeros();
-        h.fixed_view_mut::<3, 3>(0, TH).copy_from(&(dv * s));
-        let cov = Matrix3::identity() * (n.accel_o_var + n.horizontal_var)
-            + v * v.transpose() * n.vertical_var;
-        self.fuse(&r, &h, &cov, GATE_3)
+        let var = self.noise.accel_o_var;
+        self.update_accel(f, &Matrix3::identity(), (f - l).norm(), &l, var)
     }
 
     /// The platform accelerometer `f` (in {P}, at the joint centre `p`,
@@ -306,20 +295,32 @@ impl CarrierEkf {
         c: &Vector3<f64>,
         p: &Vector3<f64>,
     ) -> Update {
+        let s = (f_o - lever(omega, alpha, c)).norm();
+        let var = self.noise.accel_p_var;
+        self.update_accel(f, &r.transpose(), s, &lever(omega, alpha, p), var)
+    }
+
+    /// An accelerometer reading `f = rt (s v + l) + noise` (`rt`: {O} to
+    /// the sensor's frame, `l` its lever arm's acceleration in {O}, `var`
+    /// its own variance per axis).
+    fn update_accel(
+        &mut self,
+        f: &Vector3<f64>,
+        rt: &Matrix3<f64>,
+        s: f64,
+        l: &Vector3<f64>,
+        var: f64,
+    ) -> Update {
         if !self.initialised {
             return Update::Invalid;
         }
-        let n = self.noise;
-        let s = (f_o - lever(omega, alpha, c)).norm();
         let (v, dv) = up_in_body(&self.theta());
-        let rt = r.transpose();
-        let pred = rt * (v * s + lever(omega, alpha, p));
-        let res = f - pred;
+        let res = f - rt * (v * s + l);
         let mut h = Obs::zeros();
         h.fixed_view_mut::<3, 3>(0, TH).copy_from(&(rt * dv * s));
-        let vp = rt * v;
-        let cov = Matrix3::identity() * (n.accel_p_var + n.horizontal_var)
-            + vp * vp.transpose() * n.vertical_var;
+        let vs = rt * v;
+        let cov = Matrix3::identity() * (var + self.noise.horizontal_var)
+            + vs * vs.transpose() * self.noise.vertical_var;
         self.fuse(&res, &h, &cov, GATE_3)
     }
 

@@ -9,7 +9,7 @@ use recorder::trace::{read_trace, TraceRow};
 
 use crate::json;
 use crate::steady::{
-    assert_tensions_within_range, err_deg, judged, quantile, recovered_at, stalls,
+    assert_tensions_within_range, err_deg, judged, quantile, recovered_at, stalls, Stall,
     README_STEADY_DEG,
 };
 
@@ -66,6 +66,7 @@ pub fn check(out: &Path, duration_s: f64) -> f64 {
     // is a gap and a brake of the fault's own).
     let err = |rs: Vec<&TraceRow>| -> Vec<f64> { rs.into_iter().map(err_deg).collect() };
     let early = stalls(&rows, 0.0, first).unwrap_or_else(|e| panic!("{e}"));
+    print_stalls(&early);
     let before = err(judged(&rows, STEADY_FROM_S, first, &early));
     assert!(
         before.len() >= 500,
@@ -115,12 +116,7 @@ pub fn check(out: &Path, duration_s: f64) -> f64 {
         );
     }
     let late = stalls(&rows, recovered, f64::INFINITY).unwrap_or_else(|e| panic!("{e}"));
-    for s in early.iter().chain(&late) {
-        println!(
-            "a stall of the host: no rows {:.3}..{:.3} s, brake {:?}",
-            s.gap_from_s, s.gap_to_s, s.brake_s
-        );
-    }
+    print_stalls(&late);
     let after = err(judged(&rows, recovered, f64::INFINITY, &late));
     assert!(
         after.len() as f64 >= JUDGED_MIN_S * 1000.0,
@@ -159,4 +155,14 @@ pub fn check(out: &Path, duration_s: f64) -> f64 {
         .filter(|r| (first..=recovered).contains(&r.t_s))
         .map(err_deg)
         .fold(0.0, f64::max)
+}
+
+/// Every stall, printed: the judgement leaves their transients out.
+fn print_stalls(stalls: &[Stall]) {
+    for s in stalls {
+        println!(
+            "a stall of the host: no rows {:.3}..{:.3} s, brake {:?}",
+            s.gap_from_s, s.gap_to_s, s.brake_s
+        );
+    }
 }

@@ -42,11 +42,14 @@ pub const STALL_GAP_S: f64 = 0.010;
 /// limps on with stale commands.
 pub const STALL_LOOKBACK_S: f64 = 0.060;
 /// How long after a stall that braked the drives the platform is left to
-/// settle (s): the release takes 150 ms, the swing after it up to 2 s.
-pub const BRAKED_SETTLE_S: f64 = 2.0;
+/// settle (s): the release takes 13 ms once the chain is back, and the
+/// swing after it settles within 0.3 s (`tests/brake.rs`; a longer stall
+/// swings further: 60 ms settle in 0.13 s in the lockstep simulator).
+pub const BRAKED_SETTLE_S: f64 = 0.5;
 /// How long after a stall without a brake (the drives held the last
-/// tensions) the platform is left to settle (s).
-pub const HELD_SETTLE_S: f64 = 0.3;
+/// tensions) the platform is left to settle (s): a 15 ms stall leaves the
+/// error within its steady level (`tests/brake.rs`).
+pub const HELD_SETTLE_S: f64 = 0.1;
 
 /// The tracking error of a row: max over the axes of |θ − θ_d| (deg).
 pub fn err_deg(r: &TraceRow) -> f64 {
@@ -188,7 +191,10 @@ mod tests {
         assert!((s[0].gap_from_s - 0.1).abs() < 1e-9);
         assert!(s[0].brake_s.is_some_and(|b| (b - 0.15).abs() < 1e-9));
         let j = judged(&r, 0.0, 3.0, &s);
-        assert!(j.iter().all(|r| r.t_s < 0.1 || r.t_s >= 2.15));
+        assert!(j
+            .iter()
+            .all(|r| r.t_s < 0.1 || r.t_s >= 0.15 + BRAKED_SETTLE_S - 1e-9));
+        assert!(j.len() > 2000);
         // A gap without a brake is a stall too, with a shorter settle.
         let spec: Vec<(u64, f64, bool)> = (0..3000)
             .filter(|k| !(101..130).contains(k))

@@ -93,6 +93,20 @@ impl Chain {
         (s.raw, s.est)
     }
 
+    /// One 1 ms cycle in which the whole chain stalls (the host ran none
+    /// of the four stages): the hardware samples and integrates, and no
+    /// command comes. After the stall the stages run on the newest sample,
+    /// as the processes do.
+    pub fn stall_cycle(&mut self) {
+        let t = self.hw.time_ns();
+        let _ = self.hw.read(Tick {
+            cycle: t / PERIOD_NS,
+            now_ns: t,
+        });
+        let _ = self.hw.heading();
+        self.hw.hold_until(t + PERIOD_NS);
+    }
+
     fn step(
         &mut self,
         control: impl FnOnce(&mut ControllerStage, &EstState, u64) -> TorqueCmd,

@@ -46,6 +46,10 @@ pub trait ControlLaw: Send {
     /// Start every integral surface at s = 0 on the next step (bumpless
     /// start: the first torque does not jump).
     fn start_at_zero_surface(&mut self);
+    /// Do not integrate on the next step: the torque does not reach the
+    /// platform (the drives hold the cables), so the error of that step is
+    /// not the law's to integrate. No-op for a law without integrals.
+    fn hold_integrals(&mut self) {}
     /// The sliding variables of the last step, for diagnostics.
     fn surfaces(&self) -> [Vector3<f64>; 2];
 }
@@ -118,6 +122,7 @@ pub struct Digftsmc {
     s1: Vector3<f64>,
     s2: Vector3<f64>,
     zero_surface: bool,
+    hold: bool,
 }
 
 impl Digftsmc {
@@ -139,6 +144,7 @@ impl Digftsmc {
             s1: Vector3::zeros(),
             s2: Vector3::zeros(),
             zero_surface: false,
+            hold: false,
         }
     }
 }
@@ -181,8 +187,10 @@ impl ControlLaw for Digftsmc {
             - p.m_g
             + p.m_ca; // Eq. 42
                       // the integrals of Eqs. 31 and 39 (forward Euler, after use)
-        self.int1 += reach1 * dt;
-        self.int2 += reach2 * dt;
+        if !core::mem::take(&mut self.hold) {
+            self.int1 += reach1 * dt;
+            self.int2 += reach2 * dt;
+        }
         LawOutput {
             torque_p: torque,
             omega_d,
@@ -191,6 +199,10 @@ impl ControlLaw for Digftsmc {
 
     fn start_at_zero_surface(&mut self) {
         self.zero_surface = true;
+    }
+
+    fn hold_integrals(&mut self) {
+        self.hold = true;
     }
 
     fn surfaces(&self) -> [Vector3<f64>; 2] {

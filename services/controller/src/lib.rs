@@ -51,6 +51,10 @@ pub struct ControllerStage {
     status_seq: u64,
     /// The frame world-hold holds the camera in (`[operator] heading`).
     heading: heading::HeadingFrame,
+    /// Whether the last estimate said the drives were braked.
+    braked: bool,
+    /// Brake onsets seen in the estimates.
+    brakes_seen: u64,
 }
 
 impl ControllerStage {
@@ -113,12 +117,20 @@ impl ControllerStage {
             rejected: 0,
             status_seq: 0,
             heading: heading::HeadingFrame::new(op.heading, op.follow_tau_s),
+            braked: false,
+            brakes_seen: 0,
         })
     }
 
     /// Inputs refused so far.
     pub fn rejected(&self) -> u64 {
         self.rejected
+    }
+
+    /// Brake onsets seen so far (the drives' `FLAG_BRAKED` rising in the
+    /// estimates).
+    pub fn brakes_seen(&self) -> u64 {
+        self.brakes_seen
     }
 
     /// The law's sliding variables of the last step.
@@ -195,9 +207,21 @@ impl ControllerStage {
             dt,
         );
         let cyc = self.pointing.cycle(t, &ca, &self.reference);
+        // While the drives hold the cables (braked, or blending out of the
+        // brake) the torque does not reach the platform: the law does not
+        // integrate an error it cannot act on, and takes over at the
+        // release with the integrals it had before the brake.
+        let braked = est.header.flags & FLAG_BRAKED != 0;
         if cyc.restart_law {
             self.law.start_at_zero_surface();
         }
+        if braked {
+            self.law.hold_integrals();
+        }
+        if braked && !self.braked {
+            self.brakes_seen += 1;
+        }
+        self.braked = braked;
         let r = cyc.reference;
         let rot = rotation(&theta);
         let plant = Plant {

@@ -36,9 +36,12 @@ pub struct WinchConfig {
     pub brake_stiffness_n_per_m: f64,
     /// Braked cable damping (N·s/m).
     pub brake_damping_n_s_per_m: f64,
-    /// Consecutive fresh, valid commands before the drives leave the brake.
+    /// Consecutive fresh, valid commands before the drives leave the brake
+    /// (3: the chain is back on time; the controller held its integrals
+    /// during the brake, so its command needs no longer proof).
     pub release_commands: u32,
-    /// Blend from the brake's tension to the commanded one (ms).
+    /// Blend from the brake's tension to the commanded one (ms): a ramp of
+    /// ten cycles over the step between the held cables and the command.
     pub blend_ms: f64,
 }
 
@@ -49,8 +52,8 @@ impl Default for WinchConfig {
             command_timeout_ms: 20.0,
             brake_stiffness_n_per_m: 50_000.0,
             brake_damping_n_s_per_m: 400.0,
-            release_commands: 50,
-            blend_ms: 100.0,
+            release_commands: 3,
+            blend_ms: 10.0,
         }
     }
 }

@@ -18,7 +18,7 @@ use runtime::ipc::IpcNode;
 use shared_types::services::HW_TRUTH;
 use shared_types::{Truth, FLAG_BRAKED};
 use stillwater_tests::fault_trace;
-use stillwater_tests::steady::assert_tensions_within_range;
+use stillwater_tests::steady::{self, assert_tensions_within_range};
 use stillwater_tests::{
     bin, fresh_dir, json, run_prefix, run_with_timeout, shm_left, spawn_run, wait_for,
 };
@@ -70,12 +70,13 @@ fn describe(o: &Output) -> String {
     )
 }
 
-/// The bounds of a fault's excursion: twice the README's worst figure of
-/// its kind (killed stage 1.1–1.4°, stage stopped for 400 ms 2.0–3.3°;
+/// The bounds of a fault's excursion: about twice the README's worst
+/// figure of its kind (killed stage 0.56–1.3°, the controller's against
+/// the scenario's reference; stage stopped for 400 ms 1.5–2.0°;
 /// sim-hardware: the plant freezes, 0.01°, and moves at most 0.016° a
 /// cycle on the 5° sine).
 const EXCURSION_KILLED_DEG: f64 = 2.8;
-const EXCURSION_HUNG_DEG: f64 = 6.6;
+const EXCURSION_HUNG_DEG: f64 = 4.5;
 const EXCURSION_FROZEN_DEG: f64 = 0.02;
 
 /// A run with one fault of `process` (`kind` as the record says) at 3 s:
@@ -175,7 +176,51 @@ fn one_fault(process: &str, fault: &str, kind: &str) {
             "the {process} fault's excursion {:.3}° exceeds {bound}°",
             excursion
         );
+        if process == "controller" {
+            let camera = against_the_scenario(&rows, t0);
+            println!("controller {kind}: off the scenario's reference by up to {camera:.3}°");
+            assert!(
+                camera <= bound,
+                "the camera left the scenario's reference by {camera:.3}° (bound {bound}°)"
+            );
+        }
     }
+}
+
+/// A restarted controller's reference starts where the platform is and
+/// blends back into the mode, so the trace's own error hides what the
+/// camera did. Against the scenario's reference (the lockstep simulator's,
+/// a function of the cycle alone): the trace's reference is that one again
+/// from 2 s after the fault at `t0` on (the restart went on with the same
+/// sine), and the camera's largest departure from it after `t0` is
+/// returned.
+fn against_the_scenario(rows: &[recorder::trace::TraceRow], t0: f64) -> f64 {
+    let sets = [
+        "sensors.ideal=true".to_string(),
+        "run.duration_s=8".to_string(),
+    ];
+    let cfg = launch_config::LaunchConfig::load(None, &sets).expect("config");
+    let mut chain = launch_lockstep::Chain::new(&cfg).expect("chain");
+    let sim: Vec<recorder::trace::TraceRow> = (0..8000).map(|_| chain.cycle()).collect();
+    let mut worst: f64 = 0.0;
+    for r in rows.iter().filter(|r| r.t_s >= t0) {
+        let k = (r.t_s * 1000.0).round() as usize;
+        let want = sim[k].desired();
+        let (a, d) = (r.actual(), r.desired());
+        worst = (0..3).map(|i| (a[i] - want[i]).abs()).fold(worst, f64::max);
+        if r.t_s >= t0 + 2.0 {
+            for i in 0..3 {
+                assert!(
+                    (d[i] - want[i]).abs() < 1e-6,
+                    "at {} s the reference is {:?}, the scenario's {:?}",
+                    r.t_s,
+                    d,
+                    want
+                );
+            }
+        }
+    }
+    worst
 }
 
 #[test]
@@ -496,3 +541,83 @@ fn bad_fault_plans_are_refused_before_anything_starts() {
         describe(&o)
     );
 }
+
+/// `stall @3s for 30ms`: every stage stopped at once for 30 ms (as a stall
+/// of the host stops the chain) while sim-hardware ticks on. No process
+/// is taken for hung or restarted; the drives brake (the timeout is
+/// 20 ms) and leave the brake within 50 ms of the stall's end; after the
+/// release the error stays within 0.2° and is back under 0.05° within
+/// 0.3 s (what `tests/brake.rs` shows of the same stall in lockstep). The
+/// host's own stalls after it are counted and left out (`tests/steady.rs`).
+#[test]
+fn a_stall_of_the_whole_chain_brakes_briefly_and_costs_little() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (out, o) = run("fault-stall", 6, &["stall @3s for 30ms"], &[]);
+    assert!(o.status.success(), "{}", describe(&o));
+    let r = json(&out.join("report.json"));
+    assert_eq!(
+        r["faults"].as_array().map(Vec::len),
+        Some(0),
+        "{}",
+        r["faults"]
+    );
+    for p in STAGES.iter().chain(&["recorder"]) {
+        assert_eq!(r["restarts"][p], 0, "restarts.{p}: {}", r["restarts"]);
+    }
+    let rows = read_trace(&out.join("trace.csv")).expect("trace.csv");
+    assert_tensions_within_range(&rows);
+    let braked = |r: &recorder::trace::TraceRow| r.flags & FLAG_BRAKED != 0;
+    let onset = rows
+        .windows(2)
+        .position(|w| w[0].t_s >= 2.99 && braked(&w[1]) && !braked(&w[0]))
+        .map(|i| i + 1)
+        .expect("the stall brakes the drives");
+    assert!(
+        (3.0..3.2).contains(&rows[onset].t_s),
+        "the brake at {} s, not after the stall at 3 s",
+        rows[onset].t_s
+    );
+    let release = onset
+        + rows[onset..]
+            .iter()
+            .position(|r| !braked(r))
+            .expect("the drives leave the brake");
+    let braked_ms = (rows[release].t_s - rows[onset].t_s) * 1000.0;
+    assert!(
+        braked_ms <= 80.0,
+        "braked for {braked_ms:.0} ms (the stall lasts 30 ms, the release takes 13 ms)"
+    );
+    let t_rel = rows[release].t_s;
+    let window: Vec<f64> = rows[release..]
+        .iter()
+        .take_while(|r| r.t_s < t_rel + SETTLE_S)
+        .map(steady::err_deg)
+        .collect();
+    let peak = window.iter().copied().fold(0.0, f64::max);
+    let host = steady::stalls(&rows, t_rel, f64::INFINITY).unwrap_or_else(|e| panic!("{e}"));
+    let settled: Vec<f64> = steady::judged(&rows, t_rel + SETTLE_S, f64::INFINITY, &host)
+        .into_iter()
+        .map(steady::err_deg)
+        .collect();
+    let late = steady::quantile(&settled, 0.99);
+    println!(
+        "stall: braked {braked_ms:.0} ms from {:.3} s; peak {peak:.3}° in the {SETTLE_S} s after \
+         the release; then p99 {late:.4}° ({} rows, {} stalls of the host left out)",
+        rows[onset].t_s,
+        settled.len(),
+        host.len()
+    );
+    assert!(peak <= 0.2, "{peak:.3}° after the release (bound 0.2°)");
+    assert!(
+        settled.len() >= 1000,
+        "only {} rows to judge",
+        settled.len()
+    );
+    assert!(
+        late <= 0.05,
+        "p99 {late:.4}° from 0.3 s after the release (bound 0.05°)"
+    );
+}
+
+/// After a brake the platform is back under 0.05° within this long (s).
+const SETTLE_S: f64 = 0.3;

@@ -241,6 +241,9 @@ pub struct OpStatus {
     pub slew_rad_s: f64,
     /// The follow time constant in force (s).
     pub follow_tau_s: f64,
+    /// The time origin t₀ of track-sine's Eq. 53 in force (scenario s):
+    /// the reference is the sine of t − t₀ (0 for the launch scenario's).
+    pub sine_t0_s: f64,
     /// The reference of the last control cycle, relative to {O} (rad).
     pub reference: [f64; 3],
     /// Commands accepted and refused since the controller started.
@@ -295,7 +298,9 @@ mod tests {
         assert_eq!(core::mem::size_of::<OpCommand>(), 40 + 8 + 4 * 8);
         assert_eq!(
             core::mem::size_of::<OpStatus>(),
-            40 + 8 + 8 + 3 * 8 + 8 + 16 + 3 * 8 + 8 + 3 * 8 + 16 + 16
+            // header, command (seq, pid + mode, target, slew), four u32,
+            // target, slew, follow τ, sine t₀, reference, totals, heading + pad
+            40 + 8 + 8 + 3 * 8 + 8 + 16 + 3 * 8 + 8 + 8 + 8 + 3 * 8 + 16 + 8
         );
     }
 }

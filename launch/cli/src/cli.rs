@@ -131,7 +131,8 @@ pub struct RunArgs {
     #[arg(long)]
     pub until_stopped: bool,
     /// A planned fault, in scenario time, e.g. `kill controller @5s`,
-    /// `stop estimator @8s for 300ms`, `kill-supervisor @6s` (appended to
+    /// `stop estimator @8s for 300ms`, `stall @4s for 30ms` (every stage of
+    /// the chain stopped at once), `kill-supervisor @6s` (appended to
     /// the launch file's `[[faults]]`). Repeatable.
     #[arg(long = "fault", value_name = "FAULT")]
     pub faults: Vec<String>,

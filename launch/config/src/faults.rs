@@ -4,7 +4,8 @@
 //! A fault plan comes from `[[faults]]` entries of the launch file and from
 //! `stillwater run --fault "..."` (appended to them), e.g.
 //! `kill controller @5s`, `stop estimator @8s for 300ms`,
-//! `kill-supervisor @6s`. Times are *scenario* time (sim-hardware's cycle ×
+//! `stall @4s for 30ms` (every stage of the control chain stopped at
+//! once, as a stall of the host stops them), `kill-supervisor @6s`. Times are *scenario* time (sim-hardware's cycle ×
 //! 1 ms, as in the trace); `for` is wall time. Everything is checked before
 //! anything starts ([`plan`]); a refused entry names its key.
 
@@ -19,13 +20,14 @@ pub struct FaultEntry {
     /// Scenario time of the fault (s).
     pub at_s: f64,
     /// "kill" (SIGKILL), "stop" (SIGSTOP, then SIGCONT after `for_ms`),
+    /// "stall" (a stop of every stage of the control chain at once),
     /// "kill-supervisor" (the supervisor SIGKILLs itself).
     pub kind: String,
     /// The process ("sim-hardware", "sensor", ..., "recorder"); none for
-    /// "kill-supervisor".
+    /// "stall" and "kill-supervisor".
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub process: Option<String>,
-    /// How long a "stop" lasts (ms, wall time).
+    /// How long a "stop" or "stall" lasts (ms, wall time).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub for_ms: Option<u64>,
 }
@@ -38,6 +40,11 @@ pub enum FaultKind {
     Kill,
     /// SIGSTOP, SIGCONT after `for_ms`.
     Stop,
+    /// SIGSTOP to every stage of the control chain (the topology's
+    /// [`topology::Role::Stage`] processes) at once, SIGCONT after
+    /// `for_ms`: the chain stalls as on a host that runs none of it, while
+    /// the hardware (and its clock) goes on.
+    Stall,
     /// The supervisor SIGKILLs itself.
     KillSupervisor,
 }
@@ -49,9 +56,10 @@ pub struct PlannedFault {
     pub at_s: f64,
     /// What.
     pub kind: FaultKind,
-    /// To whom (not for [`FaultKind::KillSupervisor`]).
+    /// To whom (not for [`FaultKind::KillSupervisor`] and
+    /// [`FaultKind::Stall`]).
     pub process: Option<&'static str>,
-    /// For [`FaultKind::Stop`]: how long (ms).
+    /// For [`FaultKind::Stop`] and [`FaultKind::Stall`]: how long (ms).
     pub for_ms: u64,
     /// The entry as written, for logs.
     pub text: String,
@@ -84,7 +92,8 @@ fn parse_time_ms(s: &str) -> Option<f64> {
 /// TIME and DURATION with a unit (`s` or `ms`).
 pub fn parse_cli(text: &str) -> Result<FaultEntry, String> {
     let words: Vec<&str> = text.split_whitespace().collect();
-    let usage = "expected `kill NAME @3s`, `stop NAME @3s for 400ms` or `kill-supervisor @3s`";
+    let usage = "expected `kill NAME @3s`, `stop NAME @3s for 400ms`, `stall @3s for 30ms` \
+                 or `kill-supervisor @3s`";
     let Some((&kind, rest)) = words.split_first() else {
         return Err(format!("empty; {usage}"));
     };
@@ -160,20 +169,24 @@ pub fn plan(
         let kind = match e.kind.as_str() {
             "kill" => FaultKind::Kill,
             "stop" => FaultKind::Stop,
+            "stall" => FaultKind::Stall,
             "kill-supervisor" => FaultKind::KillSupervisor,
             k => {
                 return Err(err(
                     "kind",
-                    format!("unknown kind {k:?}: one of \"kill\", \"stop\", \"kill-supervisor\""),
+                    format!(
+                        "unknown kind {k:?}: one of \"kill\", \"stop\", \"stall\", \
+                         \"kill-supervisor\""
+                    ),
                 ))
             }
         };
         let process = match (kind, &e.process) {
-            (FaultKind::KillSupervisor, None) => None,
-            (FaultKind::KillSupervisor, Some(p)) => {
+            (FaultKind::KillSupervisor | FaultKind::Stall, None) => None,
+            (FaultKind::KillSupervisor | FaultKind::Stall, Some(p)) => {
                 return Err(err(
                     "process",
-                    format!("kill-supervisor takes no process, got {p:?}"),
+                    format!("{} takes no process, got {p:?}", e.kind),
                 ))
             }
             (_, None) => return Err(err("process", "missing: which process".into())),
@@ -188,22 +201,26 @@ pub fn plan(
             },
         };
         let for_ms = match (kind, e.for_ms) {
-            (FaultKind::Stop, Some(ms)) if ms > 0 && ms <= 600_000 => ms,
-            (FaultKind::Stop, Some(ms)) => {
+            (FaultKind::Stop | FaultKind::Stall, Some(ms)) if ms > 0 && ms <= 600_000 => ms,
+            (FaultKind::Stop | FaultKind::Stall, Some(ms)) => {
                 return Err(err("for_ms", format!("must be in 1..=600000 ms, got {ms}")))
             }
-            (FaultKind::Stop, None) => {
-                return Err(err("for_ms", "missing: how long the stop lasts".into()))
+            (FaultKind::Stop | FaultKind::Stall, None) => {
+                return Err(err(
+                    "for_ms",
+                    format!("missing: how long the {} lasts", e.kind),
+                ))
             }
             (_, Some(_)) => {
                 return Err(err(
                     "for_ms",
-                    format!("only for \"stop\", not {:?}", e.kind),
+                    format!("only for \"stop\" and \"stall\", not {:?}", e.kind),
                 ))
             }
             (_, None) => 0,
         };
         let text = match (process, kind) {
+            (None, FaultKind::Stall) => format!("stall @{}s for {for_ms}ms", e.at_s),
             (None, _) => format!("kill-supervisor @{}s", e.at_s),
             (Some(p), FaultKind::Stop) => format!("stop {p} @{}s for {for_ms}ms", e.at_s),
             (Some(p), _) => format!("kill {p} @{}s", e.at_s),
@@ -235,6 +252,11 @@ mod tests {
         let e = parse_cli("kill-supervisor @2500ms").unwrap();
         assert_eq!(e.process, None);
         assert_eq!(e.at_s, 2.5);
+        let e = parse_cli("stall @4s for 30ms").unwrap();
+        assert_eq!(
+            (e.kind.as_str(), e.process, e.for_ms),
+            ("stall", None, Some(30))
+        );
         assert!(parse_cli("kill controller 5s").is_err());
         assert!(parse_cli("stop estimator @8s for").is_err());
         assert!(parse_cli("").is_err());
@@ -270,5 +292,15 @@ mod tests {
         assert_eq!(e.key, "faults[0].process");
         let e = plan(&[ok("explode sensor @1s")], 0, 5.0).unwrap_err();
         assert_eq!(e.key, "faults[0].kind");
+        let p = plan(&[ok("stall @1s for 30ms")], 0, 5.0).unwrap();
+        assert_eq!(
+            (p[0].kind, p[0].process, p[0].for_ms),
+            (FaultKind::Stall, None, 30)
+        );
+        assert_eq!(p[0].text, "stall @1s for 30ms");
+        let e = plan(&[ok("stall @1s")], 0, 5.0).unwrap_err();
+        assert_eq!(e.key, "faults[0].for_ms");
+        let e = plan(&[ok("stall sensor @1s for 30ms")], 0, 5.0).unwrap_err();
+        assert_eq!(e.key, "faults[0].process");
     }
 }

@@ -194,6 +194,7 @@ fn pointing_resume(s: &OpStatus) -> Option<controller::PointingResume> {
         state: state.name().to_string(),
         target_rad: s.target,
         slew_rad_s: s.slew_rad_s,
+        sine_t0_s: s.sine_t0_s,
     })
 }
 

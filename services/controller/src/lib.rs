@@ -335,6 +335,7 @@ impl ControllerStage {
             refused_total,
             heading: u32::from(self.heading.policy() == heading::HeadingPolicy::Follow),
             follow_tau_s: self.heading.tau_s(),
+            sine_t0_s: p.sine_t0(),
             ..OpStatus::default()
         }
     }

@@ -329,6 +329,7 @@ fn a_restarted_controller_resumes_the_pointing_from_where_the_platform_is() {
         state: "carrier-hold".into(),
         target_rad: [0.0, 0.0, 8f64.to_radians()],
         slew_rad_s: 10f64.to_radians(),
+        sine_t0_s: 0.0,
     };
     assert_eq!(r.p.resume(&resume), Ok(()));
     // the platform drifted to 7.5° while no controller ran
@@ -352,6 +353,7 @@ fn a_restarted_controller_resumes_the_pointing_from_where_the_platform_is() {
         state: "parked".into(),
         target_rad: [0.0; 3],
         slew_rad_s: 0.0,
+        sine_t0_s: 0.0,
     };
     assert_eq!(r.p.resume(&parked), Ok(()));
     r.p.begin_at(&Vector3::zeros(), 0.0, &still(), &r.scenario);
@@ -364,15 +366,58 @@ fn a_restarted_controller_resumes_the_pointing_from_where_the_platform_is() {
         state: "flying".into(),
         target_rad: [0.0; 3],
         slew_rad_s: 0.0,
+        sine_t0_s: 0.0,
     };
     assert!(r.p.resume(&bad).is_err());
     let nan = PointingResume {
         state: "world-hold".into(),
         target_rad: [f64::NAN, 0.0, 0.0],
         slew_rad_s: 0.0,
+        sine_t0_s: 0.0,
     };
     assert!(r.p.resume(&nan).is_err());
     assert_eq!(r.p.state(), PointingState::WorldHold);
+}
+
+/// A controller restarted in track-sine goes on with the same sine (Eq. 53
+/// of t − t₀ with the t₀ it was given), not with a new one from its own
+/// start: once the blend from where the platform is has ended, its
+/// reference is the one the controller that died would have had.
+#[test]
+fn a_restarted_controller_goes_on_with_the_same_sine() {
+    use controller::reference::sine_ref;
+    use controller::PointingResume;
+    let a = ReferenceConfig::default().amplitude_deg.to_radians();
+    for t0 in [0.0, 1.234] {
+        let mut r = Rig::new();
+        let resume = PointingResume {
+            state: "track-sine".into(),
+            target_rad: [0.0; 3],
+            slew_rad_s: 0.0,
+            sine_t0_s: t0,
+        };
+        assert_eq!(r.p.resume(&resume), Ok(()));
+        r.cycle = 5000;
+        let t = r.cycle as f64 * DT;
+        // the platform a little off the sine, where the outage left it
+        let here = sine_ref(a, t - t0).theta_d + Vector3::repeat(0.3f64.to_radians());
+        r.p.begin_at(&here, t, &still(), &r.scenario);
+        let rows = r.run(2.0);
+        assert!(
+            (rows[0].1.theta_d - here).amax() < 1e-6,
+            "the reference jumped"
+        );
+        let (t_end, last, _) = rows.last().unwrap();
+        let want = sine_ref(a, t_end - t0).theta_d;
+        assert!(
+            (last.theta_d - want).amax() < 1e-9,
+            "t0 {t0}: {:?} is not the sine {:?}",
+            last.theta_d,
+            want
+        );
+        assert_eq!(r.p.state(), PointingState::TrackSine);
+        assert_eq!(r.p.sine_t0(), t0);
+    }
 }
 
 #[test]

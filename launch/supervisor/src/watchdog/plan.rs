@@ -1,12 +1,13 @@
 //! The fault plan's side of the watchdog: the planned faults done when
 //! their scenario time comes (SIGKILL, SIGSTOP and the SIGCONT after it,
-//! SIGKILL of the supervisor itself), each remembered as an injection that
+//! the same for every stage at once, SIGKILL of the supervisor itself), each remembered as an injection that
 //! the detector then attributes its fault to.
 
-use launch_config::faults::FaultKind;
+use launch_config::faults::{FaultKind, PlannedFault};
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use runtime::clock::monotonic_ns;
+use shared_types::topology::{self, Role};
 use std::time::Duration;
 
 use super::{Injection, Supervisor};
@@ -55,33 +56,63 @@ impl Supervisor<'_> {
                     let _ = kill(Pid::from_raw(std::process::id() as i32), Signal::SIGKILL);
                     std::thread::sleep(Duration::from_secs(1));
                 }
-                (kind, Some(name)) => {
-                    let Some(i) = stack.index(name) else { continue };
-                    let p = &mut stack.procs[i];
-                    if p.poll().is_some() {
-                        tracing::warn!(t, "fault plan: {}: {name} is not running", f.text);
-                        continue;
+                (FaultKind::Stall, _) => {
+                    // Every stage, back to back: the chain stalls as one.
+                    let stages = topology::PROCESSES
+                        .iter()
+                        .filter(|s| s.role == Role::Stage)
+                        .map(|s| s.name);
+                    for name in stages {
+                        self.signal_planned(stack, name, Signal::SIGSTOP, &f, now, cycle);
                     }
-                    let sig = if kind == FaultKind::Stop {
-                        Signal::SIGSTOP
-                    } else {
-                        Signal::SIGKILL
-                    };
-                    p.signal(sig);
-                    tracing::info!(t, cycle, pid = p.pid, "fault plan: {}: {sig}", f.text);
-                    self.injections.push(Injection {
-                        process: name,
-                        pid: p.pid,
-                        t_ns: now,
-                        cycle: Some(cycle),
-                        text: f.text.clone(),
-                    });
-                    if kind == FaultKind::Stop {
-                        self.conts.push((now + f.for_ms * 1_000_000, name, p.pid));
-                    }
+                }
+                (FaultKind::Stop, Some(name)) => {
+                    self.signal_planned(stack, name, Signal::SIGSTOP, &f, now, cycle)
+                }
+                (FaultKind::Kill, Some(name)) => {
+                    self.signal_planned(stack, name, Signal::SIGKILL, &f, now, cycle)
                 }
                 (_, None) => {}
             }
+        }
+    }
+
+    /// Sends the planned fault `f`'s `sig` to `name`, remembers the
+    /// injection, and plans the SIGCONT of a SIGSTOP.
+    fn signal_planned(
+        &mut self,
+        stack: &mut Stack<'_>,
+        name: &'static str,
+        sig: Signal,
+        f: &PlannedFault,
+        now: u64,
+        cycle: u64,
+    ) {
+        let t = self.wall_s(now);
+        let Some(i) = stack.index(name) else { return };
+        let p = &mut stack.procs[i];
+        if p.poll().is_some() {
+            tracing::warn!(t, "fault plan: {}: {name} is not running", f.text);
+            return;
+        }
+        p.signal(sig);
+        tracing::info!(
+            t,
+            cycle,
+            pid = p.pid,
+            process = name,
+            "fault plan: {}: {sig}",
+            f.text
+        );
+        self.injections.push(Injection {
+            process: name,
+            pid: p.pid,
+            t_ns: now,
+            cycle: Some(cycle),
+            text: f.text.clone(),
+        });
+        if sig == Signal::SIGSTOP {
+            self.conts.push((now + f.for_ms * 1_000_000, name, p.pid));
         }
     }
 }

@@ -129,4 +129,8 @@ pub struct PointingResume {
     pub target_rad: [f64; 3],
     /// The slew-rate limit in force (rad/s).
     pub slew_rad_s: f64,
+    /// Track-sine's time origin (scenario s): a restarted controller goes
+    /// on with the same sine, not a new one from its own start.
+    #[serde(default)]
+    pub sine_t0_s: f64,
 }

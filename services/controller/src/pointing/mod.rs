@@ -111,7 +111,10 @@ pub struct Pointing {
     last_ref: Option<Ref>,
     restart_pending: bool,
     /// A restart's pointing, taken up at the first estimate.
-    resumed: Option<(PointingState, Vector3<f64>, f64)>,
+    resumed: Option<(PointingState, Vector3<f64>, f64, f64)>,
+    /// Track-sine's time origin (scenario s): the sine in force, or the
+    /// last one, is of t − `sine_t0`.
+    sine_t0: f64,
     accepted: u64,
     refused: u64,
 }
@@ -171,6 +174,7 @@ impl Pointing {
             last_ref: None,
             restart_pending: false,
             resumed: None,
+            sine_t0: 0.0,
             accepted: 0,
             refused: 0,
         }
@@ -194,8 +198,11 @@ impl Pointing {
         } else {
             max
         };
+        if !r.sine_t0_s.is_finite() {
+            return Err(format!("sine t0 {} s is not usable", r.sine_t0_s));
+        }
         if state != PointingState::Scenario {
-            self.resumed = Some((state, target, slew));
+            self.resumed = Some((state, target, slew, r.sine_t0_s));
         }
         Ok(())
     }
@@ -211,7 +218,7 @@ impl Pointing {
         ca: &CarrierAttitude,
         scenario: &Reference,
     ) {
-        let Some((state, target, slew)) = self.resumed.take() else {
+        let Some((state, target, slew, sine_t0)) = self.resumed.take() else {
             return;
         };
         let stow = v3(self.cfg.stow_deg).map(f64::to_radians);
@@ -219,13 +226,14 @@ impl Pointing {
         self.base = here;
         self.blends = [None; MAX_BLENDS];
         self.slew = slew;
+        self.sine_t0 = sine_t0;
         let (gen, park, state, target) = match state {
             PointingState::WorldHold => (Gen::World(target), Park::None, state, target),
             PointingState::CarrierHold => (Gen::Carrier(target), Park::None, state, target),
             PointingState::TrackSine => (
                 Gen::Sine {
                     a: self.amplitude,
-                    t0: t,
+                    t0: sine_t0,
                 },
                 Park::None,
                 state,
@@ -259,6 +267,11 @@ impl Pointing {
         self.park = park;
         self.state = state;
         self.target = target;
+    }
+
+    /// Track-sine's time origin (scenario s): its Eq. 53 is of t − t₀.
+    pub fn sine_t0(&self) -> f64 {
+        self.sine_t0
     }
 
     /// The state in force.
@@ -494,6 +507,7 @@ impl Pointing {
             OpMode::TrackSine => {
                 let a = self.amplitude;
                 self.reachable_sine(&from.theta_d, a)?;
+                self.sine_t0 = t0;
                 (Gen::Sine { a, t0 }, PointingState::TrackSine)
             }
             OpMode::Park => {

@@ -1,7 +1,8 @@
 //! The fault plan's side of the watchdog: the planned faults done when
 //! their scenario time comes (SIGKILL, SIGSTOP and the SIGCONT after it,
-//! the same for every stage at once, SIGKILL of the supervisor itself), each remembered as an injection that
-//! the detector then attributes its fault to.
+//! the same for every stage at once, SIGKILL of the supervisor itself),
+//! each remembered as an injection that the detector then attributes its
+//! fault to.
 
 use launch_config::faults::{FaultKind, PlannedFault};
 use nix::sys::signal::{kill, Signal};

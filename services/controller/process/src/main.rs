@@ -176,6 +176,7 @@ fn main() -> ExitCode {
                     "operator_accepted": accepted,
                     "operator_refused": refused,
                     "reference_limited_cycles": s.pointing().limited().1,
+                    "brakes_seen": s.brakes_seen(),
                 })
             },
         )

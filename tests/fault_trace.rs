@@ -166,3 +166,39 @@ fn print_stalls(stalls: &[Stall]) {
         );
     }
 }
+
+/// A restarted controller's reference starts where the platform is and
+/// blends back into the mode, so the trace's own error hides what the
+/// camera did. Against the scenario's reference (the lockstep simulator's,
+/// a function of the cycle alone): the trace's reference is that one again
+/// from 2 s after the fault at `t0` on (the restart went on with the same
+/// sine), and the camera's largest departure from it after `t0` is
+/// returned. The run is `tests/faults.rs`' (8 s, ideal sensors).
+pub fn against_the_scenario(rows: &[TraceRow], t0: f64) -> f64 {
+    let sets = [
+        "sensors.ideal=true".to_string(),
+        "run.duration_s=8".to_string(),
+    ];
+    let cfg = launch_config::LaunchConfig::load(None, &sets).expect("config");
+    let mut chain = launch_lockstep::Chain::new(&cfg).expect("chain");
+    let sim: Vec<TraceRow> = (0..8000).map(|_| chain.cycle()).collect();
+    let mut worst: f64 = 0.0;
+    for r in rows.iter().filter(|r| r.t_s >= t0) {
+        let k = (r.t_s * 1000.0).round() as usize;
+        let want = sim[k].desired();
+        let (a, d) = (r.actual(), r.desired());
+        worst = (0..3).map(|i| (a[i] - want[i]).abs()).fold(worst, f64::max);
+        if r.t_s >= t0 + 2.0 {
+            for i in 0..3 {
+                assert!(
+                    (d[i] - want[i]).abs() < 1e-6,
+                    "at {} s the reference is {:?}, the scenario's {:?}",
+                    r.t_s,
+                    d,
+                    want
+                );
+            }
+        }
+    }
+    worst
+}

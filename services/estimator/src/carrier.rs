@@ -167,13 +167,8 @@ impl CarrierEstimator {
     /// readings, each `None` when invalid (then its outputs are held).
     pub fn step(&mut self, gyro: Option<&Vector3<f64>>, accel: Option<&Vector3<f64>>, dt: f64) {
         // rate and its derivative
-        match gyro {
-            Some(w) if self.s.tracker.is_some() => {
-                let t = self.s.tracker.unwrap_or(Tracker {
-                    g_rate: 1.0,
-                    g_alpha: 0.0,
-                    alpha_var: 0.0,
-                });
+        match (gyro, self.s.tracker) {
+            (Some(w), Some(t)) => {
                 if self.have_alpha {
                     let pred = self.tracked + self.alpha * dt;
                     let e = w - pred;
@@ -187,7 +182,7 @@ impl CarrierEstimator {
                 self.n_hist = (self.n_hist + 1).min(2);
                 self.omega = *w;
             }
-            Some(w) => {
+            (Some(w), None) => {
                 let raw_alpha = match self.n_hist {
                     0 => None,
                     1 => Some((w - self.hist[0]) / dt),
@@ -211,7 +206,7 @@ impl CarrierEstimator {
                 self.n_hist = (self.n_hist + 1).min(2);
                 self.omega = *w;
             }
-            None => {
+            (None, _) => {
                 // a hole in the rate: restart the difference afterwards
                 self.n_hist = 0;
             }

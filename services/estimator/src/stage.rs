@@ -182,7 +182,6 @@ impl EstimatorStage {
         })
     }
 
-    /// The configuration in use.
     /// The sensor stage's offsets (`[sensor] gyro_p_offset, accel_p_offset,
     /// gyro_o_offset, accel_o_offset`), so that the published biases are
     /// the sensors' whole biases, comparable with a data sheet or a
@@ -207,6 +206,7 @@ impl EstimatorStage {
         }
     }
 
+    /// The configuration in use.
     pub fn config(&self) -> &EstimatorConfig {
         &self.cfg
     }

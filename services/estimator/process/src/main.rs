@@ -56,16 +56,17 @@ struct Calibration {
 /// source's rate, a few per second, and wake nobody).
 struct Heading {
     input: Input<HeadingSample>,
+    ranges: Ranges,
     warn: RateLimited,
     rejected: u64,
 }
 
 impl Sidecar<EstimatorStage> for Heading {
     fn after_cycle(&mut self, stage: &mut EstimatorStage, now_ns: u64) {
-        let ranges = Ranges::default();
+        let ranges = &self.ranges;
         let mut rejected = 0;
         match self.input.drain_valid(|h| {
-            let ok = h.validate(&ranges).is_ok();
+            let ok = h.validate(ranges).is_ok();
             rejected += u64::from(!ok);
             ok
         }) {
@@ -93,6 +94,7 @@ impl Sidecar<EstimatorStage> for Heading {
 fn heading_port(node: &IpcNode) -> anyhow::Result<Heading> {
     Ok(Heading {
         input: node.input_polled::<HeadingSample>(HW_HEADING, CONTROL_SUBSCRIBER_BUFFER)?,
+        ranges: Ranges::default(),
         warn: RateLimited::default(),
         rejected: 0,
     })

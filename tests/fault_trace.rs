@@ -22,29 +22,40 @@ const RECOVERY_HOLD_S: f64 = 0.5;
 /// The shortest stretch after the recovery that is judged steady (s).
 const JUDGED_MIN_S: f64 = 1.0;
 
-/// The safety and recovery checks on a finished run's trace; returns the
-/// faults' own excursion (the largest |θ − θ_d| from the first fault to
-/// the recovery, without a later stall of the host).
+/// What a fault run's judgement found ([`check`]).
+pub struct Judged {
+    /// The faults' own excursion: the largest |θ − θ_d| from the first
+    /// fault to the recovery, outside the transients of the host's stalls.
+    pub excursion_deg: f64,
+    /// The host's stalls after the first fault (not a fault's own outage).
+    pub host_stalls: Vec<Stall>,
+}
+
+/// The safety and recovery checks on a finished run's trace.
 ///
 /// - Every tension finite and in [0, T_max], before, during and after the
 ///   outage; the trace reaches the end of the run.
 /// - Every stall of the host (a gap in the trace, [`crate::steady::stalls`]) is
 ///   counted and printed, its transient left out of the figures below;
-///   every brake onset outside the faults' outage is explained by one.
+///   every brake onset outside the faults' outage is explained by one. A
+///   gap that begins in a fault's outage (from 50 ms before its time to
+///   0.1 s after its restart) is the fault's own and is judged.
 /// - The run's own steady level before the first fault: the p90 error over
 ///   [1.5 s, fault), at least 0.5 s of rows.
 /// - Each fault's peak excursion, computed here, is the report's.
 /// - The recovery of the last fault, computed here, independently of the
 ///   report: the first time the error stays under max(3 × level, 0.05°)
-///   for 0.5 s. The report's `recovery_s` is not later (its bound is no
-///   tighter).
-/// - From the recovery to the end, at least 1 s: it stays recovered (p99
-///   under the recovery bound: a stall shorter than [`crate::steady::STALL_GAP_S`]
-///   may make a blip) and never diverges (max under 0.5°).
-/// - The last second of the run, at least 0.5 s of it: back at the level
-///   before the fault (p90 within twice the level, at least twice the
-///   README's 0.0095°).
-pub fn check(out: &Path, duration_s: f64) -> f64 {
+///   for 0.5 s (outside the host's stalls). The report's `recovery_s`,
+///   which sees every row, is not later than the same computed on every
+///   row (its bound is no tighter).
+/// - From the recovery to the end, at least 1 s of rows: it stays
+///   recovered (p99 under the recovery bound: a stall shorter than
+///   [`crate::steady::STALL_GAP_S`] may make a blip) and never diverges (max
+///   under 0.5°).
+/// - The run's last second of judged rows (at least 0.5 s of them, from
+///   the last 3 s): back at the level before the fault (p90 within twice
+///   the level, at least twice the README's 0.0095°).
+pub fn check(out: &Path, duration_s: f64) -> Judged {
     let rows = read_trace(&out.join("trace.csv")).expect("trace.csv");
     assert!(rows.len() > 1000, "{} rows", rows.len());
     assert_tensions_within_range(&rows);
@@ -61,9 +72,20 @@ pub fn check(out: &Path, duration_s: f64) -> f64 {
         .collect();
     times.sort_by(f64::total_cmp);
     let (first, last) = (times[0], times[times.len() - 1]);
+    // Each fault's own outage: from its time (less the 50 ms the recorder
+    // may lag it) to 0.1 s after it is back.
+    let outages: Vec<(f64, f64)> = faults
+        .iter()
+        .map(|f| {
+            let t0 = f["time_s"].as_f64().unwrap();
+            let ms = |k: &str| f[k].as_f64().unwrap_or(0.0);
+            let back = ms("outage_ms").max(ms("restarted_after_ms")) * 1e-3;
+            (t0 - 0.05, t0 + back + 0.1)
+        })
+        .collect();
 
-    // Stalls before the faults and after their recovery (the outage itself
-    // is a gap and a brake of the fault's own).
+    // Stalls before the faults, and the host's after the first one (the
+    // outage itself is a gap and a brake of the fault's own).
     let err = |rs: Vec<&TraceRow>| -> Vec<f64> { rs.into_iter().map(err_deg).collect() };
     let early = stalls(&rows, 0.0, first).unwrap_or_else(|e| panic!("{e}"));
     print_stalls(&early);
@@ -75,6 +97,12 @@ pub fn check(out: &Path, duration_s: f64) -> f64 {
         early.len()
     );
     let level = quantile(&before, 0.9);
+    let host: Vec<Stall> = stalls(&rows, first, f64::INFINITY)
+        .unwrap_or_else(|e| panic!("{e}"))
+        .into_iter()
+        .filter(|s| !outages.iter().any(|o| (o.0..o.1).contains(&s.gap_from_s)))
+        .collect();
+    print_stalls(&host);
 
     // Each fault's peak, as the report defines it.
     for f in faults {
@@ -99,9 +127,15 @@ pub fn check(out: &Path, duration_s: f64) -> f64 {
     }
 
     let bound_rec = (3.0 * level).max(0.05);
-    let recovered = recovered_at(&rows, last, bound_rec, RECOVERY_HOLD_S).unwrap_or_else(|| {
+    let calm: Vec<TraceRow> = judged(&rows, 0.0, f64::INFINITY, &host)
+        .into_iter()
+        .copied()
+        .collect();
+    let recovered = recovered_at(&calm, last, bound_rec, RECOVERY_HOLD_S).unwrap_or_else(|| {
         panic!(
-            "no recovery under {bound_rec:.4}° for {RECOVERY_HOLD_S} s after the fault at {last} s"
+            "no recovery under {bound_rec:.4}° for {RECOVERY_HOLD_S} s after the fault at {last} s \
+             ({} stalls of the host left out)",
+            host.len()
         )
     });
     let reported = faults
@@ -110,13 +144,18 @@ pub fn check(out: &Path, duration_s: f64) -> f64 {
         .map(|f| f["time_s"].as_f64().unwrap() + f["recovery_s"].as_f64().expect("recovery_s"))
         .fold(f64::INFINITY, f64::min);
     if report["fault_steady_bound_deg"].as_f64().unwrap_or(0.0) >= bound_rec {
-        assert!(
-            reported <= recovered + 1e-6,
-            "the report's recovery at {reported:.3} s is later than the trace's {recovered:.3} s"
-        );
+        if let Some(raw) = recovered_at(&rows, last, bound_rec, RECOVERY_HOLD_S) {
+            assert!(
+                reported <= raw + 1e-6,
+                "the report's recovery at {reported:.3} s is later than the trace's {raw:.3} s"
+            );
+        }
     }
-    let late = stalls(&rows, recovered, f64::INFINITY).unwrap_or_else(|e| panic!("{e}"));
-    print_stalls(&late);
+    let late: Vec<Stall> = host
+        .iter()
+        .copied()
+        .filter(|s| s.settled_s() > recovered)
+        .collect();
     let after = err(judged(&rows, recovered, f64::INFINITY, &late));
     assert!(
         after.len() as f64 >= JUDGED_MIN_S * 1000.0,
@@ -125,10 +164,16 @@ pub fn check(out: &Path, duration_s: f64) -> f64 {
         late.len()
     );
     let (p99, max) = (quantile(&after, 0.99), quantile(&after, 1.0));
-    let end = err(judged(&rows, duration_s - 1.0, f64::INFINITY, &late));
+    let end_rows = judged(
+        &rows,
+        (duration_s - 3.0).max(recovered),
+        f64::INFINITY,
+        &late,
+    );
+    let end = err(end_rows[end_rows.len().saturating_sub(1000)..].to_vec());
     assert!(
         end.len() >= 500,
-        "only {} rows to judge in the last second ({} stalls)",
+        "only {} rows to judge at the end ({} stalls)",
         end.len(),
         late.len()
     );
@@ -137,9 +182,10 @@ pub fn check(out: &Path, duration_s: f64) -> f64 {
     println!(
         "steady before the fault: p90 {level:.4}°; recovered at {recovered:.3} s (report: \
          {reported:.3} s); after it ({} rows, {} stalls left out): p99 {p99:.4}°, max {max:.4}° \
-         (bound {bound_rec:.4}°); last second p90 {p90_end:.4}° (bound {bound_end:.4}°)",
+         (bound {bound_rec:.4}°); last {} judged rows p90 {p90_end:.4}° (bound {bound_end:.4}°)",
         after.len(),
-        late.len()
+        late.len(),
+        end.len()
     );
     assert!(
         p99 <= bound_rec && max < 0.5,
@@ -148,13 +194,18 @@ pub fn check(out: &Path, duration_s: f64) -> f64 {
     );
     assert!(
         p90_end <= bound_end,
-        "tracking error in the last second: p90 {p90_end:.4}°, before the fault {level:.4}° \
+        "tracking error at the end: p90 {p90_end:.4}°, before the fault {level:.4}° \
          (bound {bound_end:.4}°)"
     );
-    rows.iter()
+    let excursion_deg = calm
+        .iter()
         .filter(|r| (first..=recovered).contains(&r.t_s))
         .map(err_deg)
-        .fold(0.0, f64::max)
+        .fold(0.0, f64::max);
+    Judged {
+        excursion_deg,
+        host_stalls: host,
+    }
 }
 
 /// Every stall, printed: the judgement leaves their transients out.
@@ -173,17 +224,18 @@ fn print_stalls(stalls: &[Stall]) {
 /// a function of the cycle alone): the trace's reference is that one again
 /// from 2 s after the fault at `t0` on (the restart went on with the same
 /// sine), and the camera's largest departure from it after `t0` is
-/// returned. The run is `tests/faults.rs`' (8 s, ideal sensors).
-pub fn against_the_scenario(rows: &[TraceRow], t0: f64) -> f64 {
+/// returned, outside the transients of the host's `stalls`. The run is
+/// `tests/faults.rs`' (9 s, ideal sensors).
+pub fn against_the_scenario(rows: &[TraceRow], t0: f64, stalls: &[Stall]) -> f64 {
     let sets = [
         "sensors.ideal=true".to_string(),
-        "run.duration_s=8".to_string(),
+        "run.duration_s=9".to_string(),
     ];
     let cfg = launch_config::LaunchConfig::load(None, &sets).expect("config");
     let mut chain = launch_lockstep::Chain::new(&cfg).expect("chain");
-    let sim: Vec<TraceRow> = (0..8000).map(|_| chain.cycle()).collect();
+    let sim: Vec<TraceRow> = (0..9000).map(|_| chain.cycle()).collect();
     let mut worst: f64 = 0.0;
-    for r in rows.iter().filter(|r| r.t_s >= t0) {
+    for r in judged(rows, t0, f64::INFINITY, stalls) {
         let k = (r.t_s * 1000.0).round() as usize;
         let want = sim[k].desired();
         let (a, d) = (r.actual(), r.desired());

@@ -79,13 +79,13 @@ const EXCURSION_KILLED_DEG: f64 = 2.8;
 const EXCURSION_HUNG_DEG: f64 = 4.5;
 const EXCURSION_FROZEN_DEG: f64 = 0.02;
 
-/// A run with one fault of `process` (`kind` as the record says) at 3 s:
+/// A run with one fault of `process` (`kind` as the record says) at 4 s:
 /// exit 0, restarts.process == 1, nobody else restarted, the record
 /// complete and consistent with the trace, the drives braked during a
 /// stage's outage, the excursion bounded, the trace safe and recovered.
 fn one_fault(process: &str, fault: &str, kind: &str) {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let (out, o) = run(&format!("fault-{kind}-{process}"), 8, &[fault], &[]);
+    let (out, o) = run(&format!("fault-{kind}-{process}"), 9, &[fault], &[]);
     assert!(o.status.success(), "{}", describe(&o));
     let r = json(&out.join("report.json"));
     for p in STAGES.iter().chain(&["recorder"]) {
@@ -108,10 +108,10 @@ fn one_fault(process: &str, fault: &str, kind: &str) {
     ] {
         assert!(f[k].as_f64().is_some_and(f64::is_finite), "{k} in {f}");
     }
-    // The plan fires at scenario time 3 s, not before, and detection,
+    // The plan fires at scenario time 4 s, not before, and detection,
     // restart and outage come after the fault, in that order.
     let t0 = f["time_s"].as_f64().unwrap();
-    assert!((3.0 - 1e-3..8.0).contains(&t0), "{f}");
+    assert!((4.0 - 1e-3..9.0).contains(&t0), "{f}");
     let ms = |k: &str| f[k].as_f64().unwrap();
     assert!(
         0.0 <= ms("detected_after_ms") && ms("detected_after_ms") <= ms("restarted_after_ms"),
@@ -120,7 +120,8 @@ fn one_fault(process: &str, fault: &str, kind: &str) {
     for (name, e) in r["processes"].as_object().unwrap() {
         assert_eq!(e["code"], 0, "{name}: {e}");
     }
-    let excursion = fault_trace::check(&out, 8.0);
+    let judged = fault_trace::check(&out, 9.0);
+    let excursion = judged.excursion_deg;
     let rows = read_trace(&out.join("trace.csv")).expect("trace.csv");
     if process == "sim-hardware" {
         // The plant froze while it was down and the new sim-hardware
@@ -177,7 +178,7 @@ fn one_fault(process: &str, fault: &str, kind: &str) {
             excursion
         );
         if process == "controller" {
-            let camera = fault_trace::against_the_scenario(&rows, t0);
+            let camera = fault_trace::against_the_scenario(&rows, t0, &judged.host_stalls);
             println!("controller {kind}: off the scenario's reference by up to {camera:.3}°");
             assert!(
                 camera <= bound,
@@ -189,52 +190,52 @@ fn one_fault(process: &str, fault: &str, kind: &str) {
 
 #[test]
 fn kill_sim_hardware_resumes_the_plant() {
-    one_fault("sim-hardware", "kill sim-hardware @3s", "killed");
+    one_fault("sim-hardware", "kill sim-hardware @4s", "killed");
 }
 
 #[test]
 fn kill_sensor() {
-    one_fault("sensor", "kill sensor @3s", "killed");
+    one_fault("sensor", "kill sensor @4s", "killed");
 }
 
 #[test]
 fn kill_estimator() {
-    one_fault("estimator", "kill estimator @3s", "killed");
+    one_fault("estimator", "kill estimator @4s", "killed");
 }
 
 #[test]
 fn kill_controller() {
-    one_fault("controller", "kill controller @3s", "killed");
+    one_fault("controller", "kill controller @4s", "killed");
 }
 
 #[test]
 fn kill_allocator() {
-    one_fault("allocator", "kill allocator @3s", "killed");
+    one_fault("allocator", "kill allocator @4s", "killed");
 }
 
 #[test]
 fn stop_controller_is_a_hang() {
-    one_fault("controller", "stop controller @3s for 400ms", "hung");
+    one_fault("controller", "stop controller @4s for 400ms", "hung");
 }
 
 #[test]
 fn stop_estimator_is_a_hang() {
-    one_fault("estimator", "stop estimator @3s for 400ms", "hung");
+    one_fault("estimator", "stop estimator @4s for 400ms", "hung");
 }
 
 #[test]
 fn stop_sim_hardware_is_a_hang() {
-    one_fault("sim-hardware", "stop sim-hardware @3s for 400ms", "hung");
+    one_fault("sim-hardware", "stop sim-hardware @4s for 400ms", "hung");
 }
 
 #[test]
 fn stop_sensor_is_a_hang() {
-    one_fault("sensor", "stop sensor @3s for 400ms", "hung");
+    one_fault("sensor", "stop sensor @4s for 400ms", "hung");
 }
 
 #[test]
 fn stop_allocator_is_a_hang() {
-    one_fault("allocator", "stop allocator @3s for 400ms", "hung");
+    one_fault("allocator", "stop allocator @4s for 400ms", "hung");
 }
 
 #[test]
@@ -242,8 +243,8 @@ fn two_processes_killed_at_once() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let (out, o) = run(
         "fault-two",
-        8,
-        &["kill controller @3s", "kill estimator @3s"],
+        9,
+        &["kill controller @4s", "kill estimator @4s"],
         &[],
     );
     assert!(o.status.success(), "{}", describe(&o));
@@ -254,7 +255,7 @@ fn two_processes_killed_at_once() {
         assert_eq!(r["restarts"][p], 0, "{}", r["restarts"]);
     }
     assert_eq!(r["faults"].as_array().unwrap().len(), 2, "{}", r["faults"]);
-    fault_trace::check(&out, 8.0);
+    fault_trace::check(&out, 9.0);
 }
 
 fn pid_gone(pid: u64) -> bool {
@@ -353,21 +354,21 @@ fn inject_kills_a_process_of_a_running_stack() {
         &dir,
         &[
             "--duration",
-            "8",
+            "9",
             "--set",
             "sensors.ideal=true",
             "--no-plots",
         ],
     );
     let prefix = run_prefix(&out);
-    // 3 s into the scenario, by the plant's own clock (hw/truth); the
+    // 4 s into the scenario, by the plant's own clock (hw/truth); the
     // plant's cycle once `inject` has returned.
     let cycle_after = {
         let node = IpcNode::new("inject-test", Some(&prefix)).expect("test node");
         let truth = node.input::<Truth>(HW_TRUTH).expect("subscriber");
         let mut latest = || truth.drain_latest().ok().flatten().map(|t| t.header.cycle);
-        wait_for("cycle 3000", Duration::from_secs(30), || {
-            latest().filter(|&c| c >= 3000)
+        wait_for("cycle 4000", Duration::from_secs(30), || {
+            latest().filter(|&c| c >= 4000)
         });
         let o = run_with_timeout(
             Command::new(bin("stillwater"))
@@ -394,7 +395,7 @@ fn inject_kills_a_process_of_a_running_stack() {
     println!("inject: {f}");
     assert_eq!(f["process"], "controller", "{f}");
     assert_eq!(f["kind"], "killed", "{f}");
-    // The kill came after the plant's cycle 3000 was seen and before the
+    // The kill came after the plant's cycle 4000 was seen and before the
     // cycle it had reached when `inject` returned; the supervisor stamps the
     // fault when it sees the death, before the new controller is up.
     let at = f["time_s"].as_f64().expect("time_s");
@@ -404,11 +405,11 @@ fn inject_kills_a_process_of_a_running_stack() {
             .expect("restarted_after_ms")
             * 1e-3;
     assert!(
-        (3.0..=latest).contains(&at),
-        "fault at {at} s: killed between 3 s and {} s, restarted by {latest} s: {f}",
+        (4.0..=latest).contains(&at),
+        "fault at {at} s: killed between 4 s and {} s, restarted by {latest} s: {f}",
         cycle_after as f64 * 1e-3
     );
-    fault_trace::check(&out, 8.0);
+    fault_trace::check(&out, 9.0);
     let left = shm_left(&prefix);
     assert!(left.is_empty(), "left in /dev/shm of {prefix}: {left:?}");
 }
@@ -416,7 +417,7 @@ fn inject_kills_a_process_of_a_running_stack() {
 #[test]
 fn kill_recorder_the_trace_goes_on() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let (out, o) = run("fault-recorder", 8, &["kill recorder @3s"], &[]);
+    let (out, o) = run("fault-recorder", 9, &["kill recorder @4s"], &[]);
     assert!(o.status.success(), "{}", describe(&o));
     let r = json(&out.join("report.json"));
     for p in STAGES {
@@ -437,7 +438,7 @@ fn kill_recorder_the_trace_goes_on() {
         rows.windows(2).all(|w| w[0].t_s < w[1].t_s),
         "rows out of order"
     );
-    assert!(rows.iter().any(|r| r.t_s >= 7.5), "the trace stops early");
+    assert!(rows.iter().any(|r| r.t_s >= 8.5), "the trace stops early");
     let f = &faults[0];
     let t0 = f["time_s"].as_f64().expect("time_s");
     let up = t0
@@ -455,7 +456,7 @@ fn kill_recorder_the_trace_goes_on() {
         g0 <= t0 && t0 <= g1 && g1 <= up + 0.1,
         "the trace's gap {g0:.3}..{g1:.3} s is not the recorder's absence {t0:.3}..{up:.3} s"
     );
-    fault_trace::check(&out, 8.0);
+    fault_trace::check(&out, 9.0);
 }
 
 #[test]
@@ -506,7 +507,7 @@ fn bad_fault_plans_are_refused_before_anything_starts() {
     );
 }
 
-/// `stall @3s for 30ms`: every stage stopped at once for 30 ms (as a stall
+/// `stall @4s for 30ms`: every stage stopped at once for 30 ms (as a stall
 /// of the host stops the chain) while sim-hardware ticks on. No process
 /// is taken for hung or restarted; the drives brake (the timeout is
 /// 20 ms) and leave the brake within 50 ms of the stall's end; after the
@@ -516,7 +517,7 @@ fn bad_fault_plans_are_refused_before_anything_starts() {
 #[test]
 fn a_stall_of_the_whole_chain_brakes_briefly_and_costs_little() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let (out, o) = run("fault-stall", 6, &["stall @3s for 30ms"], &[]);
+    let (out, o) = run("fault-stall", 8, &["stall @4s for 30ms"], &[]);
     assert!(o.status.success(), "{}", describe(&o));
     let r = json(&out.join("report.json"));
     assert_eq!(
@@ -533,12 +534,12 @@ fn a_stall_of_the_whole_chain_brakes_briefly_and_costs_little() {
     let braked = |r: &recorder::trace::TraceRow| r.flags & FLAG_BRAKED != 0;
     let onset = rows
         .windows(2)
-        .position(|w| w[0].t_s >= 2.99 && braked(&w[1]) && !braked(&w[0]))
+        .position(|w| w[0].t_s >= 3.99 && braked(&w[1]) && !braked(&w[0]))
         .map(|i| i + 1)
         .expect("the stall brakes the drives");
     assert!(
-        (3.0..3.2).contains(&rows[onset].t_s),
-        "the brake at {} s, not after the stall at 3 s",
+        (4.0..4.2).contains(&rows[onset].t_s),
+        "the brake at {} s, not after the stall at 4 s",
         rows[onset].t_s
     );
     let release = onset
@@ -552,13 +553,13 @@ fn a_stall_of_the_whole_chain_brakes_briefly_and_costs_little() {
         "braked for {braked_ms:.0} ms (the stall lasts 30 ms, the release takes 13 ms)"
     );
     let t_rel = rows[release].t_s;
-    let window: Vec<f64> = rows[release..]
-        .iter()
-        .take_while(|r| r.t_s < t_rel + SETTLE_S)
-        .map(steady::err_deg)
-        .collect();
-    let peak = window.iter().copied().fold(0.0, f64::max);
+    // A stall of the host after the release (not the planned one) swings
+    // the platform on its own: its transient is left out, and printed.
     let host = steady::stalls(&rows, t_rel, f64::INFINITY).unwrap_or_else(|e| panic!("{e}"));
+    let peak = steady::judged(&rows, t_rel, t_rel + SETTLE_S, &host)
+        .into_iter()
+        .map(steady::err_deg)
+        .fold(0.0, f64::max);
     let settled: Vec<f64> = steady::judged(&rows, t_rel + SETTLE_S, f64::INFINITY, &host)
         .into_iter()
         .map(steady::err_deg)

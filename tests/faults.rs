@@ -98,6 +98,14 @@ fn one_fault(process: &str, fault: &str, kind: &str) {
     println!("{process} {kind}: {f}");
     assert_eq!(f["process"], process);
     assert_eq!(f["kind"], kind, "{f}");
+    // A hung stage is found by its output lag (its input came, its output
+    // did not); sim-hardware, whose input is the chain's, by its heartbeat.
+    let by = match kind {
+        "hung" if process == "sim-hardware" => "heartbeat",
+        "hung" => "output lag",
+        _ => "exit",
+    };
+    assert_eq!(f["detected_by"], by, "{f}");
     for k in [
         "time_s",
         "detected_after_ms",

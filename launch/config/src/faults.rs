@@ -40,10 +40,11 @@ pub enum FaultKind {
     Kill,
     /// SIGSTOP, SIGCONT after `for_ms`.
     Stop,
-    /// SIGSTOP to every stage of the control chain (the topology's
-    /// [`topology::Role::Stage`] processes) at once, SIGCONT after
-    /// `for_ms`: the chain stalls as on a host that runs none of it, while
-    /// the hardware (and its clock) goes on.
+    /// SIGSTOP to every process of the control path (the topology's
+    /// hardware and [`topology::Role::Stage`] processes) at once, SIGCONT
+    /// after `for_ms`: the chain stalls as on a host that runs none of it.
+    /// The hardware's clock then catches up cycle by cycle: the plant moved
+    /// and the drives timed out over the stall as real ones would.
     Stall,
     /// The supervisor SIGKILLs itself.
     KillSupervisor,

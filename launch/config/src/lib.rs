@@ -86,6 +86,13 @@ pub struct SupervisorConfig {
     pub backoff_initial_ms: u64,
     /// The longest delay before a restart (ms).
     pub backoff_max_ms: u64,
+    /// Hang detection by output lag: a stage whose input has come this many
+    /// cycles past its last output, the last of them seen `lag_ms` ago or
+    /// more, while its input still comes, is hung (SIGKILLed and
+    /// restarted). 0: off (the heartbeat alone).
+    pub lag_cycles: u32,
+    /// See `lag_cycles` (ms).
+    pub lag_ms: u64,
 }
 
 impl Default for SupervisorConfig {
@@ -96,6 +103,8 @@ impl Default for SupervisorConfig {
             restart_window_s: 600.0,
             backoff_initial_ms: 20,
             backoff_max_ms: 1000,
+            lag_cycles: 2,
+            lag_ms: 5,
         }
     }
 }
@@ -114,6 +123,18 @@ impl SupervisorConfig {
             return Err(ParamError::new(
                 "supervisor.restart_window_s",
                 "must be in [1, 31536000] s",
+            ));
+        }
+        if self.lag_cycles == 1 || self.lag_cycles > 1000 {
+            return Err(ParamError::new(
+                "supervisor.lag_cycles",
+                "must be 0 (off) or in 2..=1000 (one cycle behind is a stage at work)",
+            ));
+        }
+        if !(2..=1000).contains(&self.lag_ms) {
+            return Err(ParamError::new(
+                "supervisor.lag_ms",
+                "must be in 2..=1000 ms (the supervisor looks every millisecond)",
             ));
         }
         if self.backoff_initial_ms > 60_000 {

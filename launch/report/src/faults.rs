@@ -15,7 +15,7 @@ pub struct FaultRecord {
     /// The process.
     pub process: String,
     /// "killed" (SIGKILL from outside), "died" (any other exit), "hung"
-    /// (heartbeat frozen: SIGKILLed by the supervisor).
+    /// (found hung and SIGKILLed by the supervisor, [`Self::detected_by`]).
     pub kind: String,
     /// The planned fault that caused it, if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -24,6 +24,11 @@ pub struct FaultRecord {
     pub exit: String,
     /// From the fault to its detection (ms).
     pub detected_after_ms: f64,
+    /// What found it: "exit" (the process ended), "output lag" (a stage
+    /// whose input came and whose output did not), "heartbeat" (its
+    /// `diag/stats` heartbeat froze for `supervisor.hang_timeout_ms`).
+    #[serde(default)]
+    pub detected_by: String,
     /// From the fault to the new process's `.ready` (ms); none if it was
     /// not restarted.
     pub restarted_after_ms: Option<f64>,

@@ -65,5 +65,10 @@ pub const HW_EXTRA_TIMEOUT: Duration = Duration::from_secs(30);
 pub const DRAIN_GRACE: Duration = Duration::from_millis(200);
 /// How long each process may take to exit after SIGTERM before SIGKILL.
 pub const TERM_TIMEOUT: Duration = Duration::from_secs(5);
-/// How often the supervisor looks at its children.
+/// How often the supervisor looks at its children while they start and
+/// stop.
 pub const POLL: Duration = Duration::from_millis(10);
+/// How often the supervisor looks at a running stack: its children, their
+/// heartbeats and the chain's services (the hang detection by output lag
+/// needs a look every millisecond to find a hang within `lag_ms`).
+pub const WATCH_POLL: Duration = Duration::from_millis(1);

@@ -107,7 +107,7 @@ pub fn run(cfg: &LaunchConfig, opts: &RunOpts) -> anyhow::Result<RunOutcome> {
     // The supervisor's own ports (heartbeats, plant state, winch commands);
     // created before the children so that every service has them from the
     // start. Without them there is no hang detection and no resume.
-    let ipc = match Ipc::new(&prefix) {
+    let ipc = match Ipc::new(&prefix, &cfg.supervisor) {
         Ok(i) => Some(i),
         Err(e) => {
             warnings.push(format!(

@@ -19,8 +19,9 @@ use shared_types::topology;
 use shared_types::{OpStatus, PlantSnapshot, Stats, WinchCmd};
 
 use crate::children::{describe, Stack, Stop};
-use crate::{HW_EXTRA_TIMEOUT, POLL, READY_TIMEOUT};
+use crate::{HW_EXTRA_TIMEOUT, READY_TIMEOUT, WATCH_POLL};
 
+mod lag;
 mod plan;
 
 /// A pause between two winch commands this long is an outage.
@@ -33,26 +34,30 @@ const NO_OUTAGE_AFTER_NS: u64 = 2_000_000_000;
 /// waits for the chain to connect).
 const FIRST_HEARTBEAT_GRACE_NS: u64 = 2_000_000_000;
 
-/// The supervisor's own iceoryx2 ports: the heartbeats, the plant's state
-/// and the winch commands (for the outage figures).
+/// The supervisor's own iceoryx2 ports: the heartbeats, the plant's state,
+/// the winch commands (for the outage figures) and the chain's services
+/// (for the hang detection by output lag, [`lag`]).
 pub struct Ipc {
     stats: Input<Stats>,
     state: Input<PlantSnapshot>,
     cmds: Input<WinchCmd>,
     status: Input<OpStatus>,
+    lag: lag::LagWatch,
     // Dropped last: the ports above belong to it.
     _node: IpcNode,
 }
 
 impl Ipc {
-    /// Opens the supervisor's node and its four polled inputs.
-    pub fn new(prefix: &str) -> Result<Self, IpcError> {
+    /// Opens the supervisor's node and its polled inputs; `cfg` says how
+    /// a stage's output lag makes a hang.
+    pub fn new(prefix: &str, cfg: &SupervisorConfig) -> Result<Self, IpcError> {
         let node = IpcNode::new("supervisor", Some(prefix))?;
         Ok(Ipc {
             stats: node.input_polled(DIAG_STATS, 64)?,
             state: node.input_polled(HW_STATE, 16)?,
             cmds: node.input_polled(HW_WINCH_CMD, 256)?,
             status: node.input_polled(OP_STATUS, 16)?,
+            lag: lag::LagWatch::new(&node, cfg.lag_cycles, cfg.lag_ms)?,
             _node: node,
         })
     }
@@ -113,6 +118,17 @@ struct Injection {
     t_ns: u64,
     cycle: Option<u64>,
     text: String,
+}
+
+/// A process found hung.
+#[derive(Debug, Clone, Copy)]
+struct Hang {
+    /// The hang's onset as the detector saw it (ns).
+    since_ns: u64,
+    /// When the detector decided (ns).
+    detected_ns: u64,
+    /// Which: "output lag" or "heartbeat".
+    by: &'static str,
 }
 
 /// A fault whose outage (gap in the winch commands) is still open.
@@ -270,7 +286,8 @@ impl<'c> Supervisor<'c> {
 
     /// Takes everything the supervisor's inputs hold.
     pub fn drain(&mut self, stack: &Stack<'_>) {
-        let Some(ipc) = &self.ipc else { return };
+        let Some(ipc) = &mut self.ipc else { return };
+        ipc.lag.drain();
         let now = monotonic_ns();
         let mut stats: Vec<Stats> = Vec::new();
         let _ = ipc.stats.drain_each(|s| {
@@ -312,12 +329,15 @@ impl<'c> Supervisor<'c> {
         while let Ok(Some(s)) = ipc.status.drain_valid(theirs) {
             self.pointing = Some(s);
         }
-        let mut stamps: Vec<u64> = Vec::new();
+        let mut heads: Vec<shared_types::Header> = Vec::new();
         let _ = ipc.cmds.drain_each(|c| {
-            stamps.push(c.header.stamp_ns);
+            heads.push(c.header);
             true
         });
-        for st in stamps {
+        for h in &heads {
+            ipc.lag.observe_cmd(h, now);
+        }
+        for st in heads.iter().map(|h| h.stamp_ns) {
             let prev = self.last_cmd_stamp;
             self.last_cmd_stamp = Some(prev.map_or(st, |p| p.max(st)));
             let faults = &mut self.faults;
@@ -339,20 +359,21 @@ impl<'c> Supervisor<'c> {
         }
     }
 
-    /// Records the fault of process `i` (exited with `st`; `hung`: killed
-    /// by the hang detector, whose heartbeat last progressed at `since`),
-    /// and schedules its restart, or stops the run when its budget is spent.
+    /// Records the fault of process `i` (exited with `st`; `hung`: found
+    /// hung, [`Hang`]), and schedules its restart, or stops the run when its
+    /// budget is spent.
     fn on_fault(
         &mut self,
         stack: &mut Stack<'_>,
         i: usize,
         st: ExitStatus,
-        hung: Option<u64>,
+        hung: Option<Hang>,
     ) -> Result<(), Stop> {
-        let now = monotonic_ns();
+        // A hang is detected when it is decided, before the kill and reap.
+        let now = hung.map_or_else(monotonic_ns, |h| h.detected_ns);
         let p = &stack.procs[i];
         let name = p.name;
-        let (inj, t_fault, cycle) = self.when(name, p.pid, hung, now);
+        let (inj, t_fault, cycle) = self.when(name, p.pid, hung.map(|h| h.since_ns), now);
         let kind = if hung.is_some() {
             "hung"
         } else if st.signal() == Some(Signal::SIGKILL as i32) {
@@ -372,6 +393,7 @@ impl<'c> Supervisor<'c> {
             injected: inj.map(|j| j.text),
             exit: describe(st),
             detected_after_ms: ms(now - t_fault),
+            detected_by: hung.map_or("exit", |h| h.by).to_string(),
             restart: w.restarts,
             ..FaultRecord::default()
         };
@@ -520,6 +542,11 @@ impl<'c> Supervisor<'c> {
     /// `Ok(true)`: sim-hardware finished the scenario.
     fn check(&mut self, stack: &mut Stack<'_>) -> Result<bool, Stop> {
         let hang_ns = self.cfg.hang_timeout_ms * 1_000_000;
+        let watch = &self.watch;
+        let lagging = self
+            .ipc
+            .as_mut()
+            .and_then(|ipc| ipc.lag.hung(stack, |i| watch[i].phase == Phase::Running));
         for i in 0..stack.procs.len() {
             let now = monotonic_ns();
             match self.watch[i].phase {
@@ -546,6 +573,28 @@ impl<'c> Supervisor<'c> {
                     if !is_on_control_path(stack.procs[i].name) {
                         continue; // no diag/stats: death detection only
                     }
+                    if let Some(h) = lagging.filter(|h| h.proc == i) {
+                        let p = &mut stack.procs[i];
+                        tracing::warn!(
+                            "{} hung: its input is {} cycles ahead of its output, the first \
+                             unanswered one {:.1} ms old: SIGKILL",
+                            p.name,
+                            h.lag_cycles,
+                            ms(now.saturating_sub(h.since_ns))
+                        );
+                        p.signal(Signal::SIGKILL);
+                        p.stopped = "SIGKILL (hung)";
+                        let st = p
+                            .reap()
+                            .map_err(|e| Stop::Failed(format!("cannot reap {}: {e}", p.name)))?;
+                        let hang = Hang {
+                            since_ns: h.since_ns,
+                            detected_ns: now,
+                            by: "output lag",
+                        };
+                        self.on_fault(stack, i, st, Some(hang))?;
+                        continue;
+                    }
                     let w = &self.watch[i];
                     let (since, limit) = match w.heartbeat {
                         Some((_, t)) => (t, hang_ns),
@@ -563,7 +612,12 @@ impl<'c> Supervisor<'c> {
                         let st = p
                             .reap()
                             .map_err(|e| Stop::Failed(format!("cannot reap {}: {e}", p.name)))?;
-                        self.on_fault(stack, i, st, Some(since))?;
+                        let hang = Hang {
+                            since_ns: since,
+                            detected_ns: now,
+                            by: "heartbeat",
+                        };
+                        self.on_fault(stack, i, st, Some(hang))?;
                     }
                 }
                 Phase::Backoff { until_ns, fault } => {
@@ -642,7 +696,7 @@ impl<'c> Supervisor<'c> {
             }
             last = now;
             let Some(base) = base else {
-                std::thread::sleep(POLL);
+                std::thread::sleep(WATCH_POLL);
                 continue;
             };
             let limit = base.as_nanos() as u64 + self.hw_down_ns;
@@ -653,7 +707,7 @@ impl<'c> Supervisor<'c> {
                     stack.dir.join("sim-hardware.log").display()
                 )));
             }
-            std::thread::sleep(POLL);
+            std::thread::sleep(WATCH_POLL);
         }
     }
 }

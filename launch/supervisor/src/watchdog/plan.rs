@@ -58,10 +58,15 @@ impl Supervisor<'_> {
                     std::thread::sleep(Duration::from_secs(1));
                 }
                 (FaultKind::Stall, _) => {
-                    // Every stage, back to back: the chain stalls as one.
+                    // Every process of the control path, back to back, the
+                    // hardware's first (it feeds the rest): the chain stalls
+                    // as one, as on a host that runs none of it. On SIGCONT
+                    // the hardware's clock catches up cycle by cycle (the
+                    // plant integrated over the stall, the drives timing out
+                    // on its clock as real drives would).
                     let stages = topology::PROCESSES
                         .iter()
-                        .filter(|s| s.role == Role::Stage)
+                        .filter(|s| s.role != Role::Observer)
                         .map(|s| s.name);
                     for name in stages {
                         self.signal_planned(stack, name, Signal::SIGSTOP, &f, now, cycle);

@@ -91,7 +91,8 @@ pub struct SupervisorConfig {
     /// more, while its input still comes, is hung (SIGKILLed and
     /// restarted). 0: off (the heartbeat alone).
     pub lag_cycles: u32,
-    /// See `lag_cycles` (ms).
+    /// See `lag_cycles` (ms). Longer than a stage's silence deadline (5
+    /// periods: a stage asleep past a lost wake-up wakes then and shows it).
     pub lag_ms: u64,
 }
 
@@ -104,7 +105,7 @@ impl Default for SupervisorConfig {
             backoff_initial_ms: 20,
             backoff_max_ms: 1000,
             lag_cycles: 2,
-            lag_ms: 5,
+            lag_ms: 6,
         }
     }
 }

@@ -22,9 +22,15 @@
 //!    (`/proc/PID/schedstat`), nor been in the kernel for I/O (state `D`).
 //!    A stage wakes and sleeps again for every input it takes: one that
 //!    refuses its inputs (stale after a stall, say) publishes nothing and
-//!    is alive; one that the higher priorities of the chain pre-empt while
+//!    is alive, and so is one asleep past a lost wake-up, which its
+//!    silence deadline (5 periods, shorter than T) wakes; one that the
+//!    higher priorities of the chain pre-empt while
 //!    they catch up after a stall is starved, not hung. A stopped,
 //!    deadlocked or spinning stage is none of these.
+//! 6. T is `lag_ms` for a stopped stage (state `T`: a signal or a
+//!    debugger stopped it, it cannot answer), [`SLEEPING_FACTOR`] times
+//!    that for a sleeping or running one: on a host that stalls (a shared
+//!    vCPU), live stages go without a wake-up for several ms now and then.
 //!
 //! A stall of the host stops the stage's upstream as well (the whole chain
 //! shares one CPU, and a driver of real hardware is a process of the same
@@ -52,6 +58,10 @@ use crate::children::Stack;
 const RING: usize = 64;
 /// A stamp further than this from the supervisor's clock is not believed.
 const PLAUSIBLE_NS: u64 = 1_000_000_000;
+/// How many times `lag_ms` a stage that is not stopped (sleeping or
+/// running) must have been silent: a host delays a live stage so for a
+/// while, it never stops one.
+const SLEEPING_FACTOR: u64 = 3;
 /// Cycles the input may run ahead of the clock's pace and still count as
 /// ticking (the supervisor's look and the publisher's wake-up jitter).
 const CATCH_UP_SLACK: u64 = 2;
@@ -308,8 +318,15 @@ impl LagWatch {
                 _ => fresh,
             };
             suspects.push(sus);
+            // 6. stopped (a signal or a debugger: it cannot answer) for T;
+            // sleeping or running, which a host can make of a live stage
+            // for a while, for 3 T
+            let need_ns = match act.state {
+                'T' | 't' => self.lag_ns,
+                _ => SLEEPING_FACTOR * self.lag_ns,
+            };
             let old_ns = now.saturating_sub(nth.1);
-            if old_ns < self.lag_ns || now - sus.since_ns < self.lag_ns {
+            if old_ns < need_ns || now - sus.since_ns < need_ns {
                 continue;
             }
             // 4. at the clock's pace: the clock catching up after a stall

@@ -146,6 +146,14 @@ fn bad_overrides_are_refused_with_the_key_named() {
         &["sim", "--set", "controller.gftsmc.k5=-3"],
         "controller.gftsmc.k5",
     );
+    refused(
+        &["sim", "--set", "supervisor.lag_cycles=1"],
+        "supervisor.lag_cycles",
+    );
+    refused(
+        &["sim", "--set", "supervisor.lag_ms=100"],
+        "supervisor.lag_ms",
+    );
     refused(&["sim", "--set", "noequals"], "noequals");
     refused(&["sim", "--duration", "-1"], "run.duration_s");
 }

@@ -70,13 +70,15 @@ fn describe(o: &Output) -> String {
     )
 }
 
-/// The bounds of a fault's excursion: about twice the README's worst
-/// figure of its kind (killed stage 0.56–1.3°, the controller's against
-/// the scenario's reference; stage stopped for 400 ms 1.5–2.0°;
-/// sim-hardware: the plant freezes, 0.01°, and moves at most 0.016° a
-/// cycle on the 5° sine).
+/// The bounds of a fault's excursion: about twice the worst figure of its
+/// kind at the sine's steepest (a fault at 3 s: killed stage 0.56–1.3°, the
+/// controller's against the scenario's reference; at 4 s the README's
+/// figures are half that); a stopped stage, found hung by its output lag
+/// within 10 ms, costs what a killed one does (it cost 1.5–2.0° when only
+/// the heartbeat found it, after 120–200 ms); sim-hardware: the plant
+/// freezes, 0.01°, and moves at most 0.016° a cycle on the 5° sine.
 const EXCURSION_KILLED_DEG: f64 = 2.8;
-const EXCURSION_HUNG_DEG: f64 = 4.5;
+const EXCURSION_HUNG_DEG: f64 = EXCURSION_KILLED_DEG;
 const EXCURSION_FROZEN_DEG: f64 = 0.02;
 
 /// A run with one fault of `process` (`kind` as the record says) at 4 s:

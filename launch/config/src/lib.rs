@@ -126,16 +126,23 @@ impl SupervisorConfig {
                 "must be in [1, 31536000] s",
             ));
         }
-        if self.lag_cycles == 1 || self.lag_cycles > 1000 {
+        if self.lag_cycles == 1 {
             return Err(ParamError::new(
                 "supervisor.lag_cycles",
-                "must be 0 (off) or in 2..=1000 (one cycle behind is a stage at work)",
+                "must be 0 (off) or in 2..=16 (one cycle behind is a stage at work)",
             ));
         }
-        if !(2..=1000).contains(&self.lag_ms) {
+        if !(2..=20).contains(&self.lag_ms) {
             return Err(ParamError::new(
                 "supervisor.lag_ms",
-                "must be in 2..=1000 ms (the supervisor looks every millisecond)",
+                "must be in 2..=20 ms (the supervisor looks every millisecond and keeps 64 ms \
+                 of each service; a longer silence is the heartbeat's to find)",
+            ));
+        }
+        if self.lag_cycles > 16 {
+            return Err(ParamError::new(
+                "supervisor.lag_cycles",
+                "must be 0 (off) or in 2..=16 (the supervisor keeps 64 cycles of each service)",
             ));
         }
         if self.backoff_initial_ms > 60_000 {

@@ -538,6 +538,17 @@ impl<'c> Supervisor<'c> {
         Ok(())
     }
 
+    /// SIGKILLs process `i`, found hung, reaps it and records the fault.
+    fn kill_hung(&mut self, stack: &mut Stack<'_>, i: usize, hang: Hang) -> Result<(), Stop> {
+        let p = &mut stack.procs[i];
+        p.signal(Signal::SIGKILL);
+        p.stopped = "SIGKILL (hung)";
+        let st = p
+            .reap()
+            .map_err(|e| Stop::Failed(format!("cannot reap {}: {e}", p.name)))?;
+        self.on_fault(stack, i, st, Some(hang))
+    }
+
     /// One pass over every process: deaths, hangs, back-offs, start-ups.
     /// `Ok(true)`: sim-hardware finished the scenario.
     fn check(&mut self, stack: &mut Stack<'_>) -> Result<bool, Stop> {
@@ -574,25 +585,19 @@ impl<'c> Supervisor<'c> {
                         continue; // no diag/stats: death detection only
                     }
                     if let Some(h) = lagging.filter(|h| h.proc == i) {
-                        let p = &mut stack.procs[i];
                         tracing::warn!(
                             "{} hung: its input is {} cycles ahead of its output, the first \
                              unanswered one {:.1} ms old: SIGKILL",
-                            p.name,
+                            stack.procs[i].name,
                             h.lag_cycles,
                             ms(now.saturating_sub(h.since_ns))
                         );
-                        p.signal(Signal::SIGKILL);
-                        p.stopped = "SIGKILL (hung)";
-                        let st = p
-                            .reap()
-                            .map_err(|e| Stop::Failed(format!("cannot reap {}: {e}", p.name)))?;
                         let hang = Hang {
                             since_ns: h.since_ns,
                             detected_ns: now,
                             by: "output lag",
                         };
-                        self.on_fault(stack, i, st, Some(hang))?;
+                        self.kill_hung(stack, i, hang)?;
                         continue;
                     }
                     let w = &self.watch[i];
@@ -601,23 +606,17 @@ impl<'c> Supervisor<'c> {
                         None => (w.running_since_ns, hang_ns.max(FIRST_HEARTBEAT_GRACE_NS)),
                     };
                     if now.saturating_sub(since) > limit {
-                        let p = &mut stack.procs[i];
                         tracing::warn!(
                             "{} hung: no heartbeat for {:.0} ms: SIGKILL",
-                            p.name,
+                            stack.procs[i].name,
                             ms(now - since)
                         );
-                        p.signal(Signal::SIGKILL);
-                        p.stopped = "SIGKILL (hung)";
-                        let st = p
-                            .reap()
-                            .map_err(|e| Stop::Failed(format!("cannot reap {}: {e}", p.name)))?;
                         let hang = Hang {
                             since_ns: since,
                             detected_ns: now,
                             by: "heartbeat",
                         };
-                        self.on_fault(stack, i, st, Some(hang))?;
+                        self.kill_hung(stack, i, hang)?;
                     }
                 }
                 Phase::Backoff { until_ns, fault } => {

@@ -54,7 +54,9 @@ use shared_types::{EstState, HasHeader, Header, RawHw, SenseSample, TorqueCmd, P
 
 use crate::children::Stack;
 
-/// How many sightings of a service the detector keeps.
+/// How many sightings of a service the detector keeps: 64 ms at 1 kHz,
+/// more than the longest wait of rule 6 (3 × `lag_ms` ≤ 60 ms, the launch
+/// file's bound).
 const RING: usize = 64;
 /// A stamp further than this from the supervisor's clock is not believed.
 const PLAUSIBLE_NS: u64 = 1_000_000_000;

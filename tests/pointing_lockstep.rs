@@ -176,3 +176,76 @@ fn park_brakes_the_winches_at_stow_and_unpark_goes_back_smoothly() {
     assert!((back[2] - 8.0).abs() < 0.16, "back at {back:?}");
     let _ = PERIOD_NS;
 }
+
+/// A controller restarted in world-hold after the operator switched the
+/// heading to `follow` goes on in the same frame {F}: the status it
+/// answers names `follow` and the operator's τ, its frame's yaw is the one
+/// the controller it replaces would have had, and the camera's pan in the
+/// world does not jump back to the launch file's `lock` (a lock would hold
+/// the pan still while the catamaran turns on).
+#[test]
+fn a_restarted_controller_keeps_the_heading_frame() {
+    use controller::{ControllerStage, PointingResume};
+    let sets = [
+        "reference.scenario=world-hold",
+        "sensors.ideal=true",
+        "catamaran.turn_rate_deg_s=2",
+    ];
+    let mut c = chain(&sets);
+    let mut twin = chain(&sets);
+    for ch in [&mut c, &mut twin] {
+        run(ch, 2.0);
+        let t = ch.hw.time_ns();
+        let cmd = command(
+            ch,
+            1,
+            OpMode::HeadingFollow,
+            [5f64.to_degrees(), 0.0, 0.0],
+            0.0,
+        );
+        assert_eq!(ch.controller.command(&cmd, t).accepted, 1);
+        run(ch, 6.0);
+    }
+    // The controller of `c` dies; its successor takes up its last status.
+    let t = c.hw.time_ns();
+    let last = c.controller.status(t);
+    let resume = PointingResume::from_status(&last).expect("a state");
+    assert_eq!(resume.heading, "follow");
+    let cfg = LaunchConfig::load(None, &sets.map(String::from))
+        .expect("config")
+        .effective();
+    let mut next = ControllerStage::with_operator(
+        &cfg.controller,
+        &cfg.reference,
+        &cfg.operator,
+        cfg.expected_disturbance(),
+        &cfg.platform,
+        7,
+    )
+    .expect("controller");
+    next.resume_pointing(&resume).expect("resumed");
+    c.controller = next;
+    let after = run(&mut c, 3.0);
+    let kept = run(&mut twin, 3.0);
+    let s = c.controller.status(c.hw.time_ns());
+    let s_twin = twin.controller.status(twin.hw.time_ns());
+    assert_eq!(s.heading, 1, "the restarted controller holds a lock");
+    assert_eq!(s.follow_tau_s, 5.0);
+    assert!(
+        (s.frame_yaw_rad - s_twin.frame_yaw_rad).abs() < 1e-3,
+        "frame yaw {} rad against {} rad without the restart",
+        s.frame_yaw_rad,
+        s_twin.frame_yaw_rad
+    );
+    // The pan in the world goes on as without the restart.
+    let worst = after
+        .iter()
+        .zip(&kept)
+        .map(|(a, b)| (a.cam_gamma_s_deg - b.cam_gamma_s_deg).abs())
+        .fold(0.0, f64::max);
+    println!("camera pan after the restart: within {worst:.3}° of the run without it");
+    assert!(
+        worst < 0.5,
+        "the pan left the run without the restart by {worst}°"
+    );
+}

@@ -252,6 +252,9 @@ pub struct OpStatus {
     /// The heading world-hold holds: 0 lock, 1 follow.
     pub heading: u32,
     pub _pad: u32,
+    /// The yaw of world-hold's frame {F} in {S} (rad): 0 in a lock that
+    /// never followed; a restarted controller takes the frame up here.
+    pub frame_yaw_rad: f64,
 }
 
 impl HasHeader for OpCommand {
@@ -299,8 +302,9 @@ mod tests {
         assert_eq!(
             core::mem::size_of::<OpStatus>(),
             // header, command (seq, pid + mode, target, slew), four u32,
-            // target, slew, follow τ, sine t₀, reference, totals, heading + pad
-            40 + 8 + 8 + 3 * 8 + 8 + 16 + 3 * 8 + 8 + 8 + 8 + 3 * 8 + 16 + 8
+            // target, slew, follow τ, sine t₀, reference, totals, heading + pad,
+            // frame yaw
+            40 + 8 + 8 + 3 * 8 + 8 + 16 + 3 * 8 + 8 + 8 + 8 + 3 * 8 + 16 + 8 + 8
         );
     }
 }

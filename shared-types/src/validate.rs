@@ -200,7 +200,8 @@ impl Validate for crate::OpStatus {
     fn validate(&self, _r: &Ranges) -> Result<(), Reject> {
         finite(&self.target, "target")?;
         finite(&self.reference, "reference")?;
-        finite(&[self.slew_rad_s], "slew_rad_s")
+        finite(&[self.slew_rad_s], "slew_rad_s")?;
+        finite(&[self.follow_tau_s, self.frame_yaw_rad], "heading")
     }
 }
 

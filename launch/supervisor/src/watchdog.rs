@@ -202,18 +202,6 @@ fn stop_signalled(st: ExitStatus) -> bool {
     false
 }
 
-/// The pointing a restarted controller takes up from the last status of
-/// the one that died (none for a run still on its launch scenario).
-fn pointing_resume(s: &OpStatus) -> Option<controller::PointingResume> {
-    let state = shared_types::PointingState::from_code(s.state)?;
-    (state != shared_types::PointingState::Scenario).then(|| controller::PointingResume {
-        state: state.name().to_string(),
-        target_rad: s.target,
-        slew_rad_s: s.slew_rad_s,
-        sine_t0_s: s.sine_t0_s,
-    })
-}
-
 /// True for the processes the drives depend on (an observer such as the
 /// recorder is restarted without an outage).
 fn is_on_control_path(name: &str) -> bool {
@@ -511,7 +499,11 @@ impl<'c> Supervisor<'c> {
         if name == topology::CONTROLLER {
             // The operator's pointing in force when it died.
             self.drain(stack);
-            if let Some(r) = self.pointing.as_ref().and_then(pointing_resume) {
+            if let Some(r) = self
+                .pointing
+                .as_ref()
+                .and_then(controller::PointingResume::from_status)
+            {
                 let file = stack.dir.join("controller.resume.json");
                 let text = serde_json::to_string_pretty(&r).unwrap_or_default() + "\n";
                 std::fs::write(&file, text)

@@ -102,6 +102,24 @@ impl HeadingFrame {
         self.psi
     }
 
+    /// Takes up the frame of the controller this one replaces: its
+    /// `policy`, time constant and yaw of {F} in {S}. Refused when the
+    /// numbers are not usable (the frame stays as it is).
+    pub fn resume(&mut self, policy: HeadingPolicy, tau_s: f64, yaw: f64) -> Result<(), String> {
+        if !(yaw.is_finite() && tau_s.is_finite() && tau_s > 0.0) {
+            return Err(format!(
+                "heading frame yaw {yaw} rad, τ {tau_s} s is not usable"
+            ));
+        }
+        self.policy = policy;
+        self.tau_s = tau_s;
+        self.psi = wrap_pi(yaw);
+        self.psi_dot = 0.0;
+        // a follow goes on from the frame it had; a lock holds it (0: {S})
+        self.started = policy == HeadingPolicy::Follow;
+        Ok(())
+    }
+
     /// The carrier relative to the frame, one step of `dt` later. In
     /// `follow` the frame starts at the catamaran's heading.
     pub fn apply(&mut self, ca: &CarrierAttitude, dt: f64) -> CarrierAttitude {
@@ -179,6 +197,37 @@ mod tests {
         f.set(HeadingPolicy::Follow, 0.0);
         step(&mut f, 1);
         assert!((f.yaw() - yaw).abs() < 1e-2, "{} {yaw}", f.yaw());
+    }
+
+    /// A frame taken up by a restarted controller goes on as the one it
+    /// replaces: in follow the same lag, in a lock after a follow the same
+    /// frozen yaw.
+    #[test]
+    fn a_resumed_frame_goes_on_where_the_other_was() {
+        let (tau, rate, dt) = (2.0, 0.2, 1e-3);
+        let mut a = HeadingFrame::new(HeadingPolicy::Follow, tau);
+        for k in 0..20_000 {
+            a.apply(&turning(k as f64 * dt, rate), dt);
+        }
+        let mut b = HeadingFrame::new(HeadingPolicy::Lock, 1.0);
+        b.resume(a.policy(), a.tau_s(), a.yaw()).expect("usable");
+        for k in 20_000..20_500 {
+            let ca = turning(k as f64 * dt, rate);
+            let (ra, rb) = (a.apply(&ca, dt), b.apply(&ca, dt));
+            assert!(
+                (ra.theta_o.z - rb.theta_o.z).abs() < 1e-3,
+                "cycle {k}: {} against {}",
+                rb.theta_o.z,
+                ra.theta_o.z
+            );
+        }
+        a.set(HeadingPolicy::Lock, 0.0);
+        let mut c = HeadingFrame::new(HeadingPolicy::Follow, 5.0);
+        c.resume(a.policy(), a.tau_s(), a.yaw()).expect("usable");
+        let ca = turning(30.0, rate);
+        assert_eq!(c.apply(&ca, dt), a.apply(&ca, dt));
+        assert!(c.resume(HeadingPolicy::Lock, 1.0, f64::NAN).is_err());
+        assert!(c.resume(HeadingPolicy::Follow, 0.0, 0.1).is_err());
     }
 
     #[test]

@@ -273,7 +273,14 @@ impl ControllerStage {
     /// Takes up the operator's pointing of the controller this one
     /// replaces (see [`Pointing::resume`]), from the first estimate on.
     pub fn resume_pointing(&mut self, r: &pointing::PointingResume) -> Result<(), String> {
-        self.pointing.resume(r)
+        self.pointing.resume(r)?;
+        let policy = match r.heading.as_str() {
+            "" => return Ok(()),
+            "lock" => heading::HeadingPolicy::Lock,
+            "follow" => heading::HeadingPolicy::Follow,
+            h => return Err(format!("unknown heading policy {h:?}")),
+        };
+        self.heading.resume(policy, r.follow_tau_s, r.frame_yaw_rad)
     }
 
     /// Judges and carries out the operator's command `cmd` at `now_ns`
@@ -335,6 +342,7 @@ impl ControllerStage {
             refused_total,
             heading: u32::from(self.heading.policy() == heading::HeadingPolicy::Follow),
             follow_tau_s: self.heading.tau_s(),
+            frame_yaw_rad: self.heading.yaw(),
             sine_t0_s: p.sine_t0(),
             ..OpStatus::default()
         }

@@ -330,6 +330,7 @@ fn a_restarted_controller_resumes_the_pointing_from_where_the_platform_is() {
         target_rad: [0.0, 0.0, 8f64.to_radians()],
         slew_rad_s: 10f64.to_radians(),
         sine_t0_s: 0.0,
+        ..Default::default()
     };
     assert_eq!(r.p.resume(&resume), Ok(()));
     // the platform drifted to 7.5° while no controller ran
@@ -354,6 +355,7 @@ fn a_restarted_controller_resumes_the_pointing_from_where_the_platform_is() {
         target_rad: [0.0; 3],
         slew_rad_s: 0.0,
         sine_t0_s: 0.0,
+        ..Default::default()
     };
     assert_eq!(r.p.resume(&parked), Ok(()));
     r.p.begin_at(&Vector3::zeros(), 0.0, &still(), &r.scenario);
@@ -367,6 +369,7 @@ fn a_restarted_controller_resumes_the_pointing_from_where_the_platform_is() {
         target_rad: [0.0; 3],
         slew_rad_s: 0.0,
         sine_t0_s: 0.0,
+        ..Default::default()
     };
     assert!(r.p.resume(&bad).is_err());
     let nan = PointingResume {
@@ -374,6 +377,7 @@ fn a_restarted_controller_resumes_the_pointing_from_where_the_platform_is() {
         target_rad: [f64::NAN, 0.0, 0.0],
         slew_rad_s: 0.0,
         sine_t0_s: 0.0,
+        ..Default::default()
     };
     assert!(r.p.resume(&nan).is_err());
     assert_eq!(r.p.state(), PointingState::WorldHold);
@@ -395,6 +399,7 @@ fn a_restarted_controller_goes_on_with_the_same_sine() {
             target_rad: [0.0; 3],
             slew_rad_s: 0.0,
             sine_t0_s: t0,
+            ..Default::default()
         };
         assert_eq!(r.p.resume(&resume), Ok(()));
         r.cycle = 5000;

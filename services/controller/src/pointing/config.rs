@@ -121,7 +121,7 @@ pub fn expected_disturbance(
 /// controller (`--resume FILE`, written by the supervisor from the last
 /// `op/status` of the controller that died), so that a restart does not
 /// drop the operator's pointing back to the launch file's.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct PointingResume {
     /// `PointingState::name()` of the state in force.
     pub state: String,
@@ -133,4 +133,32 @@ pub struct PointingResume {
     /// on with the same sine, not a new one from its own start.
     #[serde(default)]
     pub sine_t0_s: f64,
+    /// World-hold's heading policy in force, "lock" or "follow" (empty:
+    /// the launch file's), its follow time constant (s) and the yaw of its
+    /// frame {F} in {S} (rad).
+    #[serde(default)]
+    pub heading: String,
+    #[serde(default)]
+    pub follow_tau_s: f64,
+    #[serde(default)]
+    pub frame_yaw_rad: f64,
+}
+
+impl PointingResume {
+    /// What a restarted controller takes up from the last `op/status` of
+    /// the one that died: its state (a run still on its launch scenario
+    /// stays on it) and world-hold's heading frame; none for a status that
+    /// names no state.
+    pub fn from_status(s: &shared_types::OpStatus) -> Option<Self> {
+        let state = shared_types::PointingState::from_code(s.state)?;
+        Some(PointingResume {
+            state: state.name().to_string(),
+            target_rad: s.target,
+            slew_rad_s: s.slew_rad_s,
+            sine_t0_s: s.sine_t0_s,
+            heading: if s.heading == 1 { "follow" } else { "lock" }.to_string(),
+            follow_tau_s: s.follow_tau_s,
+            frame_yaw_rad: s.frame_yaw_rad,
+        })
+    }
 }

@@ -246,9 +246,10 @@ fn run_stack_reproduces_the_lockstep_trajectory_and_reports() {
     }
     // The platform's largest motion in one cycle from t = 1 s on: what a
     // trajectory one cycle early or late differs by.
-    let one_cycle = sim
-        .range(1000..)
-        .zip(sim.range(1001..))
+    let from_1s: Vec<_> = sim.range(1000..).collect();
+    let one_cycle = from_1s
+        .windows(2)
+        .map(|w| (w[0], w[1]))
         .filter(|((ka, _), (kb, _))| **kb == **ka + 1)
         .map(|((_, a), (_, b))| {
             let (ta, tb) = (a.actual(), b.actual());

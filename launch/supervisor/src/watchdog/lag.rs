@@ -215,11 +215,13 @@ impl LagWatch {
     /// Takes what the chain's services hold.
     pub fn drain(&mut self) {
         let now = monotonic_ns();
-        let mut heads: Vec<(&'static str, Header)> = Vec::new();
+        let services = &mut self.services;
         macro_rules! take {
             ($input:expr, $service:expr) => {
                 let _ = $input.drain_each(|s| {
-                    heads.push(($service, *s.header()));
+                    if let Some(seen) = services.iter_mut().find(|x| x.service == $service) {
+                        seen.observe(s.header(), now);
+                    }
                     true
                 });
             };
@@ -228,11 +230,6 @@ impl LagWatch {
         take!(self.sense, SENSE_SAMPLE);
         take!(self.est, EST_STATE);
         take!(self.torque, CTRL_TORQUE);
-        for (service, h) in heads {
-            if let Some(s) = self.sightings(service) {
-                s.observe(&h, now);
-            }
-        }
     }
 
     /// The stage of `stack` (among those `watched`) that is hung now, if

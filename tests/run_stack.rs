@@ -340,3 +340,76 @@ fn bad_launch_files_are_refused_before_anything_starts() {
     assert!(!out.exists());
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// world-hold through the real-time stack with the embedded default's
+/// realistic sensors (noisy, biased, calibrated IMUs; the paper's sea
+/// state), 15 s as `stillwater run --set reference.scenario=world-hold`:
+/// the camera's roll and pitch in {S} within 0.02° RMS after 3 s, with no
+/// offset growing (the means of 3–7 s and of the last 4 s within 0.01°),
+/// and its yaw in `lock` drifting less than 0.1°/min. The host's stalls (a
+/// gap in the trace, a brake after it) are counted and their transients
+/// left out, as everywhere (`steady::stalls`).
+#[test]
+fn world_hold_holds_the_horizon_and_heading_through_the_stack() {
+    use stillwater_tests::steady::{judged, stalls};
+    let root = fresh_dir("world-hold-stack");
+    let out = root.join("run");
+    let o = run_with_timeout(
+        stillwater()
+            .args([
+                "run",
+                "--duration",
+                "15",
+                "--set",
+                "reference.scenario=world-hold",
+                "--out",
+            ])
+            .arg(&out),
+        Duration::from_secs(180),
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "exit {:?}\n{stderr}", o.status);
+    let rows = read_trace(&out.join("trace.csv")).expect("trace");
+    assert!(rows.len() >= 12_000, "{} rows of 15 000", rows.len());
+    let st = stalls(&rows, 0.0, 15.0).unwrap_or_else(|e| panic!("{e}"));
+    let kept = judged(&rows, 3.0, 15.0, &st);
+    assert!(kept.len() >= 9_000, "{} rows judged of 12 000", kept.len());
+    let mean = |v: &[&TraceRow], f: &dyn Fn(&TraceRow) -> f64| {
+        v.iter().map(|r| f(r)).sum::<f64>() / v.len() as f64
+    };
+    let axes: [(&str, &dyn Fn(&TraceRow) -> f64); 2] = [
+        ("roll", &|r: &TraceRow| r.cam_alpha_s_deg),
+        ("pitch", &|r: &TraceRow| r.cam_beta_s_deg),
+    ];
+    for (axis, f) in axes {
+        let rms = (kept.iter().map(|r| f(r).powi(2)).sum::<f64>() / kept.len() as f64).sqrt();
+        let early: Vec<&TraceRow> = kept.iter().copied().filter(|r| r.t_s < 7.0).collect();
+        let late: Vec<&TraceRow> = kept.iter().copied().filter(|r| r.t_s >= 11.0).collect();
+        let (m0, m1) = (mean(&early, f), mean(&late, f));
+        println!(
+            "{axis}: camera rms {rms:.4}° in {{S}} after 3 s, mean {m0:.4}° (3-7 s), \
+             {m1:.4}° (11-15 s); {} stalls of the host",
+            st.len()
+        );
+        assert!(rms <= 0.02, "{axis}: rms {rms}°");
+        assert!(
+            m0.abs() <= 0.01 && m1.abs() <= 0.01,
+            "{axis}: mean {m0}° then {m1}°"
+        );
+    }
+    // The yaw's drift: the least-squares slope of the camera's yaw in {S}.
+    let (n, mt, my) = (
+        kept.len() as f64,
+        mean(&kept, &|r| r.t_s),
+        mean(&kept, &|r| r.cam_gamma_s_deg),
+    );
+    let sxy: f64 = kept
+        .iter()
+        .map(|r| (r.t_s - mt) * (r.cam_gamma_s_deg - my))
+        .sum();
+    let sxx: f64 = kept.iter().map(|r| (r.t_s - mt).powi(2)).sum();
+    let per_min = sxy / sxx * 60.0;
+    println!("yaw: drift {per_min:.4}°/min over {n} rows");
+    assert!(per_min.abs() <= 0.1, "yaw drifts {per_min}°/min");
+    let _ = std::fs::remove_dir_all(&root);
+}

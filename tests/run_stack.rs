@@ -377,7 +377,8 @@ fn world_hold_holds_the_horizon_and_heading_through_the_stack() {
     let mean = |v: &[&TraceRow], f: &dyn Fn(&TraceRow) -> f64| {
         v.iter().map(|r| f(r)).sum::<f64>() / v.len() as f64
     };
-    let axes: [(&str, &dyn Fn(&TraceRow) -> f64); 2] = [
+    type Axis<'a> = (&'a str, &'a dyn Fn(&TraceRow) -> f64);
+    let axes: [Axis; 2] = [
         ("roll", &|r: &TraceRow| r.cam_alpha_s_deg),
         ("pitch", &|r: &TraceRow| r.cam_beta_s_deg),
     ];

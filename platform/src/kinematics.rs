@@ -59,7 +59,23 @@ pub fn forward_kinematics(
     theta0: &Vector3<f64>,
     opts: &FkOptions,
 ) -> FkResult {
-    let target = Vector4::from(*lengths);
+    forward_kinematics_of(geom, lengths, [true; 4], theta0, opts)
+}
+
+/// [`forward_kinematics`] from the cables `used` alone (the others' lengths
+/// are ignored): three cables still determine the three angles, without
+/// the fourth's redundancy (the residual of three is ~0 at the solution).
+/// Fewer than three never converge.
+pub fn forward_kinematics_of(
+    geom: &Geometry,
+    lengths: &[f64; 4],
+    used: [bool; 4],
+    theta0: &Vector3<f64>,
+    opts: &FkOptions,
+) -> FkResult {
+    let n_used = used.iter().filter(|u| **u).count();
+    let mask = Vector4::from(used.map(|u| if u { 1.0 } else { 0.0 }));
+    let target = Vector4::from(*lengths).component_mul(&mask);
     let mut theta = if theta0.iter().all(|x| x.is_finite()) {
         *theta0
     } else {
@@ -72,7 +88,13 @@ pub fn forward_kinematics(
     while iterations < opts.max_iterations {
         iterations += 1;
         let (len, a) = length_jacobian(geom, &theta);
-        residual = len - target;
+        residual = len.component_mul(&mask) - target;
+        let mut a = a;
+        for (i, u) in used.iter().enumerate() {
+            if !u {
+                a.row_mut(i).fill(0.0);
+            }
+        }
         let ata = a.transpose() * a;
         let Some(inv) = ata.try_inverse() else { break };
         sensitivity = inv;
@@ -93,13 +115,16 @@ pub fn forward_kinematics(
         // below rounding, so take the residual at the new point and stop.
         if n < 1e-9 {
             let (len, _) = length_jacobian(geom, &theta);
-            residual = len - target;
+            residual = len.component_mul(&mask) - target;
             step_ok = true;
             break;
         }
     }
-    let residual_rms = (residual.norm_squared() / 4.0).sqrt();
-    let converged = step_ok && residual_rms.is_finite() && residual_rms <= opts.residual_tolerance;
+    let residual_rms = (residual.norm_squared() / n_used.max(1) as f64).sqrt();
+    let converged = n_used >= 3
+        && step_ok
+        && residual_rms.is_finite()
+        && residual_rms <= opts.residual_tolerance;
     FkResult {
         theta,
         residual_rms,
@@ -113,6 +138,36 @@ pub fn forward_kinematics(
 mod tests {
     use super::*;
     use crate::params::PlatformParams;
+
+    /// Any three cables find the attitude; the fourth's length is then
+    /// ignored, however wrong; two cables never converge.
+    #[test]
+    fn three_cables_determine_the_attitude() {
+        let g = Geometry::new(&PlatformParams::default());
+        let truth = Vector3::new(0.1, -0.05, 0.2);
+        let mut len = g.cables(&rotation(&truth)).len;
+        let all = forward_kinematics(&g, &len, &Vector3::zeros(), &FkOptions::default());
+        for out in 0..4 {
+            len[out] += 0.01;
+            let mut used = [true; 4];
+            used[out] = false;
+            let fk =
+                forward_kinematics_of(&g, &len, used, &Vector3::zeros(), &FkOptions::default());
+            assert!(fk.converged, "without cable {out}: {fk:?}");
+            assert!((fk.theta - truth).amax() < 1e-9, "without cable {out}");
+            // less redundancy: the solution is less certain
+            assert!(fk.sensitivity.trace() > all.sensitivity.trace());
+            len[out] -= 0.01;
+        }
+        let fk = forward_kinematics_of(
+            &g,
+            &len,
+            [true, true, false, false],
+            &Vector3::zeros(),
+            &FkOptions::default(),
+        );
+        assert!(!fk.converged);
+    }
     use approx::assert_relative_eq;
     use proptest::prelude::*;
     use proptest::test_runner::TestCaseError;

@@ -42,10 +42,13 @@ pub const FLAG_PARK_BRAKE: Flags = 1 << 13;
 /// whose heading drifted far from the catamaran's) and was held at the
 /// edge of the workspace.
 pub const FLAG_REFERENCE_LIMITED: Flags = 1 << 14;
-/// The estimator found a sensor channel faulty by itself (a reading its
-/// filter rejects, cycle after cycle: a jump, a knock) and leaves it out;
-/// `EstState::sensor_faults` says which.
+/// The estimator leaves a sensor out (the sensor stage found its channel
+/// invalid, or the estimator's own checks found it faulty: a jump, a
+/// knock, a stopped heading source); `EstState::sensor_faults` says which.
 pub const FLAG_SENSOR_FAULT: Flags = 1 << 15;
+/// A sensor delivered no new reading for `sensor.silent_cycles` cycles in
+/// a row (it stopped).
+pub const FLAG_SILENT: Flags = 1 << 16;
 
 /// Flags that make a sample unusable for control: a command carrying any of
 /// these must never reach the winches. A stage that cannot produce a sound
@@ -55,7 +58,7 @@ pub const FLAG_SENSOR_FAULT: Flags = 1 << 15;
 pub const FLAGS_FATAL: Flags = FLAG_DEGRADED;
 
 /// Human names of the flag bits, for logs and reports.
-pub const FLAG_NAMES: [(Flags, &str); 16] = [
+pub const FLAG_NAMES: [(Flags, &str); 17] = [
     (FLAG_NON_FINITE, "non-finite"),
     (FLAG_OUT_OF_RANGE, "out-of-range"),
     (FLAG_STUCK, "stuck"),
@@ -72,6 +75,7 @@ pub const FLAG_NAMES: [(Flags, &str); 16] = [
     (FLAG_PARK_BRAKE, "park-brake"),
     (FLAG_REFERENCE_LIMITED, "reference-limited"),
     (FLAG_SENSOR_FAULT, "sensor-fault"),
+    (FLAG_SILENT, "silent"),
 ];
 
 /// Per-channel validity bits of a [`crate::SenseSample`] (`valid` field).
@@ -89,6 +93,23 @@ pub const CH_ALL: u32 = 0xFF;
 /// The heading source (`hw/heading`): not a channel of `SenseSample`, but a
 /// bit of `EstState::sensor_faults` when the estimator rejects it.
 pub const CH_HEADING: u32 = 1 << 8;
+/// A bit of `EstState::sensor_faults`: the platform gyro and the carrier
+/// gyro disagree about the carrier's rate by more than the encoders allow
+/// (one of them jumped; which one the rates alone cannot tell).
+pub const FAULT_GYROS_DISAGREE: u32 = 1 << 9;
+/// Names of the bits of `EstState::sensor_faults`, by bit index.
+pub const SENSOR_FAULT_NAMES: [&str; 10] = [
+    "gyro_p",
+    "accel_p",
+    "gyro_o",
+    "accel_o",
+    "encoder_0",
+    "encoder_1",
+    "encoder_2",
+    "encoder_3",
+    "heading",
+    "gyros-disagree",
+];
 
 /// Names of the set bits of `flags`, joined with `,` (for logs; allocates).
 pub fn flag_names(flags: Flags) -> String {

@@ -63,6 +63,11 @@ pub struct RawHw {
     pub cable_len: [f64; 4],
     /// Winch load cells: the tension each drive applies (N).
     pub tension_meas: [f64; 4],
+    /// The channels (`CH_*` bits) whose sensor delivered no new reading
+    /// for this cycle (its data counter did not advance): their values are
+    /// the last ones it delivered. 0: every reading is new.
+    pub stale: u32,
+    pub _pad: u32,
 }
 
 /// `hw/truth`: the simulated plant's true state, for the recorder and the
@@ -170,10 +175,15 @@ pub struct EstState {
     pub fk_residual_m: f64,
     /// Gauss-Newton iterations forward kinematics used this cycle.
     pub fk_iterations: u32,
-    /// The channels (`CH_*` bits) the estimator itself finds faulty this
-    /// cycle (stopped, stuck or jumped) and leaves out.
+    /// The sensors left out this cycle (`CH_*` bits, `CH_HEADING`): the
+    /// channels the sensor stage marked invalid (stopped, stuck, out of
+    /// range) and those the estimator finds faulty itself (an encoder or an
+    /// accelerometer that jumped, a heading source that stopped, stuck or
+    /// jumped), and `FAULT_GYROS_DISAGREE` while the two gyros disagree
+    /// with the encoders (one of them jumped).
     pub sensor_faults: u32,
-    /// How many times a channel was found faulty since the start.
+    /// How many times a sensor was found faulty since the start (each
+    /// onset of a bit of `sensor_faults`).
     pub sensor_fault_count: u32,
     /// Non-zero while the yaw of `theta_o` is held to a heading source
     /// (a fresh heading sample fused within `estimator.heading_timeout_s`);
@@ -302,7 +312,7 @@ mod tests {
         // The sizes are part of the wire contract: a change here is a
         // protocol change and must be deliberate.
         assert_eq!(core::mem::size_of::<Header>(), 40);
-        assert_eq!(core::mem::size_of::<RawHw>(), 40 + 20 * 8);
+        assert_eq!(core::mem::size_of::<RawHw>(), 40 + 20 * 8 + 8);
         assert_eq!(core::mem::size_of::<SenseSample>(), 40 + 16 * 8 + 8);
         assert_eq!(core::mem::size_of::<WinchCmd>(), 40 + 8 * 8);
         assert_eq!(core::mem::align_of::<EstState>(), 8);

@@ -112,6 +112,13 @@ pub struct SimArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// A fault of a simulated sensor, in scenario time: `stop gyro_p @4s`,
+    /// `stick accel_o @4s for 2s`, `jump gyro_o @4s by 0.5` (°/s, m/s², m
+    /// or °); sensors gyro_p, accel_p, gyro_o, accel_o, encoder_0..3,
+    /// heading (appended to the launch file's `[[sim.sensor_faults]]`).
+    /// Repeatable.
+    #[arg(long = "fault", value_name = "FAULT")]
+    pub faults: Vec<String>,
 }
 
 #[derive(Debug, Args)]
@@ -133,7 +140,9 @@ pub struct RunArgs {
     /// A planned fault, in scenario time, e.g. `kill controller @5s`,
     /// `stop estimator @8s for 300ms`, `stall @4s for 30ms` (every stage of
     /// the chain stopped at once), `kill-supervisor @6s` (appended to
-    /// the launch file's `[[faults]]`). Repeatable.
+    /// the launch file's `[[faults]]`); or of a simulated sensor, as for
+    /// `stillwater sim`: `stop gyro_p @4s`, `jump gyro_o @4s by 0.5`.
+    /// Repeatable.
     #[arg(long = "fault", value_name = "FAULT")]
     pub faults: Vec<String>,
 }
@@ -256,13 +265,17 @@ pub fn cmd_sim(a: &SimArgs) -> anyhow::Result<i32> {
         ("reference.scenario", a.scenario.clone()),
         ("controller.kind", a.controller.clone()),
     ];
-    let cfg = match a.launch.load(&extra) {
+    let mut cfg = match a.launch.load(&extra) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("stillwater: launch configuration refused: {e}");
             return Ok(e.exit_code());
         }
     };
+    if let Err(e) = launch_config::faults::add_cli(&mut cfg, &a.faults, false) {
+        eprintln!("stillwater: launch configuration refused: {e}");
+        return Ok(2);
+    }
     let progress = !a.quiet;
     if !a.compare {
         let o = sim_once(&cfg, &a.out, progress)?;
@@ -306,16 +319,14 @@ pub fn cmd_run(a: &RunArgs) -> anyhow::Result<i32> {
             return Ok(e.exit_code());
         }
     };
-    for (i, text) in a.faults.iter().enumerate() {
-        match launch_config::faults::parse_cli(text) {
-            Ok(f) => cfg.faults.push(f),
-            Err(e) => {
-                eprintln!("stillwater: launch configuration refused: --fault[{i}] {text:?}: {e}");
-                return Ok(2);
-            }
+    let n_cli = match launch_config::faults::add_cli(&mut cfg, &a.faults, true) {
+        Ok(n) => n,
+        Err(e) => {
+            eprintln!("stillwater: launch configuration refused: {e}");
+            return Ok(2);
         }
-    }
-    if let Err(e) = launch_config::faults::plan(&cfg.faults, a.faults.len(), cfg.run.duration_s) {
+    };
+    if let Err(e) = launch_config::faults::plan(&cfg.faults, n_cli, cfg.run.duration_s) {
         eprintln!("stillwater: launch configuration refused: {e}");
         return Ok(2);
     }

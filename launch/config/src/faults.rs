@@ -8,10 +8,18 @@
 //! once, as a stall of the host stops them), `kill-supervisor @6s`. Times are *scenario* time (sim-hardware's cycle ×
 //! 1 ms, as in the trace); `for` is wall time. Everything is checked before
 //! anything starts ([`plan`]); a refused entry names its key.
+//!
+//! A `--fault` naming a sensor instead of a process is a fault of the
+//! simulated sensor ([`sim_hardware::faults`], `[[sim.sensor_faults]]`):
+//! `stop gyro_p @4s`, `stick accel_o @4s for 2s`, `jump gyro_o @4s by 0.5`
+//! (`for` in scenario time there: the simulated hardware applies it at
+//! its cycle, in `stillwater sim` as in `stillwater run`).
 
 use serde::{Deserialize, Serialize};
 
 use shared_types::topology;
+
+pub use sim_hardware::faults::{SensorFaultEntry, SENSOR_NAMES};
 
 /// One `[[faults]]` entry (also what `--fault` is parsed into).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -127,6 +135,122 @@ pub fn parse_cli(text: &str) -> Result<FaultEntry, String> {
         process,
         for_ms,
     })
+}
+
+/// One `--fault` text: a fault of a process (the supervisor injects it)
+/// or of a simulated sensor (the hardware does).
+#[derive(Debug, Clone, PartialEq)]
+pub enum CliFault {
+    Process(FaultEntry),
+    Sensor(SensorFaultEntry),
+}
+
+/// Parses one `--fault` text; a sensor's name as its second word makes it
+/// a sensor fault: `KIND SENSOR @TIME [by X] [for DURATION]`.
+pub fn parse_cli_any(text: &str) -> Result<CliFault, String> {
+    let words: Vec<&str> = text.split_whitespace().collect();
+    let Some((&kind, rest)) = words.split_first() else {
+        return parse_cli(text).map(CliFault::Process);
+    };
+    let Some((&sensor, rest)) = rest
+        .split_first()
+        .filter(|(w, _)| SENSOR_NAMES.contains(*w))
+    else {
+        return parse_cli(text).map(CliFault::Process);
+    };
+    let usage = "expected `stop SENSOR @4s`, `stick SENSOR @4s for 2s` or                  `jump SENSOR @4s by 0.5 [for 1s]`";
+    let Some((at, mut rest)) = rest.split_first() else {
+        return Err(format!("no time (`@4s`); {usage}"));
+    };
+    let at_ms = at
+        .strip_prefix('@')
+        .and_then(parse_time_ms)
+        .ok_or_else(|| format!("bad time {at:?} (e.g. `@4s`, `@2500ms`); {usage}"))?;
+    let (mut by, mut for_s) = (None, None);
+    while let [word, value, more @ ..] = rest {
+        match *word {
+            "by" if by.is_none() => {
+                by = Some(
+                    value
+                        .parse::<f64>()
+                        .map_err(|_| format!("bad jump {value:?} (a number); {usage}"))?,
+                )
+            }
+            "for" if for_s.is_none() => {
+                let ms = parse_time_ms(value)
+                    .ok_or_else(|| format!("bad duration {value:?} (e.g. `2s`); {usage}"))?;
+                for_s = Some(ms / 1000.0);
+            }
+            _ => break,
+        }
+        rest = more;
+    }
+    if !rest.is_empty() {
+        return Err(format!("unexpected {:?}; {usage}", rest.join(" ")));
+    }
+    Ok(CliFault::Sensor(SensorFaultEntry {
+        at_s: at_ms / 1000.0,
+        sensor: sensor.to_string(),
+        kind: kind.to_string(),
+        for_s,
+        by,
+    }))
+}
+
+/// Appends the `--fault` texts `texts` to `cfg`: process faults to its
+/// `[[faults]]`, sensor faults to `[[sim.sensor_faults]]` (each checked, and
+/// before the end of a bounded run). Returns how many process faults came
+/// from the texts; `processes: false` (the lockstep simulator, which has no
+/// processes) refuses a process fault.
+pub fn add_cli(
+    cfg: &mut crate::LaunchConfig,
+    texts: &[String],
+    processes: bool,
+) -> Result<usize, PlanError> {
+    let mut n = 0;
+    for (i, text) in texts.iter().enumerate() {
+        let err = |message: String| PlanError {
+            key: format!("--fault[{i}]"),
+            message: format!("{text:?}: {message}"),
+        };
+        match parse_cli_any(text).map_err(err)? {
+            CliFault::Process(_) if !processes => {
+                return Err(err(
+                    "a fault of a process needs the process stack (`stillwater run`);                      the lockstep simulator takes sensor faults"
+                        .into(),
+                ))
+            }
+            CliFault::Process(f) => {
+                cfg.faults.push(f);
+                n += 1;
+            }
+            CliFault::Sensor(f) => {
+                f.check(&format!("--fault[{i}]"))
+                    .map_err(|e| err(e.to_string()))?;
+                cfg.sim.sensor_faults.push(f);
+            }
+        }
+    }
+    check_sensor_times(cfg)?;
+    Ok(n)
+}
+
+/// Every sensor fault of `cfg` begins before the end of a bounded run.
+pub fn check_sensor_times(cfg: &crate::LaunchConfig) -> Result<(), PlanError> {
+    if cfg.run.until_stopped {
+        return Ok(());
+    }
+    let d = cfg.run.duration_s;
+    match cfg.sim.sensor_faults.iter().position(|f| f.at_s >= d) {
+        Some(i) => Err(PlanError {
+            key: format!("sim.sensor_faults[{i}].at_s"),
+            message: format!(
+                "{} s is not before the end of the run (run.duration_s = {d})",
+                cfg.sim.sensor_faults[i].at_s
+            ),
+        }),
+        None => Ok(()),
+    }
 }
 
 /// Checks the fault plan of a run lasting `duration_s`: every entry of

@@ -318,6 +318,7 @@ impl LaunchConfig {
             ));
         }
         self.hardware().validate()?;
+        faults::check_sensor_times(self).map_err(|e| ParamError::new(e.key, e.message))?;
         self.sensor_validate()?;
         self.estimator.validate()?;
         self.controller.validate()?;

@@ -125,6 +125,9 @@ pub struct CarrierEkf {
     x: VecN,
     p: Mat,
     initialised: bool,
+    /// The normalised innovation squared of the last update (fused or
+    /// gated; 0 before any).
+    nis: f64,
 }
 
 /// v = R(θ)ᵀ e_z, the up direction of {S} in {O}, and ∂v/∂θ.
@@ -163,6 +166,7 @@ impl CarrierEkf {
             x: VecN::zeros(),
             p: Mat::zeros(),
             initialised: false,
+            nis: 0.0,
         }
     }
 
@@ -207,6 +211,39 @@ impl CarrierEkf {
         }
         self.p = p;
         self.initialised = true;
+    }
+
+    /// Learn the gyro bias afresh (a gyro may have jumped by about
+    /// `sigma`, rad/s): its variance at least the initial one and σ², its
+    /// correlations with the attitude dropped.
+    pub fn relearn_gyro_bias(&mut self, sigma: f64) {
+        let var = if sigma.is_finite() {
+            sigma * sigma
+        } else {
+            0.0
+        };
+        for i in BG..BG + 3 {
+            for j in 0..N {
+                if j != i {
+                    self.p[(i, j)] = 0.0;
+                    self.p[(j, i)] = 0.0;
+                }
+            }
+            self.p[(i, i)] = self.p[(i, i)].max(self.noise.gyro_bias0_var.max(var).min(P_MAX));
+        }
+    }
+
+    /// The normalised innovation squared of the last update.
+    pub fn nis(&self) -> f64 {
+        self.nis
+    }
+
+    /// Set the gyro bias estimate to `b` (rad/s, clamped to the limit).
+    pub fn set_gyro_bias(&mut self, b: &Vector3<f64>) {
+        if b.iter().all(|x| x.is_finite()) {
+            self.x.fixed_rows_mut::<3>(BG).copy_from(b);
+            self.tidy();
+        }
     }
 
     /// Back to uninitialised (a non-finite state got in).
@@ -334,7 +371,8 @@ impl CarrierEkf {
         let var = var.max(self.noise.heading_var).max(1e-12);
         let r = wrap_pi(psi - self.x[2]);
         let s = self.p[(2, 2)] + var;
-        if r * r / s > GATE_1 && self.p[(2, 2)] < 0.1 {
+        self.nis = r * r / s;
+        if self.nis > GATE_1 && self.p[(2, 2)] < 0.1 {
             return Update::Gated;
         }
         let k = self.p.column(2) / s;
@@ -360,6 +398,7 @@ impl CarrierEkf {
         if !nis.is_finite() {
             return Update::Invalid;
         }
+        self.nis = nis;
         if nis > gate {
             return Update::Gated;
         }

@@ -75,6 +75,17 @@ pub struct EstimatorConfig {
     /// axis (rad) is no motion of one step: the filter re-initialises from
     /// the FK attitude instead of updating.
     pub reinit_innovation_rad: f64,
+    /// The encoders' own rate of the platform (an α-β tracker of the
+    /// forward-kinematics attitude, what stands in for a gyro that is out
+    /// and what the gyros are checked against): the intensity of the
+    /// angular acceleration it allows (rad²/s³).
+    pub encoder_rate_accel_psd: f64,
+    /// The gyros are checked against the encoders' rate over this time
+    /// constant (s); 0 switches the check off.
+    pub gyro_check_tau_s: f64,
+    /// The smallest disagreement of the gyros it finds (rad/s), whatever
+    /// their noise.
+    pub gyro_check_floor_rad_s: f64,
 }
 
 impl Default for EstimatorConfig {
@@ -97,6 +108,9 @@ impl Default for EstimatorConfig {
             hold_rate_sigma_rad_s: 0.5,
             bias_limit_rad_s: 0.1,
             reinit_innovation_rad: 0.05,
+            encoder_rate_accel_psd: 10.0,
+            gyro_check_tau_s: 0.02,
+            gyro_check_floor_rad_s: 0.002,
         }
     }
 }
@@ -229,6 +243,27 @@ impl EstimatorConfig {
                 "must be in (0, 1] rad",
             ));
         }
+        in_range(
+            "estimator.encoder_rate_accel_psd",
+            self.encoder_rate_accel_psd,
+            1e-6,
+            1e6,
+            "must be in [1e-6, 1e6] rad²/s³",
+        )?;
+        in_range(
+            "estimator.gyro_check_tau_s",
+            self.gyro_check_tau_s,
+            0.0,
+            10.0,
+            "must be in [0, 10] s",
+        )?;
+        in_range(
+            "estimator.gyro_check_floor_rad_s",
+            self.gyro_check_floor_rad_s,
+            0.0,
+            1.0,
+            "must be in [0, 1] rad/s",
+        )?;
         Ok(())
     }
 }

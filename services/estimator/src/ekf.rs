@@ -271,6 +271,26 @@ impl AttitudeEkf {
         true
     }
 
+    /// Learn the gyro bias afresh (a gyro may have jumped by about
+    /// `sigma`, rad/s): its variance at least the initial one and σ², its
+    /// correlations with the attitude dropped.
+    pub fn relearn_bias(&mut self, sigma: f64) {
+        let var = if sigma.is_finite() {
+            sigma * sigma
+        } else {
+            0.0
+        };
+        for i in 3..6 {
+            for j in 0..6 {
+                if j != i {
+                    self.p[(i, j)] = 0.0;
+                    self.p[(j, i)] = 0.0;
+                }
+            }
+            self.p[(i, i)] = self.p[(i, i)].max(self.noise.bias0_var.max(var).min(P_MAX));
+        }
+    }
+
     /// The update with a forward-kinematics attitude `theta_fk` and its
     /// sensitivity (AᵀA)⁻¹. Returns false (state untouched) when S is not
     /// positive definite or the result would not be finite.

@@ -68,10 +68,12 @@
 //! `estimator.max_gap_cycles`, and a non-increasing cycle (an upstream
 //! restart) counts as one.
 
+pub mod attribution;
 pub mod carrier;
 pub mod carrier_ekf;
 pub mod config;
 pub mod ekf;
+pub mod health;
 pub mod stage;
 
 pub use config::{ConfigError, EstimatorConfig};

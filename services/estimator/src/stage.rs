@@ -2,21 +2,25 @@
 
 use nalgebra::{Matrix3, Vector3};
 use platform::geometry::Geometry;
-use platform::kinematics::{forward_kinematics, FkOptions, FkResult};
+use platform::kinematics::{
+    forward_kinematics, forward_kinematics_of, length_jacobian, FkOptions, FkResult,
+};
 use platform::params::{ParamError, PlatformParams};
-use platform::rotation::rotation;
+use platform::rotation::{jp_inv, rotation};
 use platform::sensors::{ImuAxisSpec, SensorSpecs};
 use platform::{a3, v3};
 use shared_types::{
     EstState, Flags, Header, HeadingSample, Ranges, SenseSample, Validate, CH_ACCEL_O, CH_ACCEL_P,
-    CH_ENCODER_0, CH_GYRO_O, CH_GYRO_P, CH_HEADING, FLAG_DEGRADED, FLAG_EST_INIT,
-    FLAG_EST_PREDICT_ONLY, FLAG_FK_POOR, FLAG_SENSOR_FAULT,
+    CH_ALL, CH_ENCODER_0, CH_GYRO_O, CH_GYRO_P, CH_HEADING, FAULT_GYROS_DISAGREE, FLAG_DEGRADED,
+    FLAG_EST_INIT, FLAG_EST_PREDICT_ONLY, FLAG_FK_POOR, FLAG_SENSOR_FAULT,
 };
 
+use crate::attribution::{Attribution, Verdict};
 use crate::carrier::{tilt_of, CarrierEstimator, CarrierSettings, Tracker};
 use crate::carrier_ekf::{lever, AccelDifference, CarrierEkf, CarrierNoise, Update};
 use crate::config::{ConfigError, EstimatorConfig};
 use crate::ekf::{AttitudeEkf, EkfNoise};
+use crate::health::{EncoderGate, EncoderRate, GyroMonitor, HeadingWatch};
 
 /// A sensor with neither noise, bias, walk nor quantisation.
 fn is_ideal(s: &ImuAxisSpec) -> bool {
@@ -56,8 +60,27 @@ pub struct EstimatorStage {
     /// Accelerometer readings the carrier filter gated out in a row, per
     /// accelerometer (platform, carrier).
     gated_run: [u32; 2],
+    /// The accelerometers found faulty (`CH_ACCEL_*`).
+    accel_faults: u32,
+    /// The heading source's samples gated out for too long.
+    heading_gated_fault: bool,
+    /// The sensors left out in the last cycle (`EstState::sensor_faults`).
     sensor_faults: u32,
     sensor_fault_count: u32,
+    /// The encoders' own relative rate.
+    enc_rate: EncoderRate,
+    /// The per-cable check of the encoders.
+    enc_gate: EncoderGate,
+    /// The two gyros against the encoders.
+    gyro_mon: GyroMonitor,
+    /// The heading source's liveness.
+    heading_watch: HeadingWatch,
+    /// The platform has a heading source, and it states noise.
+    heading_source: (bool, bool),
+    /// While the gyros disagree: which of them jumped.
+    attribution: Option<Attribution>,
+    /// The gyros found to have jumped, left out from then on (`CH_GYRO_*`).
+    gyro_out: u32,
     /// The calibration the sensor stage removed (platform gyro, platform
     /// accelerometer, carrier gyro, carrier accelerometer): the published
     /// biases are it plus what the filters find left.
@@ -150,6 +173,23 @@ impl EstimatorStage {
             },
         };
         let carrier_noise = carrier_noise(cfg, &sp, &platform.joint_o_m, tracker);
+        // the encoders' attitude: its variance per axis at home, with a
+        // floor for perfect encoders
+        let fk_var = (noise.length_var * fk.sensitivity.diagonal().amax()).max(1e-14);
+        let enc_rate =
+            EncoderRate::new(cfg.encoder_rate_accel_psd, fk_var, cfg.dt_s).ok_or_else(|| {
+                ParamError::new("estimator.encoder_rate_accel_psd", "makes no filter")
+            })?;
+        let per_sample = |a: &ImuAxisSpec| a.noise_density / cfg.dt_s.sqrt();
+        let gyro_mon = GyroMonitor::new(
+            cfg.gyro_check_tau_s,
+            cfg.dt_s,
+            per_sample(pg),
+            per_sample(cg),
+            // an innovation's attitude noise, as a rate
+            fk_var / (cfg.dt_s * cfg.dt_s),
+            cfg.gyro_check_floor_rad_s,
+        );
         Ok(EstimatorStage {
             cfg: cfg.clone(),
             geom,
@@ -164,8 +204,17 @@ impl EstimatorStage {
             prev_omega_o: None,
             accel_diff: AccelDifference::new(cfg.accel_difference_tau_s),
             gated_run: [0; 2],
+            accel_faults: 0,
+            heading_gated_fault: false,
             sensor_faults: 0,
             sensor_fault_count: 0,
+            enc_rate,
+            enc_gate: EncoderGate::default(),
+            gyro_mon,
+            heading_watch: HeadingWatch::default(),
+            heading_source: (sp.heading.enabled, sp.heading.noise_deg > 0.0),
+            attribution: None,
+            gyro_out: 0,
             calibration: [Vector3::zeros(); 4],
             heading: None,
             heading_fused_cycle: None,
@@ -202,6 +251,7 @@ impl EstimatorStage {
     /// dropped.
     pub fn heading(&mut self, h: &HeadingSample) {
         if h.validate(&self.ranges).is_ok() {
+            self.heading_watch.seen(h.header.cycle, h.heading_rad);
             self.heading = Some(*h);
         }
     }
@@ -246,39 +296,70 @@ impl EstimatorStage {
     /// One cycle. Never panics, never allocates, never outputs a
     /// non-finite number.
     pub fn step(&mut self, s: &SenseSample, now_ns: u64) -> EstState {
+        let gap = self
+            .last_cycle
+            .is_some_and(|c| s.header.cycle > c.saturating_add(5) || s.header.cycle <= c);
         let dt = self.step_dt(s.header.cycle);
         let r = self.ranges;
         let usable = |bit: u32, v: &[f64; 3], max: f64| {
             (s.valid & bit != 0 && v.iter().all(|x| x.is_finite() && x.abs() <= max))
                 .then(|| v3(*v))
         };
-        let gyro_p = usable(CH_GYRO_P, &s.gyro_p, r.gyro_max);
-        let gyro_o = usable(CH_GYRO_O, &s.gyro_o, r.gyro_max);
+        let gyro_p = usable(CH_GYRO_P & !self.gyro_out, &s.gyro_p, r.gyro_max);
+        let gyro_o = usable(CH_GYRO_O & !self.gyro_out, &s.gyro_o, r.gyro_max);
         let accel_o = usable(CH_ACCEL_O, &s.accel_o, r.accel_max);
         let accel_p = usable(CH_ACCEL_P, &s.accel_p, r.accel_max);
-        let enc_ok = (0..4).all(|i| s.valid & (CH_ENCODER_0 << i) != 0)
-            && s.cable_len
-                .iter()
-                .all(|&l| l.is_finite() && l > 0.0 && l <= r.cable_len_max);
+        let mut enc_usable = 0u32;
+        for (i, &l) in s.cable_len.iter().enumerate() {
+            if s.valid & (CH_ENCODER_0 << i) != 0
+                && l.is_finite()
+                && l > 0.0
+                && l <= r.cable_len_max
+            {
+                enc_usable |= 1 << i;
+            }
+        }
 
+        // the carrier's rate: its gyro, or, while that is out, the platform
+        // gyro less the encoders' relative rate, rotated into {O} (as a
+        // reading: the carrier filter takes its bias off again)
+        let theta_prev = self.ekf.theta();
+        let stand_in = match (&gyro_o, &gyro_p) {
+            (None, Some(g)) if self.initialised && self.enc_rate.ready() => {
+                let w_rel = self.enc_rate.omega_p(&theta_prev);
+                let w = rotation(&theta_prev) * (g - self.ekf.bias() - w_rel)
+                    + self.carrier_ekf.gyro_bias();
+                finite3(&w).then_some(w)
+            }
+            _ => None,
+        };
+        let carrier_gyro = gyro_o.or(stand_in);
         // the carrier: its bias-corrected rate is needed by the platform
         // filter; its attitude is predicted with it
         // (the angular acceleration is differentiated from the raw gyro: a
         // bias estimate that moves must not enter it)
-        self.carrier.step(gyro_o.as_ref(), accel_o.as_ref(), dt);
+        self.carrier
+            .step(carrier_gyro.as_ref(), accel_o.as_ref(), dt);
         let car = self.carrier.out();
         let omega_o = self.carrier_ekf.rate(&car.omega_o);
+        if let Some(att) = self.attribution.as_mut() {
+            let d = jp_inv(&theta_prev) * self.gyro_mon.residual();
+            att.predict(&d, &rotation(&theta_prev), &car.omega_o, dt);
+        }
         let carrier_started = self.predict_carrier(
             &omega_o,
             &car.alpha_o,
             accel_o.as_ref(),
-            gyro_o.is_none(),
+            carrier_gyro.is_none(),
             dt,
         );
 
         let mut flags: Flags = 0;
-        // prediction
+        // prediction (without the platform gyro, at the encoders' rate)
         if self.initialised {
+            if gyro_p.is_none() && self.enc_rate.ready() {
+                self.omega_p = self.enc_rate.omega_p(&theta_prev);
+            }
             let gyros = gyro_p.as_ref().map(|g| (g, &omega_o));
             let prev = self.prev_gyros.as_ref().map(|(a, b)| (a, b));
             if !self.ekf.predict(gyros, prev, &self.omega_p, dt) {
@@ -286,10 +367,19 @@ impl EstimatorStage {
                 self.reset_filter();
             }
         }
-        // measurement
+        // measurement: each cable against the predicted attitude, then
+        // forward kinematics of the cables that agree
+        let used = if self.initialised && enc_usable.count_ones() >= 3 {
+            enc_usable & !self.check_cables(&s.cable_len, enc_usable)
+        } else {
+            enc_usable
+        };
         let (mut updated, mut fk_residual, mut fk_iterations) = (false, 0.0, 0);
-        if enc_ok {
-            (updated, fk_residual, fk_iterations) = self.measure(&s.cable_len);
+        let (mut fk_theta, mut innovation) = (None, None);
+        if used.count_ones() >= 3 && (self.initialised || used == 0xF) {
+            let m = self.measure(&s.cable_len, used);
+            (updated, fk_residual, fk_iterations) = (m.updated, m.residual, m.iterations);
+            (fk_theta, innovation) = (m.theta, m.innovation);
             if !updated {
                 flags |= FLAG_FK_POOR;
             }
@@ -300,22 +390,35 @@ impl EstimatorStage {
             flags |= FLAG_EST_PREDICT_ONLY;
             self.no_update_cycles = self.no_update_cycles.saturating_add(1);
         }
-        // the body rate, at the updated attitude
-        if let Some(g) = &gyro_p {
-            let w = self.ekf.body_rate(g, &omega_o);
-            if finite3(&w) {
-                self.omega_p = w;
-            }
+        self.enc_rate.step(fk_theta.as_ref(), dt, gap);
+        // the body rate, at the updated attitude: the platform gyro's, or
+        // the encoders' while it is out or the gyros disagree
+        let theta = self.ekf.theta();
+        let gyro_rate = gyro_p.as_ref().map(|g| self.ekf.body_rate(g, &omega_o));
+        let enc_rate = self.enc_rate.ready().then(|| self.enc_rate.omega_p(&theta));
+        let checkable = gyro_p.is_some() && gyro_o.is_some();
+        self.check_gyros(innovation.filter(|_| checkable).as_ref(), dt);
+        let w = match (gyro_rate, enc_rate) {
+            (Some(_), Some(e)) if self.gyro_mon.disagree() => Some(e),
+            (Some(g), _) => Some(g),
+            (None, e) => e,
+        };
+        if let Some(w) = w.filter(finite3) {
+            self.omega_p = w;
         }
         self.prev_gyros = gyro_p.map(|g| (g, omega_o));
         if !carrier_started && self.carrier.alpha_ready() {
             self.update_carrier(accel_o.as_ref(), accel_p.as_ref(), &omega_o, &car.alpha_o);
         }
         let heading_aided = self.fuse_heading(s.header.cycle);
+        self.judge_gyros();
+        self.note_faults(s, s.header.cycle);
         if self.sensor_faults != 0 {
             flags |= FLAG_SENSOR_FAULT;
         }
-        if gyro_p.is_some() && gyro_o.is_some() {
+        // the rates: a gyro and its stand-in make one; none, no rate
+        let have_rates = (gyro_p.is_some() || enc_rate.is_some()) && carrier_gyro.is_some();
+        if have_rates {
             self.no_rate_cycles = 0;
         } else {
             self.no_rate_cycles = self.no_rate_cycles.saturating_add(1);
@@ -370,13 +473,103 @@ impl EstimatorStage {
         out
     }
 
-    /// The encoder measurement: forward kinematics from the estimate (again
-    /// from home if the estimate led it astray), then the EKF update, or a
-    /// (re)initialisation after a cold start or an innovation no motion
-    /// within one step explains. Returns (updated, FK residual, FK
-    /// iterations).
-    fn measure(&mut self, cable_len: &[f64; 4]) -> (bool, f64, u32) {
+    /// The cables (`1 << i` of `usable`) whose length is far from the one
+    /// the predicted attitude gives, while the others agree with it: an
+    /// encoder that jumped, or stuck while the platform moves.
+    fn check_cables(&mut self, cable_len: &[f64; 4], usable: u32) -> u32 {
+        let theta = self.ekf.theta();
+        let (len, a) = length_jacobian(&self.geom, &theta);
+        let nu = nalgebra::Vector4::from(*cable_len) - len;
+        let p_tt: Matrix3<f64> = self.ekf.covariance().fixed_view::<3, 3>(0, 0).into_owned();
+        let apa = a * p_tt * a.transpose();
+        let var = apa.diagonal().add_scalar(self.ekf.noise().length_var);
+        self.enc_gate
+            .check(&nu, &var, usable, self.cfg.max_predict_cycles)
+    }
+
+    /// The gyros against the encoders: the attitude filter's innovation
+    /// (forward kinematics minus the gyros' prediction, `nu`, when both
+    /// gyros were used) over a step `dt` is, on average, minus the gyros'
+    /// rate error times `dt`, free of the lag a differentiated attitude
+    /// would have. At the onset of a disagreement both filters learn their
+    /// gyro bias afresh (one of them jumped, and its new bias is to be
+    /// found).
+    fn check_gyros(&mut self, nu: Option<&Vector3<f64>>, dt: f64) {
+        if self.cfg.gyro_check_tau_s <= 0.0 {
+            return;
+        }
+        let residual = nu.map(|n| -n / dt);
+        if self.gyro_mon.step(residual.as_ref()) {
+            if self.carrier_ekf.is_initialised() {
+                self.attribution = Some(Attribution::start(&self.carrier_ekf));
+            } else {
+                self.relearn_disagreement();
+            }
+        }
+    }
+
+    /// The platform filter's bias takes the gyros' disagreement (as far
+    /// as twice the present one): they agree again, whichever jumped.
+    fn relearn_disagreement(&mut self) {
+        self.ekf.relearn_bias(2.0 * self.gyro_mon.residual().amax());
+    }
+
+    /// Act on the attribution's verdict: the gyro that jumped is left out
+    /// (its stand-in takes over; a carrier gyro's filter goes on from the
+    /// copy that knew it jumped); undecided, the platform filter's bias
+    /// takes the disagreement.
+    fn judge_gyros(&mut self) {
+        let Some(att) = self.attribution else { return };
+        match att.verdict() {
+            Verdict::Pending => return,
+            Verdict::CarrierGyro => {
+                self.carrier_ekf = att.shadow;
+                self.gyro_out |= CH_GYRO_O;
+                self.gyro_mon.resolve();
+            }
+            Verdict::PlatformGyro => {
+                self.gyro_out |= CH_GYRO_P;
+                self.gyro_mon.resolve();
+            }
+            Verdict::Undecided => self.relearn_disagreement(),
+        }
+        self.attribution = None;
+    }
+
+    /// The sensors left out this cycle (`EstState::sensor_faults`), and
+    /// the count of their onsets.
+    fn note_faults(&mut self, s: &SenseSample, cycle: u64) {
+        let timeout = (self.cfg.heading_timeout_s / self.cfg.dt_s).ceil() as u64;
+        let (has_heading, noisy) = self.heading_source;
+        let heading_fault = has_heading
+            && (self.heading_gated_fault || self.heading_watch.faulty(cycle, timeout, noisy));
+        let mut faults = (!s.valid & CH_ALL)
+            | self.gyro_out
+            | self.accel_faults
+            | (self.enc_gate.reported() << 4)
+            | if heading_fault { CH_HEADING } else { 0 };
+        if self.gyro_mon.disagree() {
+            faults |= FAULT_GYROS_DISAGREE;
+        }
+        let onsets = faults & !self.sensor_faults;
+        self.sensor_fault_count = self.sensor_fault_count.saturating_add(onsets.count_ones());
+        self.sensor_faults = faults;
+    }
+
+    /// The encoder measurement: forward kinematics of the cables `used`
+    /// (`1 << i`) from the estimate (again from home if the estimate led it
+    /// astray), then the EKF update, or a (re)initialisation after a cold
+    /// start or an innovation no motion within one step explains.
+    fn measure(&mut self, cable_len: &[f64; 4], used: u32) -> Measured {
         let r = self.ranges;
+        let mask = [0, 1, 2, 3].map(|i| used & (1 << i) != 0);
+        let fk_of = |theta0: &Vector3<f64>, opts: &FkOptions| {
+            if used == 0xF {
+                forward_kinematics(&self.geom, cable_len, theta0, opts)
+            } else {
+                forward_kinematics_of(&self.geom, cable_len, mask, theta0, opts)
+            }
+        };
         let mut updated = false;
         let (start, opts) = if self.initialised {
             (self.ekf.theta(), &self.fk_opts)
@@ -385,17 +578,21 @@ impl EstimatorStage {
         };
         let in_workspace =
             |fk: &FkResult| fk.converged && fk.theta.iter().all(|a| a.abs() <= r.angle_max);
-        let mut fk = forward_kinematics(&self.geom, cable_len, &start, opts);
+        let mut fk = fk_of(&start, opts);
         let mut iterations = fk.iterations;
         if !in_workspace(&fk) && self.initialised {
             // the estimate may have been led astray (e.g. by a bad gyro
             // reading): try again from home before giving up
-            fk = forward_kinematics(&self.geom, cable_len, &Vector3::zeros(), &self.fk_cold_opts);
+            fk = fk_of(&Vector3::zeros(), &self.fk_cold_opts);
             iterations = iterations.saturating_add(fk.iterations);
         }
-        if in_workspace(&fk) {
-            let far = (fk.theta - self.ekf.theta()).amax() > self.cfg.reinit_innovation_rad;
+        let found = in_workspace(&fk);
+        let mut innovation = None;
+        if found {
+            let nu = fk.theta - self.ekf.theta();
+            let far = nu.amax() > self.cfg.reinit_innovation_rad;
             updated = if self.initialised && !far {
+                innovation = Some(nu);
                 self.ekf.update(&fk.theta, &fk.sensitivity)
             } else {
                 // a cold start, or an innovation no motion within one
@@ -404,10 +601,18 @@ impl EstimatorStage {
                     self.reinits = self.reinits.saturating_add(1);
                 }
                 self.initialised = self.ekf.init(&fk.theta, &fk.sensitivity);
+                self.enc_gate.reset();
+                self.gyro_mon.restart();
                 self.initialised
             };
         }
-        (updated, fk.residual_rms, iterations)
+        Measured {
+            updated,
+            residual: fk.residual_rms,
+            iterations,
+            theta: found.then_some(fk.theta),
+            innovation: innovation.filter(|_| updated),
+        }
     }
 
     /// The carrier filter's prediction over the step that ends now (its
@@ -444,22 +649,25 @@ impl EstimatorStage {
         let timeout = (self.cfg.heading_timeout_s / self.cfg.dt_s).ceil() as u64;
         if let Some(h) = self.heading.take() {
             if cycle.saturating_sub(h.header.cycle) <= timeout {
-                match self
-                    .carrier_ekf
-                    .update_heading(h.heading_rad, h.sigma_rad * h.sigma_rad)
-                {
+                let var = h.sigma_rad * h.sigma_rad;
+                let upd = self.carrier_ekf.update_heading(h.heading_rad, var);
+                if let Some(att) = self.attribution.as_mut() {
+                    if upd != Update::Invalid {
+                        att.shadow.update_heading(h.heading_rad, var);
+                        let gate = Attribution::GATES.1;
+                        att.evidence(self.carrier_ekf.nis(), att.shadow.nis(), gate);
+                    }
+                }
+                match upd {
                     Update::Fused => {
                         self.heading_fused_cycle = Some(cycle);
                         self.heading_gated = 0;
-                        self.sensor_faults &= !CH_HEADING;
+                        self.heading_gated_fault = false;
                     }
                     Update::Gated => {
                         self.heading_gated = self.heading_gated.saturating_add(1);
-                        if self.heading_gated > self.cfg.max_predict_cycles
-                            && self.sensor_faults & CH_HEADING == 0
-                        {
-                            self.sensor_faults |= CH_HEADING;
-                            self.sensor_fault_count = self.sensor_fault_count.saturating_add(1);
+                        if self.heading_gated > self.cfg.max_predict_cycles {
+                            self.heading_gated_fault = true;
                         }
                     }
                     Update::Invalid => {}
@@ -481,16 +689,35 @@ impl EstimatorStage {
         alpha_o: &Vector3<f64>,
     ) {
         let (c, p) = (self.carrier_imu_at, self.joint_at);
-        let upd_o = accel_o.map(|f| self.carrier_ekf.update_accel_o(f, omega_o, alpha_o, &c));
+        // the shadow of an attribution fuses the same readings with its
+        // own rate
+        let gate = Attribution::GATES.0;
+        let shadow_rate = self.attribution.as_ref().map(|a| a.rate());
+        let upd_o = accel_o.map(|f| {
+            let u = self.carrier_ekf.update_accel_o(f, omega_o, alpha_o, &c);
+            if let (Some(att), Some(w), false) =
+                (self.attribution.as_mut(), shadow_rate, u == Update::Invalid)
+            {
+                att.shadow.update_accel_o(f, &w, alpha_o, &c);
+                att.evidence(self.carrier_ekf.nis(), att.shadow.nis(), gate);
+            }
+            u
+        });
         let upd_p = match (accel_p, accel_o, self.initialised) {
             (Some(fp), Some(fo), true) => {
                 let r = rotation(&self.ekf.theta());
                 self.accel_diff
                     .step(fp, fo, &r, omega_o, alpha_o, &c, &p, self.cfg.dt_s);
-                Some(
-                    self.carrier_ekf
-                        .update_accel_p(fp, &r, fo, omega_o, alpha_o, &c, &p),
-                )
+                let u = self
+                    .carrier_ekf
+                    .update_accel_p(fp, &r, fo, omega_o, alpha_o, &c, &p);
+                if let (Some(att), Some(w), false) =
+                    (self.attribution.as_mut(), shadow_rate, u == Update::Invalid)
+                {
+                    att.shadow.update_accel_p(fp, &r, fo, &w, alpha_o, &c, &p);
+                    att.evidence(self.carrier_ekf.nis(), att.shadow.nis(), gate);
+                }
+                Some(u)
             }
             _ => None,
         };
@@ -502,14 +729,13 @@ impl EstimatorStage {
             match upd {
                 Some(Update::Gated) => {
                     self.gated_run[i] = self.gated_run[i].saturating_add(1);
-                    if self.gated_run[i] > max && self.sensor_faults & ch == 0 {
-                        self.sensor_faults |= ch;
-                        self.sensor_fault_count = self.sensor_fault_count.saturating_add(1);
+                    if self.gated_run[i] > max {
+                        self.accel_faults |= ch;
                     }
                 }
                 Some(Update::Fused) => {
                     self.gated_run[i] = 0;
-                    self.sensor_faults &= !ch;
+                    self.accel_faults &= !ch;
                 }
                 _ => {}
             }
@@ -526,6 +752,19 @@ impl EstimatorStage {
     pub fn rotation_po(&self) -> Matrix3<f64> {
         rotation(&self.ekf.theta())
     }
+}
+
+/// What one encoder measurement gave.
+struct Measured {
+    /// The attitude filter took it (updated or re-initialised).
+    updated: bool,
+    /// RMS residual and iterations of forward kinematics.
+    residual: f64,
+    iterations: u32,
+    /// The forward-kinematics attitude, if in the workspace.
+    theta: Option<Vector3<f64>>,
+    /// Its innovation against the prediction, when it updated the filter.
+    innovation: Option<Vector3<f64>>,
 }
 
 /// The carrier filter's noise figures from the data sheets (`sp`, already

@@ -7,8 +7,8 @@ use estimator::{EstimatorConfig, EstimatorStage};
 use platform::params::PlatformParams;
 use platform::sensors::SensorSpecs;
 use shared_types::{
-    CH_ALL, CH_ENCODER_0, CH_GYRO_P, FLAG_DEGRADED, FLAG_EST_INIT, FLAG_EST_PREDICT_ONLY,
-    FLAG_FK_POOR, PERIOD_NS,
+    CH_ALL, CH_ENCODER_0, CH_GYRO_O, CH_GYRO_P, FLAG_DEGRADED, FLAG_EST_INIT,
+    FLAG_EST_PREDICT_ONLY, FLAG_FK_POOR, FLAG_SENSOR_FAULT, PERIOD_NS,
 };
 
 fn ideal_stage(epoch: u32) -> EstimatorStage {
@@ -140,8 +140,9 @@ fn init_flag_until_the_first_fk() {
     assert!(max_abs_diff(&e.theta, &tr.theta) < 1e-9);
 }
 
-/// Encoders lost: prediction only, then degraded after max_predict_cycles;
-/// back to exact on their return.
+/// One encoder lost: the other three cables still give the attitude,
+/// exactly, and the estimate says which is out. Two lost: prediction only,
+/// then degraded after max_predict_cycles; back to exact on their return.
 #[test]
 fn encoder_outage_predicts_then_degrades() {
     let traj = Trajectory::new();
@@ -150,10 +151,19 @@ fn encoder_outage_predicts_then_degrades() {
     for k in 0..1000u64 {
         est.step(&traj.sample(k).0, k * PERIOD_NS);
     }
-    let mut worst = 0.0f64;
-    for (i, k) in (1000..1100u64).enumerate() {
+    for k in 1000..1100u64 {
         let (mut s, tr) = traj.sample(k);
-        s.valid = CH_ALL & !CH_ENCODER_0;
+        s.valid = CH_ALL & !(CH_ENCODER_0 << 2);
+        let e = est.step(&s, k * PERIOD_NS);
+        assert_eq!(e.header.flags & (FLAG_EST_PREDICT_ONLY | FLAG_DEGRADED), 0);
+        assert_ne!(e.header.flags & FLAG_SENSOR_FAULT, 0);
+        assert_eq!(e.sensor_faults, CH_ENCODER_0 << 2);
+        assert!(max_abs_diff(&e.theta, &tr.theta) < 1e-9, "cycle {k}");
+    }
+    let mut worst = 0.0f64;
+    for (i, k) in (1100..1200u64).enumerate() {
+        let (mut s, tr) = traj.sample(k);
+        s.valid = CH_ALL & !CH_ENCODER_0 & !(CH_ENCODER_0 << 1);
         let e = est.step(&s, k * PERIOD_NS);
         let f = e.header.flags;
         assert_ne!(f & FLAG_EST_PREDICT_ONLY, 0);
@@ -167,9 +177,12 @@ fn encoder_outage_predicts_then_degrades() {
     }
     eprintln!("gyro-only prediction over 50 ms: max |θ̂−θ| = {worst:.2e} rad");
     assert!(worst < 1e-6);
-    let (s, tr) = traj.sample(1100);
-    let e = est.step(&s, 1100 * PERIOD_NS);
+    let (s, tr) = traj.sample(1200);
+    let e = est.step(&s, 1200 * PERIOD_NS);
     assert_eq!(e.header.flags, 0);
+    assert_eq!(e.sensor_faults, 0);
+    // one onset of the first, one of the two
+    assert_eq!(e.sensor_fault_count, 3);
     assert!(max_abs_diff(&e.theta, &tr.theta) < 1e-9);
 }
 
@@ -189,28 +202,39 @@ fn impossible_lengths_are_flagged_fk_poor() {
     assert!(max_abs_diff(&e.theta, &tr.theta) < 1e-6);
 }
 
-/// Platform gyro lost: ω_p is held, θ still from FK, degraded after
-/// max_predict_cycles.
+/// Platform gyro lost: ω_p from the encoders' own rate, θ still from FK,
+/// not degraded. Both gyros lost: degraded after max_predict_cycles (no
+/// rate of the carrier is left).
 #[test]
-fn gyro_outage_holds_the_rate() {
+fn gyro_outage_takes_the_rate_from_the_encoders() {
     let traj = Trajectory::new();
     let mut est = ideal_stage(1);
     let max = EstimatorConfig::default().max_predict_cycles as u64;
-    let mut last = [0.0; 3];
     for k in 0..500u64 {
-        last = est.step(&traj.sample(k).0, k * PERIOD_NS).omega_p;
+        est.step(&traj.sample(k).0, k * PERIOD_NS);
     }
-    for (i, k) in (500..600u64).enumerate() {
+    let mut worst = 0.0f64;
+    for k in 500..600u64 {
         let (mut s, tr) = traj.sample(k);
         s.valid = CH_ALL & !CH_GYRO_P;
         s.gyro_p = [f64::NAN; 3];
         let e = est.step(&s, k * PERIOD_NS);
-        assert_eq!(e.omega_p, last);
+        worst = worst.max(max_abs_diff(&e.omega_p, &tr.omega_p));
+        assert!(max_abs_diff(&e.theta, &tr.theta) < 1e-9);
+        assert_eq!(e.header.flags & FLAG_DEGRADED, 0);
+        assert_eq!(e.sensor_faults, CH_GYRO_P);
+    }
+    eprintln!("the encoders' rate: max |ω̂−ω| = {worst:.2e} rad/s");
+    assert!(worst < 1e-3, "{worst}");
+    for (i, k) in (600..700u64).enumerate() {
+        let (mut s, tr) = traj.sample(k);
+        s.valid = CH_ALL & !CH_GYRO_P & !CH_GYRO_O;
+        let e = est.step(&s, k * PERIOD_NS);
         assert!(max_abs_diff(&e.theta, &tr.theta) < 1e-9);
         assert_eq!(e.header.flags & FLAG_DEGRADED != 0, i as u64 + 1 > max);
     }
-    let (s, tr) = traj.sample(600);
-    let e = est.step(&s, 600 * PERIOD_NS);
+    let (s, tr) = traj.sample(700);
+    let e = est.step(&s, 700 * PERIOD_NS);
     assert_eq!(e.header.flags, 0);
     assert!(max_abs_diff(&e.omega_p, &tr.omega_p) < 1e-9);
     let _ = DT;

@@ -60,6 +60,8 @@ pub fn row(truth: &Truth, est: &EstState, torque: &TorqueCmd, cmd: &WinchCmd) ->
         dab_y_mps2: truth.accel_bias_diff_p[1],
         dab_x_est_mps2: est.accel_bias_diff_p[0],
         dab_y_est_mps2: est.accel_bias_diff_p[1],
+        sensor_faults: f64::from(est.sensor_faults),
+        sensor_fault_count: f64::from(est.sensor_fault_count),
         flags: cmd.header.flags | truth.header.flags,
     }
 }

@@ -194,6 +194,12 @@ trace_row! {
     dab_x_est_mps2,
     /// Accelerometer bias difference along y of {P}, estimated, m/s².
     dab_y_est_mps2,
+    /// The sensors the estimator leaves out this cycle (`EstState::sensor_faults`
+    /// bits: 0 gyro_p, 1 accel_p, 2 gyro_o, 3 accel_o, 4-7 encoders,
+    /// 8 heading, 9 the gyros disagree), as a number.
+    sensor_faults,
+    /// Sensor faults found since the start (`EstState::sensor_fault_count`).
+    sensor_fault_count,
 }
 
 impl TraceRow {
@@ -438,7 +444,7 @@ t1_n,t2_n,t3_n,t4_n,mex_nm,mey_nm,mez_nm,cam_alpha_s_deg,cam_beta_s_deg,cam_gamm
 cat_roll_deg,cat_pitch_deg,cat_yaw_deg,cat_roll_est_deg,cat_pitch_est_deg,cat_yaw_est_deg,\
 bgo_x_dps,bgo_y_dps,bgo_z_dps,bgo_x_est_dps,bgo_y_est_dps,bgo_z_est_dps,\
 bgp_x_dps,bgp_y_dps,bgp_z_dps,bgp_x_est_dps,bgp_y_est_dps,bgp_z_est_dps,\
-dab_x_mps2,dab_y_mps2,dab_x_est_mps2,dab_y_est_mps2,flags";
+dab_x_mps2,dab_y_mps2,dab_x_est_mps2,dab_y_est_mps2,sensor_faults,sensor_fault_count,flags";
         assert_eq!(TraceRow::header_line(), expected);
     }
 

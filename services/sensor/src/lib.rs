@@ -13,9 +13,16 @@
 //!   calibrated value outside the ranges the downstream validator accepts
 //!   (`shared_types::Ranges::default()`; cable lengths in `(0, 2]` m)
 //!   → `FLAG_OUT_OF_RANGE`;
-//! - a reading bit-identical for `stuck_cycles` consecutive cycles on a
+//! - a reading bit-identical for [`stuck_after`] consecutive cycles on a
 //!   sensor whose spec has noise → `FLAG_STUCK` (an ideal sensor may
-//!   legitimately repeat itself, so it is never called stuck).
+//!   legitimately repeat itself, so it is never called stuck). The count
+//!   follows from the data sheet: the fewest repeats a live sensor makes
+//!   less than once in 10¹³ cycles (6 for the default IMUs), at most
+//!   `stuck_cycles`;
+//! - a channel the hardware marks stale (`RawHw::stale`: its sensor
+//!   delivered no new reading) for `silent_cycles` cycles in a row
+//!   → `FLAG_SILENT` (the sensor stopped); a stale reading under that
+//!   count passes as it is (the last one the sensor delivered).
 //!
 //! A bad channel has its `valid` bit cleared and its value replaced by the
 //! channel's last valid value (0 if it never had one), so the sample never
@@ -27,7 +34,7 @@ use platform::sensors::SensorSpecs;
 use serde::{Deserialize, Serialize};
 use shared_types::{
     Flags, Header, Ranges, RawHw, SenseSample, CH_ACCEL_O, CH_ACCEL_P, CH_ALL, CH_ENCODER_0,
-    CH_GYRO_O, CH_GYRO_P, FLAG_NON_FINITE, FLAG_OUT_OF_RANGE, FLAG_STUCK,
+    CH_GYRO_O, CH_GYRO_P, FLAG_NON_FINITE, FLAG_OUT_OF_RANGE, FLAG_SILENT, FLAG_STUCK, PERIOD_NS,
 };
 use thiserror::Error;
 
@@ -70,8 +77,14 @@ pub struct SensorConfig {
     /// Encoder offsets (m): cable length = raw − offset.
     pub encoder_offset_m: [f64; 4],
     /// A noisy channel whose reading is bit-identical for this many
-    /// consecutive cycles is stuck. 0 switches the detector off.
+    /// consecutive cycles is stuck, or sooner when its data sheet makes
+    /// that many repeats unlikely enough ([`stuck_after`]). 0 switches the
+    /// detector off.
     pub stuck_cycles: u32,
+    /// A channel whose sensor delivers no new reading for this many cycles
+    /// in a row has stopped (an IMU may skip one sample now and then
+    /// against the hardware's clock). 0 switches the detector off.
+    pub silent_cycles: u32,
 }
 
 impl Default for SensorConfig {
@@ -87,6 +100,7 @@ impl Default for SensorConfig {
             accel_o_offset: [0.0; 3],
             encoder_offset_m: [0.0; 4],
             stuck_cycles: 50,
+            silent_cycles: 3,
         }
     }
 }
@@ -154,6 +168,12 @@ impl SensorConfig {
                 "must be 0 (off) or >= 2: every reading equals itself for one cycle",
             ));
         }
+        if self.silent_cycles > 1000 {
+            return Err(ParamError::new(
+                "sensor.silent_cycles",
+                "must be at most 1000 (a second of a stopped sensor passing as live)",
+            ));
+        }
         Ok(())
     }
 }
@@ -177,6 +197,8 @@ pub struct RejectedChannels {
     pub out_of_range: [u64; N_CHANNELS],
     /// Stuck readings.
     pub stuck: [u64; N_CHANNELS],
+    /// Readings of a sensor that stopped (silent).
+    pub silent: [u64; N_CHANNELS],
     /// Cycles each channel was invalid, for any reason.
     pub invalid: [u64; N_CHANNELS],
 }
@@ -198,6 +220,10 @@ impl RejectedChannels {
     pub fn total_stuck(&self) -> u64 {
         self.stuck.iter().sum()
     }
+    /// Silent readings over all channels.
+    pub fn total_silent(&self) -> u64 {
+        self.silent.iter().sum()
+    }
 }
 
 /// The range a channel's values must lie in.
@@ -217,37 +243,62 @@ struct Channel<const N: usize> {
     limits: Limits,
     /// Consecutive identical readings that make the channel stuck; 0 = off.
     stuck_after: u32,
+    /// Consecutive stale readings that make the channel silent; 0 = off.
+    silent_after: u32,
     last_valid: [f64; N],
     last_bits: [u64; N],
     repeats: [u32; N],
+    /// Stale readings in a row.
+    stale_run: u32,
 }
 
 impl<const N: usize> Channel<N> {
-    fn new(offset: [f64; N], scale: [f64; N], limits: Limits, stuck_after: u32) -> Self {
+    fn new(
+        offset: [f64; N],
+        scale: [f64; N],
+        limits: Limits,
+        stuck_after: u32,
+        silent_after: u32,
+    ) -> Self {
         Channel {
             offset,
             scale,
             limits,
             stuck_after,
+            silent_after,
             last_valid: [0.0; N],
             last_bits: [0; N],
             repeats: [0; N],
+            stale_run: 0,
         }
     }
 
-    /// Calibrate and check one reading: the value to publish and the
-    /// channel's fault flags (0 = valid).
-    fn process(&mut self, raw: &[f64; N]) -> ([f64; N], Flags) {
+    /// Calibrate and check one reading (`stale`: the sensor delivered no
+    /// new one, this is its last): the value to publish and the channel's
+    /// fault flags (0 = valid).
+    fn process(&mut self, raw: &[f64; N], stale: bool) -> ([f64; N], Flags) {
         let mut faults: Flags = 0;
+        if stale {
+            self.stale_run = self.stale_run.saturating_add(1);
+            if self.silent_after > 0 && self.stale_run >= self.silent_after {
+                faults |= FLAG_SILENT;
+            }
+        } else {
+            self.stale_run = 0;
+        }
         let mut cal = [0.0; N];
         for i in 0..N {
             let x = raw[i];
             let bits = x.to_bits();
-            if self.repeats[i] > 0 && bits == self.last_bits[i] {
-                self.repeats[i] = self.repeats[i].saturating_add(1);
-            } else {
-                self.repeats[i] = 1;
-                self.last_bits[i] = bits;
+            // a reading the sensor repeats as new counts; its last one,
+            // held by the hardware while it delivers none, does not
+            if !stale {
+                if self.repeats[i] > 0 && bits == self.last_bits[i] {
+                    self.repeats[i] = self.repeats[i].saturating_add(1);
+                } else {
+                    self.repeats[i] = 1;
+                    self.last_bits[i] = bits;
+                }
             }
             if self.stuck_after > 0 && self.repeats[i] >= self.stuck_after {
                 faults |= FLAG_STUCK;
@@ -275,6 +326,37 @@ impl<const N: usize> Channel<N> {
     }
 }
 
+/// How many bit-identical readings in a row make a channel stuck, for a
+/// sensor whose readings have white noise `sigma` per sample and are
+/// quantised to `resolution` (same unit), at most `cap` (0: never stuck).
+///
+/// Two readings of a sensor held still coincide with probability about
+/// p = resolution / (2 σ √π) (their difference is N(0, 2σ²), and they
+/// coincide when it rounds to 0); n readings in a row with p^(n−1). The
+/// count is the smallest n ≥ 3 with p^(n−1) ≤ 10⁻¹³ (a live axis called
+/// stuck less than once in 300 years at 1 kHz); `cap` when p ≥ ½ (a sensor
+/// quieter than its resolution legitimately repeats itself), 0 without
+/// noise. Default IMUs: p ≈ 0.001, n = 6.
+pub fn stuck_after(sigma: f64, resolution: f64, cap: u32) -> u32 {
+    if cap == 0 || !(sigma.is_finite() && sigma > 0.0) {
+        return 0;
+    }
+    let p = if resolution > 0.0 && resolution.is_finite() {
+        resolution / (2.0 * sigma * std::f64::consts::PI.sqrt())
+    } else {
+        0.0
+    };
+    if p >= 0.5 {
+        return cap;
+    }
+    let n = if p <= 0.0 {
+        3
+    } else {
+        1 + (1e-13f64.ln() / p.ln()).ceil() as u32
+    };
+    n.clamp(3, cap.max(3)).min(cap)
+}
+
 /// The sensor stage.
 #[derive(Debug, Clone)]
 pub struct SensorStage {
@@ -296,7 +378,9 @@ impl SensorStage {
         specs.validate()?;
         let s = specs.effective();
         let r = Ranges::default();
-        let stuck = |noisy: bool| if noisy { cfg.stuck_cycles } else { 0 };
+        let silent = cfg.silent_cycles;
+        let stuck = |sigma: f64, resolution: f64| stuck_after(sigma, resolution, cfg.stuck_cycles);
+        let dt = PERIOD_NS as f64 * 1e-9;
         // perfect sensors (`sensors.ideal`) have no bias to calibrate away:
         // the IMU offsets are for the real (or realistically simulated) ones
         let cfg = &cfg.for_specs(specs);
@@ -309,10 +393,11 @@ impl SensorStage {
                         full_scale: spec.full_scale,
                         max,
                     },
-                    stuck(spec.noise_density > 0.0),
+                    stuck(spec.noise_density / dt.sqrt(), spec.resolution),
+                    silent,
                 )
             };
-        let enc_stuck = stuck(s.encoder.noise_m > 0.0);
+        let enc_stuck = stuck(s.encoder.noise_m, s.encoder.resolution_m);
         let enc = |i: usize| {
             Channel::new(
                 [cfg.encoder_offset_m[i]],
@@ -321,6 +406,7 @@ impl SensorStage {
                     max: r.cable_len_max,
                 },
                 enc_stuck,
+                silent,
             )
         };
         Ok(SensorStage {
@@ -376,6 +462,9 @@ impl SensorStage {
         if faults & FLAG_STUCK != 0 {
             r.stuck[ch] += 1;
         }
+        if faults & FLAG_SILENT != 0 {
+            r.silent[ch] += 1;
+        }
         if faults != 0 {
             r.invalid[ch] += 1;
         }
@@ -386,10 +475,11 @@ impl SensorStage {
     pub fn step(&mut self, input: &RawHw, now_ns: u64) -> SenseSample {
         let mut valid = CH_ALL;
         let mut flags: Flags = 0;
-        let (gyro_p, f0) = self.gyro_p.process(&input.gyro_p);
-        let (accel_p, f1) = self.accel_p.process(&input.accel_p);
-        let (gyro_o, f2) = self.gyro_o.process(&input.gyro_o);
-        let (accel_o, f3) = self.accel_o.process(&input.accel_o);
+        let stale = |bit: u32| input.stale & bit != 0;
+        let (gyro_p, f0) = self.gyro_p.process(&input.gyro_p, stale(CH_GYRO_P));
+        let (accel_p, f1) = self.accel_p.process(&input.accel_p, stale(CH_ACCEL_P));
+        let (gyro_o, f2) = self.gyro_o.process(&input.gyro_o, stale(CH_GYRO_O));
+        let (accel_o, f3) = self.accel_o.process(&input.accel_o, stale(CH_ACCEL_O));
         for (ch, (bit, f)) in [
             (CH_GYRO_P, f0),
             (CH_ACCEL_P, f1),
@@ -407,7 +497,8 @@ impl SensorStage {
         }
         let mut cable_len = [0.0; 4];
         for (i, out) in cable_len.iter_mut().enumerate() {
-            let ([l], f) = self.encoders[i].process(&[input.cable_len[i]]);
+            let ([l], f) =
+                self.encoders[i].process(&[input.cable_len[i]], stale(CH_ENCODER_0 << i));
             *out = l;
             if f != 0 {
                 valid &= !(CH_ENCODER_0 << i);

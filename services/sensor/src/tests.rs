@@ -41,6 +41,8 @@ fn raw(k: u64) -> RawHw {
         accel_o: [0.05 - e, 0.1 + e, 9.81 + e],
         cable_len: [0.41 + e, 0.412 - e, 0.409 + e, 0.411 - e],
         tension_meas: [100.0; 4],
+        stale: 0,
+        _pad: 0,
     }
 }
 
@@ -300,7 +302,20 @@ fn cable_length_range() {
 #[test]
 fn stuck_noisy_channel_is_flagged() {
     let mut s = stage(); // default specs: noisy IMUs, noise-free encoders
-    let n = SensorConfig::default().stuck_cycles as u64;
+    let sp = specs();
+    let per_sample = |a: &platform::sensors::ImuAxisSpec| a.noise_density / 1e-3f64.sqrt();
+    let n = stuck_after(
+        per_sample(&sp.platform_accel),
+        sp.platform_accel.resolution,
+        50,
+    ) as u64;
+    let n_gyro = stuck_after(
+        per_sample(&sp.platform_gyro),
+        sp.platform_gyro.resolution,
+        50,
+    );
+    // the data sheet makes 6 repeats a fault: found in 6 ms, not 50
+    assert_eq!((n, n_gyro), (6, 6));
     let frozen = raw(0).accel_p;
     for k in 0..n + 3 {
         let mut r = raw(k);
@@ -357,7 +372,7 @@ fn ideal_or_noise_free_sensors_are_never_stuck() {
     sp.encoder.noise_m = 1e-5;
     let mut s = stage_with(&SensorConfig::default(), &sp);
     let mut last = CH_ALL;
-    for k in 0..50 {
+    for k in 0..stuck_after(1e-5, sp.encoder.resolution_m, 50) as u64 {
         let mut r = raw(k);
         r.cable_len[1] = len[1];
         last = s.step(&r, k).valid;
@@ -373,6 +388,78 @@ fn ideal_or_noise_free_sensors_are_never_stuck() {
     for k in 0..200 {
         assert_eq!(s.step(&raw(0), k).valid, CH_ALL);
     }
+}
+
+#[test]
+fn the_stuck_count_follows_the_data_sheet() {
+    // a fine resolution under much noise: the floor of 3
+    assert_eq!(stuck_after(1.0, 1e-9, 50), 3);
+    assert_eq!(stuck_after(1.0, 0.0, 50), 3);
+    // coarser: more repeats needed, never beyond the cap
+    let (a, b) = (stuck_after(1.0, 0.01, 50), stuck_after(1.0, 0.3, 50));
+    assert!(3 < a && a < b && b <= 50, "{a} {b}");
+    // a live axis then repeats that often less than once in 1e13 cycles
+    let p = 0.3 / (2.0 * std::f64::consts::PI.sqrt());
+    assert!(p.powi(b as i32 - 1) <= 1e-13 && p.powi(b as i32 - 2) > 1e-13);
+    // quieter than its resolution: the cap; no noise or cap 0: never
+    assert_eq!(stuck_after(1.0, 10.0, 50), 50);
+    assert_eq!(stuck_after(0.0, 1e-5, 50), 0);
+    assert_eq!(stuck_after(1.0, 1e-5, 0), 0);
+    assert_eq!(stuck_after(1.0, 1e-9, 2), 2);
+}
+
+#[test]
+fn a_sensor_that_delivers_nothing_new_goes_silent() {
+    let n = SensorConfig::default().silent_cycles as u64;
+    assert_eq!(n, 3);
+    let mut s = stage();
+    let held = raw(10);
+    for k in 0..20u64 {
+        let mut r = raw(k);
+        if k >= 10 {
+            // the carrier gyro stopped at cycle 10: the hardware holds its
+            // last reading and says so
+            r.gyro_o = held.gyro_o;
+            r.stale = CH_GYRO_O;
+        }
+        let out = s.step(&r, k);
+        let silent = k >= 10 + n - 1;
+        assert_eq!(out.valid & CH_GYRO_O == 0, silent, "cycle {k}");
+        assert_eq!(out.header.flags & FLAG_SILENT != 0, silent, "cycle {k}");
+        // a held reading is not a stuck one
+        assert_eq!(out.header.flags & FLAG_STUCK, 0, "cycle {k}");
+        assert!(all_finite(&out));
+    }
+    assert_eq!(s.rejected_channels().silent[2], 20 - (10 + n - 1));
+    assert_eq!(s.rejected_channels().total_silent(), 20 - (10 + n - 1));
+    // a new reading: live again
+    let out = s.step(&raw(20), 20);
+    assert_eq!(out.valid, CH_ALL);
+    // a sample skipped now and then is no fault
+    let mut s = stage();
+    for k in 0..100u64 {
+        let mut r = raw(k);
+        if k % 7 < n - 1 {
+            r.stale = CH_ALL;
+        }
+        assert_eq!(s.step(&r, k).valid, CH_ALL, "cycle {k}");
+    }
+    // silent_cycles = 0 switches the detector off
+    let cfg = SensorConfig {
+        silent_cycles: 0,
+        ..Default::default()
+    };
+    let mut s = stage_with(&cfg, &specs());
+    for k in 0..50 {
+        let mut r = raw(k);
+        r.stale = CH_ALL;
+        assert_eq!(s.step(&r, k).valid, CH_ALL);
+    }
+    let bad = SensorConfig {
+        silent_cycles: 5000,
+        ..Default::default()
+    };
+    assert!(SensorStage::new(&bad, &specs(), 1).is_err());
 }
 
 fn any_reading() -> impl Strategy<Value = f64> {
@@ -407,6 +494,8 @@ fn any_raw() -> impl Strategy<Value = RawHw> {
             accel_o: [v[9], v[10], v[11]],
             cable_len: [v[12], v[13], v[14], v[15]],
             tension_meas: [v[16], v[17], v[18], v[19]],
+            stale: flags.rotate_left(7) & CH_ALL,
+            _pad: 0,
         })
 }
 

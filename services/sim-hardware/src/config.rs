@@ -3,6 +3,8 @@
 use platform::params::ParamError;
 use serde::{Deserialize, Serialize};
 
+use crate::faults::{SensorFault, SensorFaultEntry};
+
 /// `[sim]`: the integration of the plant.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -12,6 +14,10 @@ pub struct SimConfig {
     /// Lockstep simulator only: the command computed from sample k reaches
     /// the drives this long after the sample (µs), as in the process stack.
     pub command_delay_us: u32,
+    /// Sensors that stop, stick or jump (`[[sim.sensor_faults]]`, see
+    /// [`crate::faults`]).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub sensor_faults: Vec<SensorFaultEntry>,
 }
 
 impl Default for SimConfig {
@@ -19,7 +25,19 @@ impl Default for SimConfig {
         SimConfig {
             substep_us: 100,
             command_delay_us: 0,
+            sensor_faults: Vec::new(),
         }
+    }
+}
+
+impl SimConfig {
+    /// The checked sensor faults (keys `sim.sensor_faults[i].…`).
+    pub fn sensor_faults(&self) -> Result<Vec<SensorFault>, ParamError> {
+        self.sensor_faults
+            .iter()
+            .enumerate()
+            .map(|(i, e)| e.check(&format!("sim.sensor_faults[{i}]")))
+            .collect()
     }
 }
 
@@ -88,6 +106,7 @@ pub struct HardwareConfig {
 impl HardwareConfig {
     /// Refuse values that make no sense, naming the key.
     pub fn validate(&self) -> Result<(), ParamError> {
+        self.sim.sensor_faults()?;
         if !(1..=1000).contains(&self.sim.substep_us) || 1000 % self.sim.substep_us != 0 {
             return Err(ParamError::new(
                 "sim.substep_us",

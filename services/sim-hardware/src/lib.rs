@@ -13,6 +13,7 @@
 //! - [`SimHardware::advance_to`] in between: RK4 sub-steps of the plant.
 
 pub mod config;
+pub mod faults;
 pub mod plant;
 pub mod seam;
 pub mod sensors;
@@ -77,6 +78,8 @@ pub struct SimHardware {
     counters: HardwareCounters,
     /// The header of the last read (a heading sample carries it).
     last_header: Header,
+    /// Sensors that stop, stick or jump.
+    faults: faults::SensorFaults,
 }
 
 impl SimHardware {
@@ -86,6 +89,7 @@ impl SimHardware {
         let plant = Plant::new(setup);
         let winches = WinchDrives::new(&setup.platform, &setup.hardware.winch);
         let imus = sensors::SensorModel::new(&setup.sensors.effective(), setup.seed);
+        let faults = faults::SensorFaults::new(&setup.hardware.sim.sensor_faults()?);
         let ranges = Ranges {
             tension_max: setup.platform.tension_max_n,
             ..Ranges::default()
@@ -101,6 +105,7 @@ impl SimHardware {
             ranges,
             counters: HardwareCounters::default(),
             last_header: Header::default(),
+            faults,
         })
     }
 
@@ -187,13 +192,18 @@ impl SimHardware {
         self.counters.samples += 1;
         self.last_header = header;
         let dt = self.period_ns as f64 * 1e-9;
-        self.imus.read(&self.plant, &self.winches, header, dt)
+        let mut raw = self.imus.read(&self.plant, &self.winches, header, dt);
+        if !self.faults.is_empty() {
+            self.faults.apply(header.cycle, &mut raw);
+        }
+        raw
     }
 
     /// The heading source's sample, when the launch file gives the platform
     /// one (`sensors.heading.enabled`) and one is due now.
     pub fn heading_sample(&mut self) -> Option<HeadingSample> {
-        self.imus.heading(&self.plant, self.last_header)
+        let h = self.imus.heading(&self.plant, self.last_header);
+        self.faults.heading(self.last_header.cycle, h)
     }
 
     /// The truth of the present instant under `header`.

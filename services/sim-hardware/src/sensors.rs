@@ -137,6 +137,8 @@ impl SensorModel {
             accel_o: self.accel_o.read(&f_o, dt, &mut self.rng),
             cable_len,
             tension_meas: *winches.applied(),
+            stale: 0,
+            _pad: 0,
         }
     }
 

@@ -97,8 +97,12 @@ pub const CH_HEADING: u32 = 1 << 8;
 /// gyro disagree about the carrier's rate by more than the encoders allow
 /// (one of them jumped; which one the rates alone cannot tell).
 pub const FAULT_GYROS_DISAGREE: u32 = 1 << 9;
+/// A bit of `EstState::sensor_faults`: the two accelerometers disagree
+/// (their difference stepped away from its learnt value: one of them
+/// jumped, and the estimator has not yet found which).
+pub const FAULT_ACCELS_DISAGREE: u32 = 1 << 10;
 /// Names of the bits of `EstState::sensor_faults`, by bit index.
-pub const SENSOR_FAULT_NAMES: [&str; 10] = [
+pub const SENSOR_FAULT_NAMES: [&str; 11] = [
     "gyro_p",
     "accel_p",
     "gyro_o",
@@ -109,6 +113,7 @@ pub const SENSOR_FAULT_NAMES: [&str; 10] = [
     "encoder_3",
     "heading",
     "gyros-disagree",
+    "accels-disagree",
 ];
 
 /// Names of the set bits of `flags`, joined with `,` (for logs; allocates).

@@ -154,6 +154,14 @@ impl CarrierEstimator {
         self.have_alpha && (self.s.tracker.is_some() || self.n_hist >= 2)
     }
 
+    /// Start the rate's derivative afresh at the next reading (the gyro
+    /// was replaced: its step is no angular acceleration).
+    pub fn restart_rate(&mut self) {
+        self.have_alpha = false;
+        self.n_hist = 0;
+        self.alpha = Vector3::zeros();
+    }
+
     /// The present output.
     pub fn out(&self) -> CarrierOut {
         CarrierOut {

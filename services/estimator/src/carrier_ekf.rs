@@ -465,7 +465,10 @@ impl AccelDifference {
 
     /// One pair of readings: `f_p` (platform, in {P}) and `f_o` (carrier,
     /// in {O}, mounted at `c`), with R ({P} → {O}), the rate and angular
-    /// acceleration of {O} and the joint centre `p`.
+    /// acceleration of {O} and the joint centre `p`; `learn: false` leaves
+    /// the estimate as it is (the two disagree: one of them jumped).
+    /// Returns this pair's difference less the estimate (None for a
+    /// non-finite one).
     #[allow(clippy::too_many_arguments)]
     pub fn step(
         &mut self,
@@ -477,15 +480,25 @@ impl AccelDifference {
         c: &Vector3<f64>,
         p: &Vector3<f64>,
         dt: f64,
-    ) {
+        learn: bool,
+    ) -> Option<Vector3<f64>> {
         let at_p = f_o - lever(omega, alpha, c) + lever(omega, alpha, p);
         let x = f_p - r.transpose() * at_p;
         if !x.iter().all(|v| v.is_finite()) {
-            return;
+            return None;
         }
-        self.n = self.n.saturating_add(1);
-        let k = crate::carrier::lp_gain(dt, self.tau_s).max(1.0 / self.n as f64);
-        self.d += (x - self.d) * k;
+        let residual = x - self.d;
+        if learn {
+            self.n = self.n.saturating_add(1);
+            let k = crate::carrier::lp_gain(dt, self.tau_s).max(1.0 / self.n as f64);
+            self.d += (x - self.d) * k;
+        }
+        Some(residual)
+    }
+
+    /// Pairs of readings learnt from so far.
+    pub fn count(&self) -> u64 {
+        self.n
     }
 }
 

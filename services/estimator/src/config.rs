@@ -80,12 +80,16 @@ pub struct EstimatorConfig {
     /// and what the gyros are checked against): the intensity of the
     /// angular acceleration it allows (rad²/s³).
     pub encoder_rate_accel_psd: f64,
-    /// The gyros are checked against the encoders' rate over this time
-    /// constant (s); 0 switches the check off.
-    pub gyro_check_tau_s: f64,
+    /// The two gyros (against the encoders' attitude) and the two
+    /// accelerometers (against their learnt bias difference) are checked
+    /// against each other over this time constant (s); 0 switches the
+    /// checks off.
+    pub pair_check_tau_s: f64,
     /// The smallest disagreement of the gyros it finds (rad/s), whatever
     /// their noise.
     pub gyro_check_floor_rad_s: f64,
+    /// The smallest disagreement of the accelerometers it finds (m/s²).
+    pub accel_check_floor_mps2: f64,
 }
 
 impl Default for EstimatorConfig {
@@ -109,8 +113,9 @@ impl Default for EstimatorConfig {
             bias_limit_rad_s: 0.1,
             reinit_innovation_rad: 0.05,
             encoder_rate_accel_psd: 10.0,
-            gyro_check_tau_s: 0.02,
+            pair_check_tau_s: 0.02,
             gyro_check_floor_rad_s: 0.002,
+            accel_check_floor_mps2: 0.01,
         }
     }
 }
@@ -251,8 +256,8 @@ impl EstimatorConfig {
             "must be in [1e-6, 1e6] rad²/s³",
         )?;
         in_range(
-            "estimator.gyro_check_tau_s",
-            self.gyro_check_tau_s,
+            "estimator.pair_check_tau_s",
+            self.pair_check_tau_s,
             0.0,
             10.0,
             "must be in [0, 10] s",
@@ -263,6 +268,13 @@ impl EstimatorConfig {
             0.0,
             1.0,
             "must be in [0, 1] rad/s",
+        )?;
+        in_range(
+            "estimator.accel_check_floor_mps2",
+            self.accel_check_floor_mps2,
+            0.0,
+            10.0,
+            "must be in [0, 10] m/s²",
         )?;
         Ok(())
     }

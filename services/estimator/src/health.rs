@@ -10,11 +10,14 @@
 //!   attitude gives. One cable far off while the other three agree is an
 //!   encoder that jumped (or stuck while the platform moves): the attitude
 //!   is found from the other three.
-//! - [`GyroMonitor`]: the platform gyro minus the carrier gyro (rotated
-//!   into {P}) must be the encoders' relative rate. A persistent
-//!   difference is a gyro that jumped; which one, the rates cannot tell
-//!   (`g_p − Rᵀ g_o` changes the same way for a jump `e_p` of the one and
-//!   `−R e_p` of the other).
+//! - [`PairMonitor`]: two sensors of one quantity against each other. The
+//!   platform gyro minus the carrier gyro (rotated into {P}) must be the
+//!   encoders' relative rate; the platform accelerometer minus the carrier
+//!   accelerometer (rotated, lever arms removed) must be their slowly
+//!   learnt bias difference. A persistent difference is a sensor that
+//!   jumped; which of the two, the difference cannot tell (it changes the
+//!   same way for a jump `e` of the one and `−R e` of the other):
+//!   [`crate::attribution`] finds out.
 //! - [`HeadingWatch`]: a heading source that falls silent or repeats
 //!   itself bit for bit.
 //!
@@ -179,10 +182,12 @@ impl EncoderGate {
     }
 }
 
-/// The gyro-disagreement check: ρ = (g_p − b_p) − Rᵀ ω_o − ω_rel (the
-/// encoders' relative rate), low-passed over `tau` and gated.
+/// The check of a pair of sensors: a residual that is zero-mean noise
+/// while both are sound (for the gyros, the attitude filter's innovation
+/// as a rate; for the accelerometers, their difference less its slow
+/// estimate), low-passed over `tau` and gated.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct GyroMonitor {
+pub struct PairMonitor {
     /// The low-pass gain per cycle.
     k: f64,
     /// The gate on |ρ̄| per axis (rad/s).
@@ -193,21 +198,22 @@ pub struct GyroMonitor {
     disagree: bool,
 }
 
-/// Cycles in a row over the gate before the gyros disagree.
+/// Cycles in a row over the gate before the sensors disagree.
 pub const DISAGREE_CYCLES: u32 = 5;
 /// Cycles in a row under half the gate before they agree again.
 pub const AGREE_CYCLES: u32 = 500;
 
-impl GyroMonitor {
-    /// A monitor low-passing over `tau_s` at `dt`, for gyros of white noise
-    /// `sigma_p`, `sigma_o` per sample (rad/s) and an encoder rate whose
-    /// noise per sample is `rate_var` ((rad/s)²), with `floor` (rad/s) on
-    /// the gate.
-    pub fn new(tau_s: f64, dt: f64, sigma_p: f64, sigma_o: f64, rate_var: f64, floor: f64) -> Self {
+impl PairMonitor {
+    /// A monitor low-passing over `tau_s` at `dt`, for sensors of white
+    /// noise `sigma_p`, `sigma_o` per sample and a further white noise of
+    /// variance `other_var` per sample in the residual (the gyros' case:
+    /// the encoders' attitude as a rate), with `floor` on the gate (units
+    /// of the residual: rad/s, m/s²).
+    pub fn new(tau_s: f64, dt: f64, sigma_p: f64, sigma_o: f64, other_var: f64, floor: f64) -> Self {
         let k = crate::carrier::lp_gain(dt, tau_s).clamp(1e-6, 1.0);
         // the variance of an exponential average of white noise: σ² k/(2−k)
-        let var = (sigma_p * sigma_p + sigma_o * sigma_o + rate_var) * k / (2.0 - k);
-        GyroMonitor {
+        let var = (sigma_p * sigma_p + sigma_o * sigma_o + other_var) * k / (2.0 - k);
+        PairMonitor {
             k,
             gate: 6.0 * var.max(0.0).sqrt() + floor,
             rho: Vector3::zeros(),
@@ -219,7 +225,7 @@ impl GyroMonitor {
 
     /// One cycle's residual (None: not checkable this cycle, e.g. a gyro
     /// out or the encoder rate not ready; the average restarts). True at
-    /// the cycle the gyros begin to disagree.
+    /// the cycle the sensors begin to disagree.
     pub fn step(&mut self, residual: Option<&Vector3<f64>>) -> bool {
         let Some(r) = residual.filter(|r| r.iter().all(|x| x.is_finite())) else {
             self.rho = Vector3::zeros();
@@ -248,22 +254,27 @@ impl GyroMonitor {
         onset
     }
 
-    /// Do the gyros disagree?
+    /// Do the sensors disagree?
     pub fn disagree(&self) -> bool {
         self.disagree
     }
 
-    /// The averaged residual (rad/s).
+    /// Is the averaged residual over the gate now?
+    pub fn over_gate(&self) -> bool {
+        self.rho.amax() > self.gate
+    }
+
+    /// The averaged residual.
     pub fn residual(&self) -> Vector3<f64> {
         self.rho
     }
 
-    /// The gate (rad/s).
+    /// The gate.
     pub fn gate(&self) -> f64 {
         self.gate
     }
 
-    /// The disagreement is explained (the gyro that jumped is left out):
+    /// The disagreement is explained (the sensor that jumped is left out):
     /// they agree from now on.
     pub fn resolve(&mut self) {
         self.restart();
@@ -288,7 +299,9 @@ pub struct HeadingWatch {
     repeats: u32,
 }
 
-/// Bit-identical heading samples in a row that make a noisy source stuck.
+/// Bit-identical heading samples in a row that make a noisy source stuck,
+/// and heading samples gated out in a row that make it faulty (half a
+/// second of a 10 Hz compass).
 pub const HEADING_STUCK_SAMPLES: u32 = 5;
 
 impl HeadingWatch {
@@ -365,7 +378,7 @@ mod tests {
 
     #[test]
     fn a_gyro_jump_makes_them_disagree_noise_does_not() {
-        let mut m = GyroMonitor::new(0.02, 1e-3, 2.8e-3, 2.8e-3, 1e-8, 5e-4);
+        let mut m = PairMonitor::new(0.02, 1e-3, 2.8e-3, 2.8e-3, 1e-8, 5e-4);
         let mut rng = 12345u64;
         let mut noise = || {
             // a uniform variate of σ ≈ 2.8e-3·√2: enough to test the gate

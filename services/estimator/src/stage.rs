@@ -11,16 +11,17 @@ use platform::sensors::{ImuAxisSpec, SensorSpecs};
 use platform::{a3, v3};
 use shared_types::{
     EstState, Flags, Header, HeadingSample, Ranges, SenseSample, Validate, CH_ACCEL_O, CH_ACCEL_P,
-    CH_ALL, CH_ENCODER_0, CH_GYRO_O, CH_GYRO_P, CH_HEADING, FAULT_GYROS_DISAGREE, FLAG_DEGRADED,
+    CH_ALL, CH_ENCODER_0, CH_GYRO_O, CH_GYRO_P, CH_HEADING, FAULT_ACCELS_DISAGREE,
+    FAULT_GYROS_DISAGREE, FLAG_DEGRADED,
     FLAG_EST_INIT, FLAG_EST_PREDICT_ONLY, FLAG_FK_POOR, FLAG_SENSOR_FAULT,
 };
 
-use crate::attribution::{Attribution, Verdict};
+use crate::attribution::{AccelAttribution, Attribution, Verdict};
 use crate::carrier::{tilt_of, CarrierEstimator, CarrierSettings, Tracker};
 use crate::carrier_ekf::{lever, AccelDifference, CarrierEkf, CarrierNoise, Update};
 use crate::config::{ConfigError, EstimatorConfig};
 use crate::ekf::{AttitudeEkf, EkfNoise};
-use crate::health::{EncoderGate, EncoderRate, GyroMonitor, HeadingWatch};
+use crate::health::{EncoderGate, EncoderRate, PairMonitor, HeadingWatch};
 
 /// A sensor with neither noise, bias, walk nor quantisation.
 fn is_ideal(s: &ImuAxisSpec) -> bool {
@@ -72,7 +73,7 @@ pub struct EstimatorStage {
     /// The per-cable check of the encoders.
     enc_gate: EncoderGate,
     /// The two gyros against the encoders.
-    gyro_mon: GyroMonitor,
+    gyro_mon: PairMonitor,
     /// The heading source's liveness.
     heading_watch: HeadingWatch,
     /// The platform has a heading source, and it states noise.
@@ -81,6 +82,12 @@ pub struct EstimatorStage {
     attribution: Option<Attribution>,
     /// The gyros found to have jumped, left out from then on (`CH_GYRO_*`).
     gyro_out: u32,
+    /// The two accelerometers against each other.
+    accel_mon: PairMonitor,
+    /// While they disagree: which of them jumped.
+    accel_att: Option<AccelAttribution>,
+    /// The accelerometers found to have jumped, left out from then on.
+    accel_out: u32,
     /// The calibration the sensor stage removed (platform gyro, platform
     /// accelerometer, carrier gyro, carrier accelerometer): the published
     /// biases are it plus what the filters find left.
@@ -181,8 +188,20 @@ impl EstimatorStage {
                 ParamError::new("estimator.encoder_rate_accel_psd", "makes no filter")
             })?;
         let per_sample = |a: &ImuAxisSpec| a.noise_density / cfg.dt_s.sqrt();
-        let gyro_mon = GyroMonitor::new(
-            cfg.gyro_check_tau_s,
+        // the accelerometers' difference: their noise, and the lever arms'
+        // accelerations from the tracked angular acceleration
+        let alpha_var = tracker.map_or(0.0, |t| t.alpha_var);
+        let arms = v3(sp.carrier_imu_position_m).norm_squared() + v3(platform.joint_o_m).norm_squared();
+        let accel_mon = PairMonitor::new(
+            cfg.pair_check_tau_s,
+            cfg.dt_s,
+            per_sample(&sp.platform_accel),
+            per_sample(&sp.carrier_accel),
+            alpha_var * arms,
+            cfg.accel_check_floor_mps2,
+        );
+        let gyro_mon = PairMonitor::new(
+            cfg.pair_check_tau_s,
             cfg.dt_s,
             per_sample(pg),
             per_sample(cg),
@@ -215,6 +234,9 @@ impl EstimatorStage {
             heading_source: (sp.heading.enabled, sp.heading.noise_deg > 0.0),
             attribution: None,
             gyro_out: 0,
+            accel_mon,
+            accel_att: None,
+            accel_out: 0,
             calibration: [Vector3::zeros(); 4],
             heading: None,
             heading_fused_cycle: None,
@@ -307,8 +329,8 @@ impl EstimatorStage {
         };
         let gyro_p = usable(CH_GYRO_P & !self.gyro_out, &s.gyro_p, r.gyro_max);
         let gyro_o = usable(CH_GYRO_O & !self.gyro_out, &s.gyro_o, r.gyro_max);
-        let accel_o = usable(CH_ACCEL_O, &s.accel_o, r.accel_max);
-        let accel_p = usable(CH_ACCEL_P, &s.accel_p, r.accel_max);
+        let accel_o = usable(CH_ACCEL_O & !self.accel_out, &s.accel_o, r.accel_max);
+        let accel_p = usable(CH_ACCEL_P & !self.accel_out, &s.accel_p, r.accel_max);
         let mut enc_usable = 0u32;
         for (i, &l) in s.cable_len.iter().enumerate() {
             if s.valid & (CH_ENCODER_0 << i) != 0
@@ -412,6 +434,7 @@ impl EstimatorStage {
         }
         let heading_aided = self.fuse_heading(s.header.cycle);
         self.judge_gyros();
+        self.judge_accels();
         self.note_faults(s, s.header.cycle);
         if self.sensor_faults != 0 {
             flags |= FLAG_SENSOR_FAULT;
@@ -495,11 +518,17 @@ impl EstimatorStage {
     /// gyro bias afresh (one of them jumped, and its new bias is to be
     /// found).
     fn check_gyros(&mut self, nu: Option<&Vector3<f64>>, dt: f64) {
-        if self.cfg.gyro_check_tau_s <= 0.0 {
+        if self.cfg.pair_check_tau_s <= 0.0 {
             return;
         }
         let residual = nu.map(|n| -n / dt);
         if self.gyro_mon.step(residual.as_ref()) {
+            // a gyro that jumped moves the lever arms' accelerations, and
+            // with them the accelerometers' difference: that is explained;
+            // its step is no angular acceleration (which would weigh in
+            // the attribution as a lever arm's)
+            self.forget_accel_disagreement();
+            self.carrier.restart_rate();
             if self.carrier_ekf.is_initialised() {
                 self.attribution = Some(Attribution::start(&self.carrier_ekf));
             } else {
@@ -522,18 +551,83 @@ impl EstimatorStage {
         let Some(att) = self.attribution else { return };
         match att.verdict() {
             Verdict::Pending => return,
-            Verdict::CarrierGyro => {
+            Verdict::Carrier => {
                 self.carrier_ekf = att.shadow;
                 self.gyro_out |= CH_GYRO_O;
                 self.gyro_mon.resolve();
+                self.carrier.restart_rate();
+                self.forget_accel_disagreement();
+                // the next prediction starts afresh: no step mixes the
+                // gyro with its stand-in
+                self.prev_gyros = None;
+                self.prev_omega_o = None;
             }
-            Verdict::PlatformGyro => {
+            Verdict::Platform => {
                 self.gyro_out |= CH_GYRO_P;
                 self.gyro_mon.resolve();
+                self.prev_gyros = None;
             }
             Verdict::Undecided => self.relearn_disagreement(),
         }
         self.attribution = None;
+    }
+
+    /// An accelerometers' disagreement that a gyro explains is dropped.
+    fn forget_accel_disagreement(&mut self) {
+        self.accel_att = None;
+        self.accel_mon.resolve();
+    }
+
+    /// Act on the accelerometers' attribution: the one that jumped is left
+    /// out, and the carrier filter goes on from the copy that corrected it;
+    /// undecided, both stay in and their difference is learnt again.
+    fn judge_accels(&mut self) {
+        let Some(att) = self.accel_att else { return };
+        // a gyro that jumped moves the lever arms' accelerations too: the
+        // accelerometers are judged once the gyros agree
+        let gyros_sound = !self.gyro_mon.disagree() && self.attribution.is_none();
+        match att.verdict(gyros_sound && self.accel_mon.over_gate()) {
+            Verdict::Pending => return,
+            Verdict::Platform => {
+                self.carrier_ekf = att.hyp[0];
+                self.accel_out |= CH_ACCEL_P;
+                self.accel_mon.resolve();
+            }
+            Verdict::Carrier => {
+                self.carrier_ekf = att.hyp[1];
+                self.accel_out |= CH_ACCEL_O;
+                self.accel_mon.resolve();
+            }
+            Verdict::Undecided => {}
+        }
+        self.accel_att = None;
+    }
+
+    /// The accelerometers' difference against its learnt value: it learns
+    /// only while they agree, and a step of it starts the attribution.
+    fn check_accels(
+        &mut self,
+        fp: &Vector3<f64>,
+        fo: &Vector3<f64>,
+        r: &Matrix3<f64>,
+        omega_o: &Vector3<f64>,
+        alpha_o: &Vector3<f64>,
+    ) {
+        let (c, p) = (self.carrier_imu_at, self.joint_at);
+        let learn = !self.accel_mon.disagree() && self.accel_att.is_none();
+        let residual = self
+            .accel_diff
+            .step(fp, fo, r, omega_o, alpha_o, &c, &p, self.cfg.dt_s, learn);
+        // judged once the difference is known (a second of pairs)
+        let judged = self.cfg.pair_check_tau_s > 0.0 && self.accel_diff.count() >= 1000;
+        let gyros_sound = !self.gyro_mon.disagree() && self.attribution.is_none();
+        if self
+            .accel_mon
+            .step(residual.filter(|_| judged && gyros_sound).as_ref())
+            && self.carrier_ekf.is_initialised()
+        {
+            self.accel_att = Some(AccelAttribution::start(&self.carrier_ekf));
+        }
     }
 
     /// The sensors left out this cycle (`EstState::sensor_faults`), and
@@ -545,11 +639,15 @@ impl EstimatorStage {
             && (self.heading_gated_fault || self.heading_watch.faulty(cycle, timeout, noisy));
         let mut faults = (!s.valid & CH_ALL)
             | self.gyro_out
+            | self.accel_out
             | self.accel_faults
             | (self.enc_gate.reported() << 4)
             | if heading_fault { CH_HEADING } else { 0 };
         if self.gyro_mon.disagree() {
             faults |= FAULT_GYROS_DISAGREE;
+        }
+        if self.accel_mon.disagree() {
+            faults |= FAULT_ACCELS_DISAGREE;
         }
         let onsets = faults & !self.sensor_faults;
         self.sensor_fault_count = self.sensor_fault_count.saturating_add(onsets.count_ones());
@@ -630,6 +728,9 @@ impl EstimatorStage {
         if self.carrier_ekf.is_initialised() {
             let w0 = self.prev_omega_o.unwrap_or(*omega_o);
             self.carrier_ekf.predict(&w0, omega_o, dt, held);
+            if let Some(att) = self.accel_att.as_mut() {
+                att.predict(&w0, omega_o, dt, held, &self.accel_mon.residual());
+            }
         } else if let Some(f) = accel_o {
             let l = lever(omega_o, alpha_o, &self.carrier_imu_at);
             if let Some((roll, pitch)) = tilt_of(&(f - l)) {
@@ -643,8 +744,8 @@ impl EstimatorStage {
 
     /// The pending heading sample into the carrier filter; whether the yaw
     /// is held to a heading source (one fused within the timeout). A
-    /// heading gated out `max_predict_cycles` times in a row (seconds at a
-    /// compass's rate) marks the source faulty.
+    /// heading gated out `HEADING_STUCK_SAMPLES` times in a row (half a
+    /// second at a compass's rate) marks the source faulty.
     fn fuse_heading(&mut self, cycle: u64) -> bool {
         let timeout = (self.cfg.heading_timeout_s / self.cfg.dt_s).ceil() as u64;
         if let Some(h) = self.heading.take() {
@@ -666,7 +767,7 @@ impl EstimatorStage {
                     }
                     Update::Gated => {
                         self.heading_gated = self.heading_gated.saturating_add(1);
-                        if self.heading_gated > self.cfg.max_predict_cycles {
+                        if self.heading_gated >= crate::health::HEADING_STUCK_SAMPLES {
                             self.heading_gated_fault = true;
                         }
                     }
@@ -693,8 +794,10 @@ impl EstimatorStage {
         // own rate
         let gate = Attribution::GATES.0;
         let shadow_rate = self.attribution.as_ref().map(|a| a.rate());
+        let mut main_nis = [f64::NAN; 2];
         let upd_o = accel_o.map(|f| {
             let u = self.carrier_ekf.update_accel_o(f, omega_o, alpha_o, &c);
+            main_nis[0] = self.carrier_ekf.nis();
             if let (Some(att), Some(w), false) =
                 (self.attribution.as_mut(), shadow_rate, u == Update::Invalid)
             {
@@ -703,14 +806,21 @@ impl EstimatorStage {
             }
             u
         });
-        let upd_p = match (accel_p, accel_o, self.initialised) {
+        let r = rotation(&self.ekf.theta());
+        // without the carrier accelerometer, the specific force's magnitude
+        // from the platform's: R f_p less its lever arm, plus the carrier's
+        let f_o_or_stand_in = accel_o.copied().or_else(|| {
+            accel_p.map(|fp| r * fp - lever(omega_o, alpha_o, &p) + lever(omega_o, alpha_o, &c))
+        });
+        let upd_p = match (accel_p, f_o_or_stand_in.as_ref(), self.initialised) {
             (Some(fp), Some(fo), true) => {
-                let r = rotation(&self.ekf.theta());
-                self.accel_diff
-                    .step(fp, fo, &r, omega_o, alpha_o, &c, &p, self.cfg.dt_s);
+                if accel_o.is_some() {
+                    self.check_accels(fp, fo, &r, omega_o, alpha_o);
+                }
                 let u = self
                     .carrier_ekf
                     .update_accel_p(fp, &r, fo, omega_o, alpha_o, &c, &p);
+                main_nis[1] = self.carrier_ekf.nis();
                 if let (Some(att), Some(w), false) =
                     (self.attribution.as_mut(), shadow_rate, u == Update::Invalid)
                 {
@@ -721,6 +831,17 @@ impl EstimatorStage {
             }
             _ => None,
         };
+        // the accelerometers' hypotheses fuse the readings, each with one
+        // of them corrected
+        if let (Some(att), Some(fp), Some(fo)) = (self.accel_att.as_mut(), accel_p, accel_o) {
+            let [(fp0, fo0), (fp1, fo1)] = [0, 1].map(|i| att.corrected(i, fp, fo, &r));
+            att.hyp[0].update_accel_o(&fo0, omega_o, alpha_o, &c);
+            att.hyp[1].update_accel_o(&fo1, omega_o, alpha_o, &c);
+            att.evidence(main_nis[0], gate);
+            att.hyp[0].update_accel_p(&fp0, &r, &fo0, omega_o, alpha_o, &c, &p);
+            att.hyp[1].update_accel_p(&fp1, &r, &fo1, omega_o, alpha_o, &c, &p);
+            att.evidence(main_nis[1], gate);
+        }
         let max = self.cfg.max_predict_cycles;
         for (i, (upd, ch)) in [(upd_p, CH_ACCEL_P), (upd_o, CH_ACCEL_O)]
             .into_iter()

@@ -88,7 +88,11 @@ fn check(fault: &str, sets: &[&str], within: f64, rms_max: f64, worst_max: f64, 
         .iter()
         .find(|r| r.t_s >= T0 + t)
         .expect("a row at the finding");
-    assert_ne!(hit.flags & FLAG_SENSOR_FAULT, 0, "{fault}: not in the flags");
+    assert_ne!(
+        hit.flags & FLAG_SENSOR_FAULT,
+        0,
+        "{fault}: not in the flags"
+    );
     assert!(
         rows.iter()
             .all(|r| r.flags & (FLAG_BRAKED | FLAG_DEGRADED) == 0),
@@ -123,7 +127,11 @@ fn stopped_and_stuck_sensors_are_left_out() {
         check(&format!("stop {sensor} @4s"), &[], 0.005, 0.02, 0.05, 0.1);
         // a stuck encoder is right until the cable's length has moved
         // 20 µm past it (tens of ms in this sea state)
-        let within = if sensor.starts_with("encoder") { 0.2 } else { 0.02 };
+        let within = if sensor.starts_with("encoder") {
+            0.2
+        } else {
+            0.02
+        };
         check(&format!("stick {sensor} @4s"), &[], within, 0.02, 0.05, 0.1);
     }
 }

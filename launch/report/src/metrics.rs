@@ -55,6 +55,17 @@ impl Default for MetricsOpts {
     }
 }
 
+/// A sensor the estimator left out during the run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SensorFaultSeen {
+    /// Its name (`gyro_p`, ..., `heading`, `gyros-disagree`, ...).
+    pub sensor: String,
+    /// When it was first left out (s of the scenario).
+    pub first_s: f64,
+    /// Rows it was left out in.
+    pub rows: u64,
+}
+
 /// Per-axis error statistics after the transient, deg.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ErrorAfter {
@@ -122,6 +133,13 @@ pub struct Metrics {
     pub estimate_error_deg: EstimateError,
     /// World-frame camera error.
     pub world_error_deg: WorldError,
+    /// The sensors the estimator left out, by name (`SENSOR_FAULT_NAMES`),
+    /// in the order they were first found.
+    #[serde(default)]
+    pub sensor_faults: Vec<SensorFaultSeen>,
+    /// Sensor faults found (the estimator's count at the last row).
+    #[serde(default)]
+    pub sensor_fault_count: u64,
     /// Control cycles run.
     pub cycles: u64,
     /// Wall-clock duration, s.

@@ -209,7 +209,14 @@ impl PairMonitor {
     /// variance `other_var` per sample in the residual (the gyros' case:
     /// the encoders' attitude as a rate), with `floor` on the gate (units
     /// of the residual: rad/s, m/s²).
-    pub fn new(tau_s: f64, dt: f64, sigma_p: f64, sigma_o: f64, other_var: f64, floor: f64) -> Self {
+    pub fn new(
+        tau_s: f64,
+        dt: f64,
+        sigma_p: f64,
+        sigma_o: f64,
+        other_var: f64,
+        floor: f64,
+    ) -> Self {
         let k = crate::carrier::lp_gain(dt, tau_s).clamp(1e-6, 1.0);
         // the variance of an exponential average of white noise: σ² k/(2−k)
         let var = (sigma_p * sigma_p + sigma_o * sigma_o + other_var) * k / (2.0 - k);

@@ -12,8 +12,8 @@ use platform::{a3, v3};
 use shared_types::{
     EstState, Flags, Header, HeadingSample, Ranges, SenseSample, Validate, CH_ACCEL_O, CH_ACCEL_P,
     CH_ALL, CH_ENCODER_0, CH_GYRO_O, CH_GYRO_P, CH_HEADING, FAULT_ACCELS_DISAGREE,
-    FAULT_GYROS_DISAGREE, FLAG_DEGRADED,
-    FLAG_EST_INIT, FLAG_EST_PREDICT_ONLY, FLAG_FK_POOR, FLAG_SENSOR_FAULT,
+    FAULT_GYROS_DISAGREE, FLAG_DEGRADED, FLAG_EST_INIT, FLAG_EST_PREDICT_ONLY, FLAG_FK_POOR,
+    FLAG_SENSOR_FAULT,
 };
 
 use crate::attribution::{AccelAttribution, Attribution, Verdict};
@@ -21,7 +21,7 @@ use crate::carrier::{tilt_of, CarrierEstimator, CarrierSettings, Tracker};
 use crate::carrier_ekf::{lever, AccelDifference, CarrierEkf, CarrierNoise, Update};
 use crate::config::{ConfigError, EstimatorConfig};
 use crate::ekf::{AttitudeEkf, EkfNoise};
-use crate::health::{EncoderGate, EncoderRate, PairMonitor, HeadingWatch};
+use crate::health::{EncoderGate, EncoderRate, HeadingWatch, PairMonitor};
 
 /// A sensor with neither noise, bias, walk nor quantisation.
 fn is_ideal(s: &ImuAxisSpec) -> bool {
@@ -88,6 +88,10 @@ pub struct EstimatorStage {
     accel_att: Option<AccelAttribution>,
     /// The accelerometers found to have jumped, left out from then on.
     accel_out: u32,
+    /// Cycles the accelerometers are not judged for (the carrier's angular
+    /// acceleration, and with it the lever arms', settles after a gyro's
+    /// jump).
+    accel_quiet: u32,
     /// The calibration the sensor stage removed (platform gyro, platform
     /// accelerometer, carrier gyro, carrier accelerometer): the published
     /// biases are it plus what the filters find left.
@@ -191,7 +195,8 @@ impl EstimatorStage {
         // the accelerometers' difference: their noise, and the lever arms'
         // accelerations from the tracked angular acceleration
         let alpha_var = tracker.map_or(0.0, |t| t.alpha_var);
-        let arms = v3(sp.carrier_imu_position_m).norm_squared() + v3(platform.joint_o_m).norm_squared();
+        let arms =
+            v3(sp.carrier_imu_position_m).norm_squared() + v3(platform.joint_o_m).norm_squared();
         let accel_mon = PairMonitor::new(
             cfg.pair_check_tau_s,
             cfg.dt_s,
@@ -237,6 +242,7 @@ impl EstimatorStage {
             accel_mon,
             accel_att: None,
             accel_out: 0,
+            accel_quiet: 0,
             calibration: [Vector3::zeros(); 4],
             heading: None,
             heading_fused_cycle: None,
@@ -572,10 +578,13 @@ impl EstimatorStage {
         self.attribution = None;
     }
 
-    /// An accelerometers' disagreement that a gyro explains is dropped.
+    /// An accelerometers' disagreement that a gyro explains is dropped,
+    /// and they are not judged until the angular acceleration has settled
+    /// again (half a second: a few time constants of its tracker).
     fn forget_accel_disagreement(&mut self) {
         self.accel_att = None;
         self.accel_mon.resolve();
+        self.accel_quiet = 500;
     }
 
     /// Act on the accelerometers' attribution: the one that jumped is left
@@ -615,12 +624,14 @@ impl EstimatorStage {
     ) {
         let (c, p) = (self.carrier_imu_at, self.joint_at);
         let learn = !self.accel_mon.disagree() && self.accel_att.is_none();
-        let residual = self
-            .accel_diff
-            .step(fp, fo, r, omega_o, alpha_o, &c, &p, self.cfg.dt_s, learn);
+        let residual =
+            self.accel_diff
+                .step(fp, fo, r, omega_o, alpha_o, &c, &p, self.cfg.dt_s, learn);
         // judged once the difference is known (a second of pairs)
         let judged = self.cfg.pair_check_tau_s > 0.0 && self.accel_diff.count() >= 1000;
-        let gyros_sound = !self.gyro_mon.disagree() && self.attribution.is_none();
+        self.accel_quiet = self.accel_quiet.saturating_sub(1);
+        let gyros_sound =
+            !self.gyro_mon.disagree() && self.attribution.is_none() && self.accel_quiet == 0;
         if self
             .accel_mon
             .step(residual.filter(|_| judged && gyros_sound).as_ref())

@@ -5,7 +5,8 @@ use launch_config::LaunchConfig;
 use recorder::trace::TraceRow;
 
 use super::{
-    ErrorAfter, EstimateError, Metrics, MetricsOpts, StepMetrics, TensionMetrics, WorldError,
+    ErrorAfter, EstimateError, Metrics, MetricsOpts, SensorFaultSeen, StepMetrics, TensionMetrics,
+    WorldError,
 };
 
 /// Wrap an angle difference to (-180, 180] degrees.
@@ -101,7 +102,22 @@ pub fn compute(rows: &[TraceRow], scenario: &str, controller: &str, opts: &Metri
     let mut t_min = f64::INFINITY;
     let mut t_max = f64::NEG_INFINITY;
     let mut saturated = 0u64;
+    let mut faults: Vec<SensorFaultSeen> = Vec::new();
     for r in rows {
+        let bits = r.sensor_faults as u32;
+        for (i, name) in shared_types::SENSOR_FAULT_NAMES.iter().enumerate() {
+            if bits & (1 << i) == 0 {
+                continue;
+            }
+            match faults.iter_mut().find(|f| f.sensor == *name) {
+                Some(f) => f.rows += 1,
+                None => faults.push(SensorFaultSeen {
+                    sensor: name.to_string(),
+                    first_s: r.t_s,
+                    rows: 1,
+                }),
+            }
+        }
         est.push(diff(r.estimate(), r.actual()));
         if r.t_s >= opts.after_s {
             track.push(diff(r.actual(), r.desired()));
@@ -141,6 +157,8 @@ pub fn compute(rows: &[TraceRow], scenario: &str, controller: &str, opts: &Metri
             rms_after_3s: world.rms(),
             max_abs_after_3s: world.max_abs(),
         },
+        sensor_faults: faults,
+        sensor_fault_count: rows.last().map_or(0, |r| r.sensor_fault_count as u64),
         cycles: opts.cycles.unwrap_or(rows.len() as u64),
         wall_s: opts.wall_s,
     }

@@ -81,6 +81,19 @@ pub fn summary_table(m: &Metrics) -> String {
         "tensions [N]: min {:.2}  max {:.2}  saturated cycles {}",
         m.tension_n.min, m.tension_n.max, m.tension_n.saturated_cycles
     );
+    if !m.sensor_faults.is_empty() {
+        let seen: Vec<String> = m
+            .sensor_faults
+            .iter()
+            .map(|f| format!("{} from {:.3} s ({} cycles)", f.sensor, f.first_s, f.rows))
+            .collect();
+        let _ = writeln!(
+            s,
+            "sensor faults: {} found; left out: {}",
+            m.sensor_fault_count,
+            seen.join(", ")
+        );
+    }
     s
 }
 

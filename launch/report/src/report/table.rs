@@ -217,6 +217,25 @@ fn tracking_rows(s: &mut String, t: &serde_json::Value) {
         f(&tn["max"]),
         tn["saturated_cycles"].as_u64().unwrap_or(0)
     );
+    if let Some(seen) = t["sensor_faults"].as_array().filter(|a| !a.is_empty()) {
+        let seen: Vec<String> = seen
+            .iter()
+            .map(|f| {
+                format!(
+                    "{} from {:.3} s ({} cycles)",
+                    f["sensor"].as_str().unwrap_or("?"),
+                    f["first_s"].as_f64().unwrap_or(f64::NAN),
+                    f["rows"].as_u64().unwrap_or(0)
+                )
+            })
+            .collect();
+        let _ = writeln!(
+            s,
+            "  sensor faults: {} found; left out: {}",
+            t["sensor_fault_count"].as_u64().unwrap_or(0),
+            seen.join(", ")
+        );
+    }
 }
 
 /// "all N exited 0", or one line per process that did not.

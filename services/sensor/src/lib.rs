@@ -41,17 +41,9 @@ use thiserror::Error;
 /// Number of channels (bits of `SenseSample::valid`).
 pub const N_CHANNELS: usize = 8;
 
-/// Names of the channels, by bit index, for logs and reports.
-pub const CHANNEL_NAMES: [&str; N_CHANNELS] = [
-    "gyro_p",
-    "accel_p",
-    "gyro_o",
-    "accel_o",
-    "encoder_0",
-    "encoder_1",
-    "encoder_2",
-    "encoder_3",
-];
+/// Names of the channels, by bit index, for logs and reports (the first
+/// of `shared_types::SENSOR_FAULT_NAMES`).
+pub const CHANNEL_NAMES: &[&str] = shared_types::SENSOR_FAULT_NAMES.split_at(N_CHANNELS).0;
 
 /// Launch-file section `[sensor]`: the calibration of each channel and the
 /// stuck detector.

@@ -22,18 +22,10 @@ use shared_types::{
 
 use platform::params::ParamError;
 
-/// The sensors a fault can hit, by their launch-file names.
-pub const SENSOR_NAMES: [&str; 9] = [
-    "gyro_p",
-    "accel_p",
-    "gyro_o",
-    "accel_o",
-    "encoder_0",
-    "encoder_1",
-    "encoder_2",
-    "encoder_3",
-    "heading",
-];
+/// The sensors a fault can hit, by their launch-file names: the channels
+/// and the heading source (the first nine of
+/// `shared_types::SENSOR_FAULT_NAMES`, by bit index).
+pub const SENSOR_NAMES: &[&str] = shared_types::SENSOR_FAULT_NAMES.split_at(9).0;
 
 /// One `[[sim.sensor_faults]]` entry (also what a sensor `--fault` is
 /// parsed into).

@@ -204,6 +204,7 @@ fn sensor_faults_on_the_command_line() {
         ("stop gyro_p @9s", "run.duration_s"),
         ("kill controller @1s", "process stack"),
         ("stop gyro_p 1s", "time"),
+        ("stick compass @1s", "unknown sensor \"compass\""),
     ] {
         let e = launch_config::faults::add_cli(&mut cfg.clone(), &[text.into()], false)
             .expect_err(text)
@@ -215,4 +216,33 @@ fn sensor_faults_on_the_command_line() {
         0
     );
     assert_eq!(cfg.sim.sensor_faults.len(), 1);
+}
+
+/// The launch file's `[[sim.sensor_faults]]`: taken, and a bad entry
+/// refused naming its key.
+#[test]
+fn sensor_faults_in_the_launch_file() {
+    let dir = stillwater_tests::fresh_dir("sensor-faults-launch");
+    let good = dir.join("good.toml");
+    std::fs::write(
+        &good,
+        "[[sim.sensor_faults]]\nat_s = 2.0\nsensor = \"gyro_p\"\nkind = \"stop\"\nfor_s = 1.0\n",
+    )
+    .unwrap();
+    let text = std::fs::read_to_string(&good).unwrap();
+    let cfg =
+        LaunchConfig::load(Some((&good, &text)), &[]).expect("a sensor fault is a launch key");
+    assert_eq!(cfg.sim.sensor_faults.len(), 1);
+    let bad = dir.join("bad.toml");
+    std::fs::write(
+        &bad,
+        "[[sim.sensor_faults]]\nat_s = 2.0\nsensor = \"gyro_q\"\nkind = \"stop\"\n",
+    )
+    .unwrap();
+    let text = std::fs::read_to_string(&bad).unwrap();
+    let e = LaunchConfig::load(Some((&bad, &text)), &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("sim.sensor_faults[0].sensor"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

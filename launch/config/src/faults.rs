@@ -152,13 +152,17 @@ pub fn parse_cli_any(text: &str) -> Result<CliFault, String> {
     let Some((&kind, rest)) = words.split_first() else {
         return parse_cli(text).map(CliFault::Process);
     };
+    // a sensor's name makes it a sensor fault, and so do the kinds only a
+    // sensor has (an unknown sensor is then named as such)
+    let sensor_kind = matches!(kind, "stick" | "jump");
     let Some((&sensor, rest)) = rest
         .split_first()
-        .filter(|(w, _)| SENSOR_NAMES.contains(*w))
+        .filter(|(w, _)| sensor_kind || SENSOR_NAMES.contains(*w))
     else {
         return parse_cli(text).map(CliFault::Process);
     };
-    let usage = "expected `stop SENSOR @4s`, `stick SENSOR @4s for 2s` or                  `jump SENSOR @4s by 0.5 [for 1s]`";
+    let usage = "expected `stop SENSOR @4s`, `stick SENSOR @4s for 2s` or \
+                 `jump SENSOR @4s by 0.5 [for 1s]`";
     let Some((at, mut rest)) = rest.split_first() else {
         return Err(format!("no time (`@4s`); {usage}"));
     };
@@ -216,7 +220,8 @@ pub fn add_cli(
         match parse_cli_any(text).map_err(err)? {
             CliFault::Process(_) if !processes => {
                 return Err(err(
-                    "a fault of a process needs the process stack (`stillwater run`);                      the lockstep simulator takes sensor faults"
+                    "a fault of a process needs the process stack (`stillwater run`); \
+                     the lockstep simulator takes sensor faults"
                         .into(),
                 ))
             }

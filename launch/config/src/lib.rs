@@ -28,7 +28,7 @@ use crate::overlay::OverlayError;
 pub const DEFAULT_TOML: &str = include_str!("../../default.toml");
 
 /// Launch-file tables whose contents are free-form (lists of entries).
-pub const OPEN_TABLES: &[&str] = &["faults"];
+pub const OPEN_TABLES: &[&str] = &["faults", "sim.sensor_faults"];
 
 /// `[run]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -88,6 +88,8 @@ pub struct EstimatorStage {
     accel_att: Option<AccelAttribution>,
     /// The accelerometers found to have jumped, left out from then on.
     accel_out: u32,
+    /// This cycle's step is one period (no gap before it).
+    one_step: bool,
     /// Cycles the accelerometers are not judged for (the carrier's angular
     /// acceleration, and with it the lever arms', settles after a gyro's
     /// jump).
@@ -243,6 +245,7 @@ impl EstimatorStage {
             accel_att: None,
             accel_out: 0,
             accel_quiet: 0,
+            one_step: true,
             calibration: [Vector3::zeros(); 4],
             heading: None,
             heading_fused_cycle: None,
@@ -397,7 +400,11 @@ impl EstimatorStage {
         }
         // measurement: each cable against the predicted attitude, then
         // forward kinematics of the cables that agree
-        let used = if self.initialised && enc_usable.count_ones() >= 3 {
+        // (one cycle's prediction only: over a gap the prediction, not a
+        // cable, is in doubt; the same holds for the gyros' check below)
+        let one_step = dt <= 1.5 * self.cfg.dt_s;
+        self.one_step = one_step;
+        let used = if self.initialised && enc_usable.count_ones() >= 3 && one_step {
             enc_usable & !self.check_cables(&s.cable_len, enc_usable)
         } else {
             enc_usable
@@ -425,7 +432,7 @@ impl EstimatorStage {
         let gyro_rate = gyro_p.as_ref().map(|g| self.ekf.body_rate(g, &omega_o));
         let enc_rate = self.enc_rate.ready().then(|| self.enc_rate.omega_p(&theta));
         let checkable = gyro_p.is_some() && gyro_o.is_some();
-        self.check_gyros(innovation.filter(|_| checkable).as_ref(), dt);
+        self.check_gyros(innovation.filter(|_| checkable && one_step).as_ref(), dt);
         let w = match (gyro_rate, enc_rate) {
             (Some(_), Some(e)) if self.gyro_mon.disagree() => Some(e),
             (Some(g), _) => Some(g),
@@ -628,7 +635,8 @@ impl EstimatorStage {
             self.accel_diff
                 .step(fp, fo, r, omega_o, alpha_o, &c, &p, self.cfg.dt_s, learn);
         // judged once the difference is known (a second of pairs)
-        let judged = self.cfg.pair_check_tau_s > 0.0 && self.accel_diff.count() >= 1000;
+        let judged =
+            self.cfg.pair_check_tau_s > 0.0 && self.accel_diff.count() >= 1000 && self.one_step;
         self.accel_quiet = self.accel_quiet.saturating_sub(1);
         let gyros_sound =
             !self.gyro_mon.disagree() && self.attribution.is_none() && self.accel_quiet == 0;

@@ -90,6 +90,9 @@ pub struct EstimatorStage {
     accel_out: u32,
     /// This cycle's step is one period (no gap before it).
     one_step: bool,
+    /// Cycles since the attitude filter was (re)initialised: the pairs of
+    /// sensors are judged only after the start's transient.
+    since_init: u32,
     /// Cycles the accelerometers are not judged for (the carrier's angular
     /// acceleration, and with it the lever arms', settles after a gyro's
     /// jump).
@@ -246,6 +249,7 @@ impl EstimatorStage {
             accel_out: 0,
             accel_quiet: 0,
             one_step: true,
+            since_init: 0,
             calibration: [Vector3::zeros(); 4],
             heading: None,
             heading_fused_cycle: None,
@@ -402,7 +406,15 @@ impl EstimatorStage {
         // forward kinematics of the cables that agree
         // (one cycle's prediction only: over a gap the prediction, not a
         // cable, is in doubt; the same holds for the gyros' check below)
-        let one_step = dt <= 1.5 * self.cfg.dt_s;
+        self.since_init = if self.initialised {
+            self.since_init.saturating_add(1)
+        } else {
+            0
+        };
+        // the pairs are judged on one-period steps after the start's
+        // transient (2 s: the platform pulled onto its reference at the
+        // torque limit is where the prediction is least exact)
+        let one_step = dt <= 1.5 * self.cfg.dt_s && self.since_init >= START_CYCLES;
         self.one_step = one_step;
         let used = if self.initialised && enc_usable.count_ones() >= 3 && one_step {
             enc_usable & !self.check_cables(&s.cable_len, enc_usable)
@@ -718,6 +730,7 @@ impl EstimatorStage {
                     self.reinits = self.reinits.saturating_add(1);
                 }
                 self.initialised = self.ekf.init(&fk.theta, &fk.sensitivity);
+                self.since_init = 0;
                 self.enc_gate.reset();
                 self.gyro_mon.restart();
                 self.initialised
@@ -893,6 +906,10 @@ impl EstimatorStage {
         rotation(&self.ekf.theta())
     }
 }
+
+/// Cycles after the attitude filter's start before the sensors are judged
+/// against each other.
+const START_CYCLES: u32 = 2000;
 
 /// What one encoder measurement gave.
 struct Measured {

@@ -192,7 +192,7 @@ impl Refusal {
 /// (`stillwater cmd` uses its CLOCK_MONOTONIC reading); `header.stamp_ns`
 /// (= `origin_ns`) is when it was issued, on CLOCK_MONOTONIC; `cycle`,
 /// `epoch` and `flags` are not used.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct OpCommand {
@@ -212,7 +212,7 @@ pub struct OpCommand {
 
 /// `op/status`: the controller's answer to one command (`command_seq` its
 /// `header.seq`), or, with `command_seq == 0`, its unprompted 10 Hz status.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct OpStatus {

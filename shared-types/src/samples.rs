@@ -8,7 +8,17 @@ use iceoryx2::prelude::ZeroCopySend;
 use crate::flags::Flags;
 
 /// The common header of every sample.
-#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    bytemuck::Pod,
+    bytemuck::Zeroable,
+)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct Header {
@@ -46,7 +56,7 @@ impl Header {
 
 /// `hw/raw`: what the hardware reports every cycle, in sensor units before
 /// calibration (SI, but with each sensor's scale error and offset).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct RawHw {
@@ -72,7 +82,7 @@ pub struct RawHw {
 
 /// `hw/truth`: the simulated plant's true state, for the recorder and the
 /// tests only. No control stage subscribes to it.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct Truth {
@@ -108,7 +118,7 @@ pub struct Truth {
 
 /// `hw/heading`: a heading source on the catamaran (a GNSS compass, a
 /// magnetometer), at its own rate.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct HeadingSample {
@@ -120,7 +130,7 @@ pub struct HeadingSample {
 }
 
 /// `sense/sample`: calibrated, validated sensor readings in SI units.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct SenseSample {
@@ -141,7 +151,7 @@ pub struct SenseSample {
 }
 
 /// `est/state`: the estimated state the controller acts on.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct EstState {
@@ -192,7 +202,7 @@ pub struct EstState {
 }
 
 /// `ctrl/torque`: the torque the controller wants on the end-effector.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct TorqueCmd {
@@ -212,7 +222,7 @@ pub struct TorqueCmd {
 }
 
 /// `hw/winch-cmd`: the four tension set-points for the winch drives.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct WinchCmd {
@@ -231,7 +241,17 @@ pub struct WinchCmd {
 /// `sim_hardware::PlantState`; `header.cycle` is the cycle it closes). A
 /// restarted hardware process resumes from it (`--resume FILE`, this sample
 /// as JSON).
-#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    bytemuck::Pod,
+    bytemuck::Zeroable,
+)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct PlantSnapshot {
@@ -324,7 +344,7 @@ mod tests {
 /// since start, except the `*_1s_ns` figures: those of the last completed
 /// interval of about one second (0 until one has completed, or when it
 /// held no value).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct Stats {

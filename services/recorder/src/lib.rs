@@ -9,5 +9,6 @@
 
 pub mod join;
 pub mod record;
+pub mod recording;
 pub mod rotate;
 pub mod trace;

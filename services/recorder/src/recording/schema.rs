@@ -1,0 +1,444 @@
+//! The channels of a recording and their schemas.
+//!
+//! Every service of the stack is one channel. Its messages are `cdr`
+//! (the encoding of ROS 2, which Foxglove and Lichtblick decode from the
+//! schema alone) and its schema a `ros2msg` definition laid out exactly
+//! like the `#[repr(C)]` sample: CDR aligns every primitive to its own size
+//! from the start of the payload, as `#[repr(C)]` does, and no sample holds
+//! padding (`bytemuck::Pod` proves it), so a message is the 4-byte CDR
+//! encapsulation header followed by the sample's bytes as they are in
+//! shared memory. Writing a message costs one copy; no field is converted.
+//!
+//! Field names carry their SI unit (`theta_rad`, `gyro_p_rad_s`,
+//! `tension_n`); frames are named as in `docs/model.md`: {P} the platform,
+//! {O} the catamaran, {S} the world.
+
+use shared_types::{
+    EstState, HasHeader, HeadingSample, OpCommand, OpStatus, PlantSnapshot, RawHw, SenseSample,
+    Stats, TorqueCmd, Truth, WinchCmd,
+};
+
+/// The schema encoding of every sample channel.
+pub const SCHEMA_ENCODING: &str = "ros2msg";
+/// The message encoding of every sample channel.
+pub const MESSAGE_ENCODING: &str = "cdr";
+
+/// The CDR encapsulation header of this host's byte order: `CDR_LE`
+/// (0x0001) or `CDR_BE` (0x0000), options 0.
+pub const CDR_HEADER: [u8; 4] = if cfg!(target_endian = "little") {
+    [0x00, 0x01, 0x00, 0x00]
+} else {
+    [0x00, 0x00, 0x00, 0x00]
+};
+
+/// The type name of the common header (a dependency of every schema).
+pub const HEADER_TYPE: &str = "stillwater_msgs/Header";
+
+/// The common header's definition.
+pub const HEADER_DEF: &str = "\
+# The header of every stillwater sample.
+uint64 seq        # the publisher's sequence number: +1 per sample, 0 again after a restart
+uint64 cycle      # the 1 kHz hardware cycle it descends from (scenario time = cycle x 1 ms)
+uint64 origin_ns  # when the raw reading it descends from was taken (CLOCK_MONOTONIC ns; simulated ns in stillwater sim)
+uint64 stamp_ns   # when it was published (the same clock)
+uint32 epoch      # the publisher's epoch: a new value after every (re)start
+uint32 flags      # health flags (FLAG_* in shared-types/src/flags.rs), ORed along the chain
+";
+
+/// One channel of a recording: one service of the stack.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Channel {
+    Raw,
+    Heading,
+    Truth,
+    Sense,
+    Est,
+    Torque,
+    Cmd,
+    State,
+    OpCommand,
+    OpStatus,
+    Stats,
+}
+
+impl Channel {
+    /// Every channel, in the order of the data path.
+    pub const ALL: [Channel; 11] = [
+        Channel::Raw,
+        Channel::Heading,
+        Channel::Truth,
+        Channel::Sense,
+        Channel::Est,
+        Channel::Torque,
+        Channel::Cmd,
+        Channel::State,
+        Channel::OpCommand,
+        Channel::OpStatus,
+        Channel::Stats,
+    ];
+
+    /// The index of the channel in [`Self::ALL`].
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// The topic: the service name without the `stillwater/` prefix.
+    pub fn topic(self) -> &'static str {
+        match self {
+            Channel::Raw => "/hw/raw",
+            Channel::Heading => "/hw/heading",
+            Channel::Truth => "/hw/truth",
+            Channel::Sense => "/sense/sample",
+            Channel::Est => "/est/state",
+            Channel::Torque => "/ctrl/torque",
+            Channel::Cmd => "/hw/winch-cmd",
+            Channel::State => "/hw/state",
+            Channel::OpCommand => "/op/command",
+            Channel::OpStatus => "/op/status",
+            Channel::Stats => "/diag/stats",
+        }
+    }
+
+    /// The channel of topic `t`.
+    pub fn of_topic(t: &str) -> Option<Channel> {
+        Channel::ALL.into_iter().find(|c| c.topic() == t)
+    }
+
+    /// The schema's name.
+    pub fn schema_name(self) -> &'static str {
+        match self {
+            Channel::Raw => "stillwater_msgs/msg/RawHw",
+            Channel::Heading => "stillwater_msgs/msg/HeadingSample",
+            Channel::Truth => "stillwater_msgs/msg/Truth",
+            Channel::Sense => "stillwater_msgs/msg/SenseSample",
+            Channel::Est => "stillwater_msgs/msg/EstState",
+            Channel::Torque => "stillwater_msgs/msg/TorqueCmd",
+            Channel::Cmd => "stillwater_msgs/msg/WinchCmd",
+            Channel::State => "stillwater_msgs/msg/PlantSnapshot",
+            Channel::OpCommand => "stillwater_msgs/msg/OpCommand",
+            Channel::OpStatus => "stillwater_msgs/msg/OpStatus",
+            Channel::Stats => "stillwater_msgs/msg/Stats",
+        }
+    }
+
+    /// The size of the sample (the message is 4 bytes more).
+    pub fn sample_size(self) -> usize {
+        use core::mem::size_of;
+        match self {
+            Channel::Raw => size_of::<RawHw>(),
+            Channel::Heading => size_of::<HeadingSample>(),
+            Channel::Truth => size_of::<Truth>(),
+            Channel::Sense => size_of::<SenseSample>(),
+            Channel::Est => size_of::<EstState>(),
+            Channel::Torque => size_of::<TorqueCmd>(),
+            Channel::Cmd => size_of::<WinchCmd>(),
+            Channel::State => size_of::<PlantSnapshot>(),
+            Channel::OpCommand => size_of::<OpCommand>(),
+            Channel::OpStatus => size_of::<OpStatus>(),
+            Channel::Stats => size_of::<Stats>(),
+        }
+    }
+
+    /// The sample's own fields (after `stillwater_msgs/Header header`).
+    pub fn definition(self) -> &'static str {
+        match self {
+            Channel::Raw => RAW_DEF,
+            Channel::Heading => HEADING_DEF,
+            Channel::Truth => TRUTH_DEF,
+            Channel::Sense => SENSE_DEF,
+            Channel::Est => EST_DEF,
+            Channel::Torque => TORQUE_DEF,
+            Channel::Cmd => CMD_DEF,
+            Channel::State => STATE_DEF,
+            Channel::OpCommand => OP_COMMAND_DEF,
+            Channel::OpStatus => OP_STATUS_DEF,
+            Channel::Stats => STATS_DEF,
+        }
+    }
+
+    /// The whole `ros2msg` schema: the definition, then the header's as a
+    /// dependency (the layout of a ROS 2 bag's schemas).
+    pub fn schema_text(self) -> String {
+        format!(
+            "stillwater_msgs/Header header\n{}{}\nMSG: {HEADER_TYPE}\n{HEADER_DEF}",
+            self.definition(),
+            "=".repeat(80)
+        )
+    }
+}
+
+/// A sample that is recorded: its bytes are its CDR payload.
+pub trait Recorded: bytemuck::Pod + HasHeader {
+    /// Its channel.
+    const CHANNEL: Channel;
+}
+
+macro_rules! recorded {
+    ($($t:ty => $c:ident),* $(,)?) => {$(
+        impl Recorded for $t {
+            const CHANNEL: Channel = Channel::$c;
+        }
+    )*};
+}
+recorded!(
+    RawHw => Raw,
+    HeadingSample => Heading,
+    Truth => Truth,
+    SenseSample => Sense,
+    EstState => Est,
+    TorqueCmd => Torque,
+    WinchCmd => Cmd,
+    PlantSnapshot => State,
+    OpCommand => OpCommand,
+    OpStatus => OpStatus,
+    Stats => Stats,
+);
+
+/// Why a message does not decode as its channel's sample.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    #[error("{len} bytes, where a {topic} message has {want}")]
+    Length {
+        topic: &'static str,
+        len: usize,
+        want: usize,
+    },
+    #[error("CDR encapsulation header {got:02x?}, where this host writes {want:02x?}")]
+    Encapsulation { got: [u8; 4], want: [u8; 4] },
+}
+
+/// The message of `sample`, into `out` (cleared first).
+pub fn encode<T: Recorded>(sample: &T, out: &mut Vec<u8>) {
+    out.clear();
+    out.extend_from_slice(&CDR_HEADER);
+    out.extend_from_slice(bytemuck::bytes_of(sample));
+}
+
+/// The sample of message `data`.
+pub fn decode<T: Recorded>(data: &[u8]) -> Result<T, DecodeError> {
+    let want = 4 + core::mem::size_of::<T>();
+    if data.len() != want {
+        return Err(DecodeError::Length {
+            topic: T::CHANNEL.topic(),
+            len: data.len(),
+            want,
+        });
+    }
+    let got = [data[0], data[1], data[2], data[3]];
+    if got != CDR_HEADER {
+        return Err(DecodeError::Encapsulation {
+            got,
+            want: CDR_HEADER,
+        });
+    }
+    Ok(bytemuck::pod_read_unaligned(&data[4..]))
+}
+
+const RAW_DEF: &str = "\
+# /hw/raw: what the hardware reports every cycle, before calibration
+float64[3] gyro_p_rad_s      # platform IMU gyro: absolute rate of {P}, in {P}
+float64[3] accel_p_m_s2      # platform IMU accelerometer: specific force at the joint centre, in {P}
+float64[3] gyro_o_rad_s      # carrier IMU gyro: rate of {O} relative to {S}, in {O}
+float64[3] accel_o_m_s2      # carrier IMU accelerometer: specific force at O, in {O}
+float64[4] cable_len_m       # winch encoders: the four cable lengths
+float64[4] tension_meas_n    # winch load cells: the tension each drive applies
+uint32 stale                 # channels (CH_* bits) whose sensor delivered no new reading
+uint32 pad
+";
+
+const HEADING_DEF: &str = "\
+# /hw/heading: a heading source on the catamaran
+float64 heading_rad          # yaw of {O} in {S}, Z-Y-X, in (-pi, pi]
+float64 sigma_rad            # its 1-sigma uncertainty
+";
+
+const TRUTH_DEF: &str = "\
+# /hw/truth: the simulated plant's true state (no control stage reads it)
+float64[3] theta_rad              # attitude of {P} relative to {O}, Z-Y-X Euler [alpha, beta, gamma]
+float64[3] omega_p_rad_s          # body rate of {P} relative to {O}, in {P}
+float64[3] theta_cam_s_rad        # the camera's attitude in {S}, Z-Y-X Euler
+float64[3] theta_o_rad            # the catamaran's attitude in {S}, Z-Y-X Euler [roll, pitch, yaw]
+float64[3] omega_o_rad_s          # rate of {O} in {S}, in {O}
+float64[3] wave_torque_p_nm       # wave torque on the end-effector, in {P}
+float64[4] tension_n              # tensions the drives apply
+float64[3] gyro_bias_p_rad_s      # the sensors' present biases: platform gyro, in {P}
+float64[3] accel_bias_p_m_s2      # platform accelerometer, in {P}
+float64[3] gyro_bias_o_rad_s      # carrier gyro, in {O}
+float64[3] accel_bias_o_m_s2      # carrier accelerometer, in {O}
+float64[3] accel_bias_diff_p_m_s2 # their difference as the estimator sees it, in {P}
+uint32 braked                     # non-zero while the drives are braked
+uint32 pad
+";
+
+const SENSE_DEF: &str = "\
+# /sense/sample: calibrated, validated sensor readings
+float64[3] gyro_p_rad_s      # absolute rate of {P}, in {P}
+float64[3] accel_p_m_s2      # specific force at the joint centre, in {P}
+float64[3] gyro_o_rad_s      # rate of {O} in {S}, in {O}
+float64[3] accel_o_m_s2      # specific force at O, in {O}
+float64[4] cable_len_m       # cable lengths
+uint32 valid                 # per channel (CH_* bits): a cleared bit means do not use
+uint32 pad
+";
+
+const EST_DEF: &str = "\
+# /est/state: the estimated state the controller acts on
+float64[3] theta_rad              # attitude of {P} relative to {O}, Z-Y-X Euler [alpha, beta, gamma]
+float64[3] omega_p_rad_s          # body rate of {P} relative to {O}, in {P}
+float64[3] gyro_bias_p_rad_s      # platform gyro bias, in {P}
+float64[3] gyro_bias_o_rad_s      # carrier gyro bias, in {O}
+float64[3] accel_bias_diff_p_m_s2 # difference of the accelerometers' biases, in {P}
+float64[3] theta_o_var_rad2       # variance of theta_o per axis
+float64[3] theta_var_rad2         # variance of theta per axis
+float64[3] theta_o_rad            # the catamaran's attitude in {S}, Z-Y-X Euler [roll, pitch, yaw]
+float64[3] omega_o_rad_s          # rate of {O} in {S}, in {O}
+float64[3] alpha_o_rad_s2         # angular acceleration of {O} in {S}, in {O}
+float64[3] specific_force_o_m_s2  # specific force at O, in {O}
+float64 fk_residual_m             # RMS residual of this cycle's forward kinematics
+uint32 fk_iterations              # Gauss-Newton iterations it used
+uint32 sensor_faults              # sensors left out (CH_* bits, CH_HEADING, FAULT_*)
+uint32 sensor_fault_count         # onsets of a sensor fault since the start
+uint32 heading_aided              # non-zero while yaw is held to a heading source
+";
+
+const TORQUE_DEF: &str = "\
+# /ctrl/torque: the torque the controller wants on the end-effector
+float64[3] torque_p_nm       # desired cable torque about P, in {P}
+float64[3] theta_rad         # the attitude estimate it was computed at
+float64[3] theta_d_rad       # the reference attitude of this cycle
+float64[3] omega_d_rad_s     # the rate command of this cycle, in {P}
+uint32 controller            # 1 DIGFTSMC, 2 GFTSMC, 3 SMC
+uint32 pad
+";
+
+const CMD_DEF: &str = "\
+# /hw/winch-cmd: the four tension set-points for the winch drives
+float64[4] tension_n         # tension set-points
+float64[3] torque_p_nm       # the torque they produce, in {P}, at the allocator's attitude
+float64 lambda_n             # the tension distribution's null-space coefficient
+";
+
+const STATE_DEF: &str = "\
+# /hw/state: the plant's state after each cycle (what a restarted sim-hardware resumes from)
+uint64 t_ns                  # plant time since the start of the scenario
+float64[3] theta_rad         # attitude of {P} in {O}
+float64[3] omega_p_rad_s     # body rate in {P}
+float64[4] setpoint_n        # the drives' tension set-points
+float64[4] applied_n         # the tensions the drives apply when driving
+float64[4] hold_len_m        # the brake's held cable lengths
+float64[4] hold_tension_n    # the brake's tensions at engagement
+uint32 braked                # 1: the drives are braked
+uint32 pad
+";
+
+const OP_COMMAND_DEF: &str = "\
+# /op/command: an operator's command to the controller
+uint32 issuer_pid            # the issuing process
+uint32 mode                  # OpMode code
+float64[3] target_rad        # target attitude, Z-Y-X Euler, in the mode's frame (heading-follow: [tau_s, 0, 0])
+float64 slew_rad_s           # slew-rate limit of this move (0: the launch file's)
+";
+
+const OP_STATUS_DEF: &str = "\
+# /op/status: the controller's answer to a command (command_seq its header.seq), or its 10 Hz status
+uint64 command_seq           # the command answered (0: none)
+uint32 issuer_pid
+uint32 command_mode
+float64[3] command_target_rad
+float64 command_slew_rad_s
+uint32 accepted              # 1 accepted, 0 refused
+uint32 reason                # Refusal code when refused
+uint32 state                 # PointingState in force
+uint32 moving                # 1 while a target change blends in
+float64[3] target_rad        # the target in force, in the frame of state
+float64 slew_rad_s           # the slew-rate limit in force
+float64 follow_tau_s         # the follow time constant in force
+float64 sine_t0_s            # the time origin of track-sine in force
+float64[3] reference_rad     # the last cycle's reference, relative to {O}
+uint64 accepted_total
+uint64 refused_total
+uint32 heading               # world-hold's heading: 0 lock, 1 follow
+uint32 pad
+float64 frame_yaw_rad        # yaw of world-hold's frame {F} in {S}
+";
+
+const STATS_DEF: &str = "\
+# /diag/stats: one process's statistics, 10 Hz, cumulative since its start
+uint32 process               # 1 sim-hardware, 2 sensor, 3 estimator, 4 controller, 5 allocator
+uint32 pid
+uint64 cycles
+uint64 rejected
+uint64 lost
+uint64 deadline_misses
+uint64 input_age_p99_ns
+uint64 compute_p99_ns
+uint64 compute_max_ns
+uint64 heartbeat             # +1 per sample: a frozen value means a hung process
+uint64 compute_p50_1s_ns     # over the last completed ~1 s
+uint64 compute_p99_1s_ns
+uint64 input_age_p99_1s_ns
+";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The CDR size of a `ros2msg` definition (primitives and fixed arrays
+    /// of them, and the header), aligned as CDR aligns.
+    fn cdr_size(def: &str) -> usize {
+        let mut off = 0usize;
+        for line in def.lines() {
+            let line = line.split('#').next().unwrap().trim();
+            if line.is_empty() {
+                continue;
+            }
+            let ty = line.split_whitespace().next().unwrap();
+            let (base, n) = match ty.split_once('[') {
+                Some((b, rest)) => (b, rest.trim_end_matches(']').parse::<usize>().unwrap()),
+                None => (ty, 1),
+            };
+            let size = match base {
+                "float64" | "uint64" => 8,
+                "uint32" => 4,
+                HEADER_TYPE => {
+                    off = off.next_multiple_of(8) + cdr_size(HEADER_DEF);
+                    continue;
+                }
+                other => panic!("type {other} not in the test's table"),
+            };
+            off = off.next_multiple_of(size) + size * n;
+        }
+        off
+    }
+
+    #[test]
+    fn every_schema_lays_out_its_sample() {
+        for c in Channel::ALL {
+            let text = c.schema_text();
+            let main = text.split("\n====").next().unwrap();
+            assert_eq!(cdr_size(main), c.sample_size(), "{}", c.topic());
+            assert_eq!(Channel::of_topic(c.topic()), Some(c));
+            assert_eq!(Channel::ALL[c.index()], c);
+        }
+    }
+
+    #[test]
+    fn a_sample_round_trips_and_a_wrong_length_is_refused() {
+        let mut e = EstState::default();
+        e.theta = [0.1, -0.2, 0.3];
+        e.header.cycle = 42;
+        let mut buf = Vec::new();
+        encode(&e, &mut buf);
+        assert_eq!(buf.len(), 4 + core::mem::size_of::<EstState>());
+        assert_eq!(decode::<EstState>(&buf), Ok(e));
+        assert!(matches!(
+            decode::<EstState>(&buf[..buf.len() - 1]),
+            Err(DecodeError::Length { .. })
+        ));
+        buf[1] ^= 1;
+        assert!(matches!(
+            decode::<EstState>(&buf),
+            Err(DecodeError::Encapsulation { .. })
+        ));
+    }
+}

@@ -41,6 +41,7 @@ pub mod alloc_count;
 pub mod clock;
 pub mod cycle;
 pub mod ipc;
+pub mod machine;
 pub mod parent;
 pub mod process;
 pub mod rt;

@@ -14,68 +14,7 @@ use serde::Serialize;
 /// Memory sampling interval.
 pub const SAMPLE_EVERY: Duration = Duration::from_millis(100);
 
-/// Facts of this machine.
-#[derive(Debug, Clone, Serialize)]
-pub struct Machine {
-    /// `model name` of /proc/cpuinfo.
-    pub cpu_model: String,
-    /// CPUs configured.
-    pub cores: usize,
-    /// `uname -r` (/proc/sys/kernel/osrelease).
-    pub kernel: String,
-    /// `uname -v` (/proc/sys/kernel/version).
-    pub kernel_version: String,
-    /// PREEMPT_RT, PREEMPT_DYNAMIC, PREEMPT, or "none/voluntary".
-    pub preemption: String,
-    /// /sys/kernel/debug/sched/preempt, if readable (the active mode in brackets).
-    pub preempt_mode: Option<String>,
-    /// /sys/devices/system/cpu/isolated, if any.
-    pub isolated_cpus: Option<String>,
-}
-
-fn read_trim(path: &str) -> Option<String> {
-    std::fs::read_to_string(path)
-        .ok()
-        .map(|s| s.trim().to_string())
-        .filter(|s| !s.is_empty())
-}
-
-/// Reads [`Machine`].
-pub fn machine() -> Machine {
-    let cpu_model = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|t| {
-            t.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split_once(':'))
-                .map(|(_, v)| v.trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown".into());
-    let kernel = read_trim("/proc/sys/kernel/osrelease").unwrap_or_else(|| "unknown".into());
-    let kernel_version = read_trim("/proc/sys/kernel/version").unwrap_or_default();
-    let version = read_trim("/proc/version").unwrap_or_default();
-    let rt = read_trim("/sys/kernel/realtime").is_some_and(|s| s == "1");
-    let text = format!("{kernel_version} {version}");
-    let preemption = if rt || text.contains("PREEMPT_RT") {
-        "PREEMPT_RT"
-    } else if text.contains("PREEMPT_DYNAMIC") {
-        "PREEMPT_DYNAMIC"
-    } else if text.contains("PREEMPT") {
-        "PREEMPT"
-    } else {
-        "none/voluntary"
-    }
-    .to_string();
-    Machine {
-        cpu_model,
-        cores: runtime::rt::cpu_count(),
-        kernel,
-        kernel_version,
-        preemption,
-        preempt_mode: read_trim("/sys/kernel/debug/sched/preempt"),
-        isolated_cpus: read_trim("/sys/devices/system/cpu/isolated"),
-    }
-}
+pub use runtime::machine::{machine, Machine};
 
 /// Memory of one process of the stack.
 #[derive(Debug, Clone, Default, Serialize)]

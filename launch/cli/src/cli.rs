@@ -234,7 +234,36 @@ pub fn sim_once(cfg: &LaunchConfig, out: &Path, progress: bool) -> anyhow::Resul
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let bar = Progress::new(cfg.cycles(), progress);
     let t0 = Instant::now();
-    let (rows, counters) = sim::run(cfg, |n| bar.inc(n))?;
+    let launch_toml = toml::to_string(cfg)?;
+    recorder::recording::write::remove_all(out)
+        .with_context(|| format!("removing the recording of an earlier run in {}", out.display()))?;
+    let mut recording = if cfg.record.mcap {
+        let clock = recorder::recording::Clock::simulated_from_now();
+        let ctx = recorder::recording::context(
+            &launch_toml,
+            "sim",
+            "",
+            runtime::machine::machine().pairs(),
+            &clock,
+        );
+        let w = recorder::recording::RunWriter::create(out, cfg.record.settings(), ctx)?;
+        Some((w, clock))
+    } else {
+        None
+    };
+    let (rows, counters) = sim::run_with(
+        cfg,
+        |n| bar.inc(n),
+        |s| {
+            if let Some((w, clock)) = recording.as_mut() {
+                sim::record(w, clock, s)?;
+            }
+            Ok(())
+        },
+    )?;
+    if let Some((w, _)) = recording {
+        w.finish()?;
+    }
     let wall_s = t0.elapsed().as_secs_f64();
     bar.finish();
     let mut w = TraceWriter::create(&out.join("trace.csv"))?;
@@ -249,7 +278,7 @@ pub fn sim_once(cfg: &LaunchConfig, out: &Path, progress: bool) -> anyhow::Resul
         out.join("metrics.json"),
         serde_json::to_string_pretty(&json)? + "\n",
     )?;
-    std::fs::write(out.join("launch.toml"), toml::to_string(cfg)?)?;
+    std::fs::write(out.join("launch.toml"), launch_toml)?;
     let title = format!(
         "{} / {}",
         cfg.reference.scenario.name(),

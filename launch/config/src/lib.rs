@@ -181,6 +181,7 @@ pub struct LaunchConfig {
     pub allocator: AllocatorConfig,
     pub processes: ProcessesConfig,
     pub supervisor: SupervisorConfig,
+    pub record: recorder::recording::RecordConfig,
     /// `[[faults]]`: the fault plan of `stillwater run` (see
     /// [`crate::faults`]); checked by [`crate::faults::plan`].
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -247,6 +248,7 @@ impl Default for LaunchConfig {
             allocator: AllocatorConfig::default(),
             processes: ProcessesConfig::default(),
             supervisor: SupervisorConfig::default(),
+            record: recorder::recording::RecordConfig::default(),
             faults: Vec::new(),
         }
     }
@@ -290,6 +292,9 @@ impl LaunchConfig {
         let d = self.run.duration_s;
         if !(d.is_finite() && d > 0.0 && d <= 86_400.0) {
             return Err(ParamError::new("run.duration_s", "must be in (0, 86400] s"));
+        }
+        if let Err((key, why)) = self.record.check() {
+            return Err(ParamError::new(key, why));
         }
         if !(1..=1000).contains(&self.run.trace_decimation) {
             return Err(ParamError::new(

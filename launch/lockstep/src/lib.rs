@@ -10,7 +10,9 @@ use controller::ControllerStage;
 use estimator::EstimatorStage;
 use sensor::SensorStage;
 use shared_types::hardware::{Arrival, Hardware, Tick};
-use shared_types::{EstState, RawHw, TorqueCmd, Truth, WinchCmd, PERIOD_NS};
+use shared_types::{
+    EstState, HeadingSample, RawHw, SenseSample, TorqueCmd, Truth, WinchCmd, PERIOD_NS,
+};
 use sim_hardware::SimHardware;
 
 use launch_config::LaunchConfig;
@@ -18,6 +20,32 @@ use recorder::record;
 use recorder::trace::TraceRow;
 
 pub mod calibrate;
+
+/// Every sample of `s` into the recording `w`, each logged and published
+/// at its stamp on `clock` (in lockstep every stamp is the cycle's time).
+pub fn record(
+    w: &mut recorder::recording::RunWriter,
+    clock: &recorder::recording::Clock,
+    s: &Samples,
+) -> Result<(), recorder::recording::write::WriteError> {
+    fn one<T: recorder::recording::Recorded>(
+        w: &mut recorder::recording::RunWriter,
+        clock: &recorder::recording::Clock,
+        x: &T,
+    ) -> Result<(), recorder::recording::write::WriteError> {
+        let t = clock.unix_ns(x.header().stamp_ns);
+        w.push(x, t, t)
+    }
+    one(w, clock, &s.raw)?;
+    one(w, clock, &s.truth)?;
+    if let Some(h) = &s.heading {
+        one(w, clock, h)?;
+    }
+    one(w, clock, &s.sense)?;
+    one(w, clock, &s.est)?;
+    one(w, clock, &s.torque)?;
+    one(w, clock, &s.cmd)
+}
 
 /// The five stages of one run.
 pub struct Chain {
@@ -29,13 +57,17 @@ pub struct Chain {
     delay_ns: u64,
 }
 
-/// The samples of one cycle.
-struct Samples {
-    raw: RawHw,
-    truth: Truth,
-    est: EstState,
-    torque: TorqueCmd,
-    cmd: WinchCmd,
+/// Every sample of one cycle, as the processes publish them.
+#[derive(Debug, Clone, Copy)]
+pub struct Samples {
+    pub raw: RawHw,
+    /// A heading sample that came in this cycle (fused at the next).
+    pub heading: Option<HeadingSample>,
+    pub truth: Truth,
+    pub sense: SenseSample,
+    pub est: EstState,
+    pub torque: TorqueCmd,
+    pub cmd: WinchCmd,
 }
 
 /// Counters of a lockstep run.
@@ -84,6 +116,11 @@ impl Chain {
     ) -> TraceRow {
         let s = self.step(control);
         record::row(&s.truth, &s.est, &s.torque, &s.cmd)
+    }
+
+    /// [`Chain::cycle`], returning every sample of the cycle.
+    pub fn cycle_samples(&mut self) -> Samples {
+        self.step(|controller, est, t| controller.step(est, t))
     }
 
     /// [`Chain::cycle`], returning the raw readings and the estimate of
@@ -142,7 +179,9 @@ impl Chain {
         self.hw.hold_until(t + PERIOD_NS);
         Samples {
             raw,
+            heading,
             truth,
+            sense,
             est,
             torque,
             cmd,
@@ -164,13 +203,25 @@ impl Chain {
 /// 1000 cycles with the cycles done.
 pub fn run(
     cfg: &LaunchConfig,
+    on_progress: impl FnMut(u64),
+) -> anyhow::Result<(Vec<TraceRow>, SimCounters)> {
+    run_with(cfg, on_progress, |_| Ok(()))
+}
+
+/// [`run`], handing `on_cycle` every sample of each cycle (a recording);
+/// stops at its first error.
+pub fn run_with(
+    cfg: &LaunchConfig,
     mut on_progress: impl FnMut(u64),
+    mut on_cycle: impl FnMut(&Samples) -> anyhow::Result<()>,
 ) -> anyhow::Result<(Vec<TraceRow>, SimCounters)> {
     let mut chain = Chain::new(cfg)?;
     let n = cfg.cycles();
     let mut rows = Vec::with_capacity(n as usize);
     for k in 0..n {
-        rows.push(chain.cycle());
+        let s = chain.step(|controller, est, t| controller.step(est, t));
+        on_cycle(&s)?;
+        rows.push(record::row(&s.truth, &s.est, &s.torque, &s.cmd));
         if (k + 1) % 1000 == 0 {
             on_progress(1000);
         }

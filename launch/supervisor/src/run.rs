@@ -67,6 +67,8 @@ fn clear_run_files(dir: &Path) -> anyhow::Result<()> {
         let n = e.file_name().to_string_lossy().into_owned();
         let stale = n == "trace.csv"
             || recorder::rotate::segment_index(&n).is_some()
+            || recorder::recording::write::is_recording_file(&n)
+            || n == "supervisor.log"
             || n == "operator.jsonl"
             || n == "intervals.jsonl"
             || n == "report.json"

@@ -16,6 +16,146 @@ pub use read::{read_dir, Rec, Recording};
 pub use schema::{Channel, Recorded};
 pub use write::{RunWriter, WriteSettings};
 
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+/// The commit this binary was built from (`-dirty`: with changes not
+/// committed; "unknown" without git).
+pub const BUILD_COMMIT: &str = env!("STILLWATER_COMMIT");
+
+/// The run's context, the metadata records at the start of every file:
+/// `launch` (the effective launch file, `toml`), `build` (version,
+/// commit), `machine` (`machine`'s pairs), `clock` (how the headers'
+/// clock maps to the log times: `unix_minus_header_ns`, and `header_clock`)
+/// and `run` (`mode`: "run" or "sim", and the iceoryx2 `prefix`).
+pub fn context(
+    launch_toml: &str,
+    mode: &str,
+    prefix: &str,
+    machine: BTreeMap<String, String>,
+    clock: &Clock,
+) -> Vec<write::Metadata> {
+    let pairs = |kv: &[(&str, String)]| -> BTreeMap<String, String> {
+        kv.iter().map(|(k, v)| (k.to_string(), v.clone())).collect()
+    };
+    vec![
+        ("launch".into(), pairs(&[("toml", launch_toml.to_string())])),
+        (
+            "build".into(),
+            pairs(&[
+                ("version", env!("CARGO_PKG_VERSION").to_string()),
+                ("commit", BUILD_COMMIT.to_string()),
+            ]),
+        ),
+        ("machine".into(), machine),
+        (
+            "clock".into(),
+            pairs(&[
+                ("header_clock", clock.header_clock.to_string()),
+                ("unix_minus_header_ns", clock.unix_minus_header_ns.to_string()),
+            ]),
+        ),
+        (
+            "run".into(),
+            pairs(&[("mode", mode.to_string()), ("prefix", prefix.to_string())]),
+        ),
+    ]
+}
+
+/// How the headers' clock maps to the recording's log times (ns since the
+/// Unix epoch): `unix = header + unix_minus_header_ns`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Clock {
+    /// "CLOCK_MONOTONIC" in the process stack, "simulated" in `stillwater sim`.
+    pub header_clock: &'static str,
+    pub unix_minus_header_ns: i128,
+}
+
+impl Clock {
+    /// `header_ns` on the Unix clock.
+    pub fn unix_ns(&self, header_ns: u64) -> u64 {
+        (i128::from(header_ns) + self.unix_minus_header_ns).clamp(0, i128::from(u64::MAX)) as u64
+    }
+
+    /// The Unix time now (ns).
+    pub fn unix_now_ns() -> u64 {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64)
+    }
+
+    /// A simulated clock whose 0 is now.
+    pub fn simulated_from_now() -> Clock {
+        Clock {
+            header_clock: "simulated",
+            unix_minus_header_ns: i128::from(Self::unix_now_ns()),
+        }
+    }
+}
+
+/// `[record]` of the launch file: the recording of `stillwater run` and
+/// `stillwater sim`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordConfig {
+    /// Write `run.mcap` (the recording); `trace.csv` is written either way.
+    pub mcap: bool,
+    /// Chunk compression: "zstd", "lz4" or "none".
+    pub compression: write::Compression,
+    /// A chunk is finished and the file flushed this often (s): the most a
+    /// recorder killed mid-run loses.
+    pub flush_s: f64,
+    /// `run.mcap` becomes `run-NNNN.mcap` at this size (MB; 0: never by size)...
+    pub segment_mb: u64,
+    /// ... or after this long (s; 0: never by time).
+    pub segment_s: f64,
+    /// Rotated files kept, the newest (0: all).
+    pub segments_kept: u32,
+}
+
+impl Default for RecordConfig {
+    fn default() -> Self {
+        RecordConfig {
+            mcap: true,
+            compression: write::Compression::Zstd,
+            flush_s: 1.0,
+            segment_mb: 1024,
+            segment_s: 600.0,
+            segments_kept: 12,
+        }
+    }
+}
+
+impl RecordConfig {
+    /// The key and reason of the first bad value.
+    pub fn check(&self) -> Result<(), (&'static str, &'static str)> {
+        if !(self.flush_s.is_finite() && (0.1..=60.0).contains(&self.flush_s)) {
+            return Err(("record.flush_s", "must be in [0.1, 60] s"));
+        }
+        if self.segment_mb > 1 << 20 {
+            return Err(("record.segment_mb", "must be at most 1048576 MB (0: no limit)"));
+        }
+        let s = self.segment_s;
+        if !(s.is_finite() && (s == 0.0 || (10.0..=86_400.0).contains(&s))) {
+            return Err(("record.segment_s", "must be 0 (no limit) or in [10, 86400] s"));
+        }
+        Ok(())
+    }
+
+    /// The writer's settings.
+    pub fn settings(&self) -> WriteSettings {
+        WriteSettings {
+            compression: self.compression,
+            flush_every_ns: (self.flush_s * 1e9) as u64,
+            segment_bytes: self.segment_mb << 20,
+            segment_ns: (self.segment_s * 1e9) as u64,
+            segments_kept: self.segments_kept,
+            ..WriteSettings::default()
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use std::collections::BTreeMap;

@@ -37,6 +37,19 @@ pub fn segment_index(name: &str) -> Option<u32> {
         .ok()
 }
 
+/// Whether `name` is a file of a recording (`run.mcap`, `run-NNNN.mcap`).
+pub fn is_recording_file(name: &str) -> bool {
+    name == CURRENT || segment_index(name).is_some()
+}
+
+/// Removes the recording in `dir` (before a new run into the same place).
+pub fn remove_all(dir: &Path) -> std::io::Result<()> {
+    for p in files(dir) {
+        std::fs::remove_file(p)?;
+    }
+    Ok(())
+}
+
 /// The files of the recording in `dir`, oldest first: the rotated ones in
 /// index order, then `run.mcap`.
 pub fn files(dir: &Path) -> Vec<PathBuf> {

@@ -294,6 +294,11 @@ impl Process {
         u64::from(self.settings.deadline_us) * 1_000
     }
 
+    /// The effective launch file as it was handed to this process.
+    pub fn launch_text(&self) -> &str {
+        &self.launch_text
+    }
+
     /// The launch file deserialised into the caller's own struct of the
     /// sections it needs (unknown sections are ignored unless `T` denies
     /// them). An error exits with [`EXIT_USAGE`].

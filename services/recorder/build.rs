@@ -13,9 +13,13 @@ fn git(args: &[&str]) -> Option<String> {
 
 fn main() {
     let commit = git(&["rev-parse", "HEAD"]).unwrap_or_else(|| "unknown".into());
-    let dirty = git(&["status", "--porcelain", "--untracked-files=no"])
-        .is_some_and(|s| !s.is_empty());
-    let suffix = if dirty && commit != "unknown" { "-dirty" } else { "" };
+    let dirty =
+        git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
+    let suffix = if dirty && commit != "unknown" {
+        "-dirty"
+    } else {
+        ""
+    };
     println!("cargo:rustc-env=STILLWATER_COMMIT={commit}{suffix}");
     // the commit changes with HEAD and with the branch it points to
     if let Some(dir) = git(&["rev-parse", "--git-dir"]) {

@@ -235,8 +235,12 @@ pub fn sim_once(cfg: &LaunchConfig, out: &Path, progress: bool) -> anyhow::Resul
     let bar = Progress::new(cfg.cycles(), progress);
     let t0 = Instant::now();
     let launch_toml = toml::to_string(cfg)?;
-    recorder::recording::write::remove_all(out)
-        .with_context(|| format!("removing the recording of an earlier run in {}", out.display()))?;
+    recorder::recording::write::remove_all(out).with_context(|| {
+        format!(
+            "removing the recording of an earlier run in {}",
+            out.display()
+        )
+    })?;
     let mut recording = if cfg.record.mcap {
         let clock = recorder::recording::Clock::simulated_from_now();
         let ctx = recorder::recording::context(

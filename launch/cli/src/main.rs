@@ -12,7 +12,7 @@ fn main() {
             tracing_subscriber::EnvFilter::try_from_env("STILLWATER_LOG")
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
-        .with_writer(std::io::stderr)
+        .with_writer(launch_supervisor::logfile::Tee)
         .init();
     let cli = cli::Cli::parse();
     match cli::main_with(cli) {

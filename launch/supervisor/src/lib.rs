@@ -41,6 +41,7 @@ use std::time::Duration;
 pub mod children;
 pub mod inject;
 pub mod intervals;
+pub mod logfile;
 pub mod logs;
 pub mod operator;
 pub mod registry;

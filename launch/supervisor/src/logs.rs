@@ -1,31 +1,13 @@
 //! Warnings and errors in the processes' logs, for the run's summary.
 
+use recorder::recording::log::strip_ansi;
+
 /// Lines of a log that carry a warning or an error (ANSI colours removed).
 pub fn warning_lines(text: &str) -> Vec<String> {
     text.lines()
         .map(strip_ansi)
         .filter(|l| l.contains("WARN") || l.contains("ERROR") || l.contains("error:"))
         .collect()
-}
-
-fn strip_ansi(s: &str) -> String {
-    let mut out = String::with_capacity(s.len());
-    let mut it = s.chars().peekable();
-    while let Some(c) = it.next() {
-        if c == '\x1b' {
-            if it.peek() == Some(&'[') {
-                it.next();
-                for d in it.by_ref() {
-                    if d.is_ascii_alphabetic() {
-                        break;
-                    }
-                }
-            }
-            continue;
-        }
-        out.push(c);
-    }
-    out
 }
 
 #[cfg(test)]

@@ -101,6 +101,9 @@ fn clear_run_files(dir: &Path) -> anyhow::Result<()> {
 pub fn run(cfg: &LaunchConfig, opts: &RunOpts) -> anyhow::Result<RunOutcome> {
     let dir = opts.out.as_path();
     let prep = prepare(cfg, opts, dir)?;
+    if let Err(e) = crate::logfile::set(Some(&prep.dir_abs.join("supervisor.log"))) {
+        tracing::warn!("no supervisor.log (its lines are not in the recording): {e}");
+    }
     let prefix = fresh_prefix();
     runtime::shutdown::install();
 
@@ -133,6 +136,7 @@ pub fn run(cfg: &LaunchConfig, opts: &RunOpts) -> anyhow::Result<RunOutcome> {
         cfg.run.until_stopped,
         &mut warnings,
     );
+    let _ = crate::logfile::set(None);
     let (exits, log_warnings) = exits_and_log_warnings(&stack);
     if exit_code == 0 && exits.values().any(|e| !e.ok()) {
         exit_code = 1;

@@ -1,10 +1,12 @@
 //! `stillwater-recorder`: records the run of the process stack as
-//! `RUN_DIR/trace.csv`, the same columns as `stillwater sim` (a run until
-//! stopped: decimated and rotated, `recorder::rotate`), and the operator's
-//! commands with their answers (`op/status`) as `RUN_DIR/operator.jsonl`.
+//! `RUN_DIR/run.mcap`, every sample of every service with the run's
+//! context and events (`recording.rs`, `[record]`), as `RUN_DIR/trace.csv`,
+//! the same columns as `stillwater sim` (a run until stopped: decimated
+//! and rotated, `recorder::rotate`), and the operator's commands with
+//! their answers (`op/status`) as `RUN_DIR/operator.jsonl`.
 //!
-//! It only subscribes (`hw/truth`, `est/state`, `ctrl/torque`,
-//! `hw/winch-cmd`, each with the recorder buffer depth; the services
+//! It only subscribes (every service, each with the recorder buffer
+//! depth; the services
 //! overflow safely), so it can never block a publisher, and it polls them
 //! every 5 ms without a listener, so no publisher spends a notification on
 //! it either. When it falls behind, its own buffers overwrite their oldest
@@ -17,6 +19,10 @@
 use std::process::ExitCode;
 
 use std::io::Write;
+
+mod recording;
+
+use recording::McapRecorder;
 
 use recorder::join::{JoinCounters, Joiner, Part};
 use recorder::rotate::{RotatingTrace, Rotation};
@@ -49,6 +55,8 @@ struct Run {
 #[derive(Deserialize)]
 struct Cfg {
     run: Run,
+    #[serde(default)]
+    record: recorder::recording::RecordConfig,
 }
 
 impl Run {
@@ -82,6 +90,8 @@ struct RecorderCounters {
     rejected: Rejected,
     /// Operator answers written to `operator.jsonl`.
     operator_answers: u64,
+    /// The MCAP recording.
+    recording: recording::RecordingCounters,
 }
 
 #[derive(Debug, Default, Serialize)]
@@ -198,6 +208,8 @@ struct Recorder {
     timers: StageTimers,
     /// Receive errors, all inputs.
     receive_errors: u64,
+    /// `run.mcap`.
+    mcap: McapRecorder,
 }
 
 impl Recorder {
@@ -217,6 +229,7 @@ impl Recorder {
         // goes on with the trace of the earlier instance.
         let cfg: Cfg = proc.config()?;
         let writer = RotatingTrace::open(dir, cfg.run.rotation())?;
+        let mcap = McapRecorder::open(dir, node, &cfg.record, proc.launch_text(), proc.prefix())?;
         let operator = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -234,6 +247,7 @@ impl Recorder {
             operator_answers: 0,
             timers: StageTimers::new()?,
             receive_errors: 0,
+            mcap,
         })
     }
 
@@ -270,6 +284,8 @@ impl Recorder {
             n += self.drain(i)?;
         }
         n += self.drain_operator()?;
+        n += self.mcap.drain_extra();
+        self.mcap.write_batch();
         Ok(n)
     }
 
@@ -278,7 +294,9 @@ impl Recorder {
     /// `operator.jsonl`, flushed at once: they are rare and each matters.
     fn drain_operator(&mut self) -> anyhow::Result<usize> {
         let mut lines: Vec<serde_json::Value> = Vec::new();
+        let mcap = &mut self.mcap;
         let n = self.status.drain_each(|s| {
+            mcap.note(s);
             if s.command_seq != 0 && s.validate(&Ranges::default()).is_ok() {
                 lines.push(answer_json(&s));
             }
@@ -310,18 +328,25 @@ impl Recorder {
             }
         };
         let (gates, joiner, timers) = (&mut self.gates, &mut self.joiner, &mut self.timers);
+        let mcap = &mut self.mcap;
         let now = t0;
+        // every sample received goes into the recording, as it was
+        // published; the trace has those that pass the gate
         let n = match i {
-            0 => self
-                .truth
-                .drain_each(|s| gates[0].take(s, now, |s| emit(joiner.push(Part::Truth(s))))),
-            1 => self
-                .est
-                .drain_each(|s| gates[1].take(s, now, |s| emit(joiner.push(Part::Est(s))))),
-            2 => self
-                .torque
-                .drain_each(|s| gates[2].take(s, now, |s| emit(joiner.push(Part::Torque(s))))),
+            0 => self.truth.drain_each(|s| {
+                mcap.note(s);
+                gates[0].take(s, now, |s| emit(joiner.push(Part::Truth(s))))
+            }),
+            1 => self.est.drain_each(|s| {
+                mcap.note(s);
+                gates[1].take(s, now, |s| emit(joiner.push(Part::Est(s))))
+            }),
+            2 => self.torque.drain_each(|s| {
+                mcap.note(s);
+                gates[2].take(s, now, |s| emit(joiner.push(Part::Torque(s))))
+            }),
             _ => self.cmd.drain_each(|s| {
+                mcap.note(s);
                 gates[3].take(s, now, |s| {
                     timers.record(
                         StageTimers::INPUT_AGE,
@@ -364,7 +389,9 @@ impl Recorder {
             status,
             mut operator,
             operator_answers,
+            mcap,
         } = self;
+        let recording = mcap.finish();
         operator.flush()?;
         drop(status);
         let join = joiner.finish();
@@ -392,6 +419,7 @@ impl Recorder {
                 cmd: gates[3].rejected,
             },
             operator_answers,
+            recording,
         };
         let rows = writer.finish();
         proc.write_histograms(&timers)?;

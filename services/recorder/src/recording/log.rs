@@ -92,3 +92,63 @@ pub struct LogLine {
     pub name: String,
     pub message: String,
 }
+
+/// `s` without its ANSI colour sequences.
+pub fn strip_ansi(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    let mut it = s.chars().peekable();
+    while let Some(c) = it.next() {
+        if c == '\x1b' {
+            if it.peek() == Some(&'[') {
+                it.next();
+                for d in it.by_ref() {
+                    if d.is_ascii_alphabetic() {
+                        break;
+                    }
+                }
+            }
+            continue;
+        }
+        out.push(c);
+    }
+    out
+}
+
+/// A line of a process's log (`tracing`'s format: an RFC 3339 time, the
+/// level, the rest) as (time in ns since the Unix epoch, if it has one,
+/// level, message).
+pub fn parse_line(line: &str) -> (Option<u64>, LogLevel, String) {
+    let line = strip_ansi(line);
+    let level = LogLevel::of_line(&line);
+    let first = line.split_whitespace().next().unwrap_or("");
+    let t = humantime::parse_rfc3339_weak(first)
+        .ok()
+        .and_then(|st| st.duration_since(std::time::UNIX_EPOCH).ok())
+        .map(|d| d.as_nanos() as u64);
+    let rest = match t {
+        Some(_) => line[line.find(first).map_or(0, |i| i + first.len())..].trim(),
+        None => line.trim(),
+    };
+    // the level word is the field `level` already
+    let msg = match rest.split_once(char::is_whitespace) {
+        Some((w, m)) if matches!(w, "ERROR" | "WARN" | "INFO" | "DEBUG" | "TRACE") => m.trim(),
+        _ => rest,
+    };
+    (t, level, msg.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_tracing_line_gives_its_time_level_and_message() {
+        let (t, l, m) =
+            parse_line("\x1b[2m2026-12-17T04:10:11.250000Z\x1b[0m \x1b[33m WARN\x1b[0m stillwater_sensor: stale");
+        assert_eq!(l, LogLevel::Warning);
+        assert_eq!(t, Some(1_797_480_611_250_000_000));
+        assert_eq!(m, "stillwater_sensor: stale");
+        let (t, l, _) = parse_line("stillwater-sensor: error: boom");
+        assert_eq!((t, l), (None, LogLevel::Error));
+    }
+}

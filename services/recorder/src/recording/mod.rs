@@ -53,7 +53,10 @@ pub fn context(
             "clock".into(),
             pairs(&[
                 ("header_clock", clock.header_clock.to_string()),
-                ("unix_minus_header_ns", clock.unix_minus_header_ns.to_string()),
+                (
+                    "unix_minus_header_ns",
+                    clock.unix_minus_header_ns.to_string(),
+                ),
             ]),
         ),
         (
@@ -134,11 +137,17 @@ impl RecordConfig {
             return Err(("record.flush_s", "must be in [0.1, 60] s"));
         }
         if self.segment_mb > 1 << 20 {
-            return Err(("record.segment_mb", "must be at most 1048576 MB (0: no limit)"));
+            return Err((
+                "record.segment_mb",
+                "must be at most 1048576 MB (0: no limit)",
+            ));
         }
         let s = self.segment_s;
         if !(s.is_finite() && (s == 0.0 || (10.0..=86_400.0).contains(&s))) {
-            return Err(("record.segment_s", "must be 0 (no limit) or in [10, 86400] s"));
+            return Err((
+                "record.segment_s",
+                "must be 0 (no limit) or in [10, 86400] s",
+            ));
         }
         Ok(())
     }

@@ -418,25 +418,81 @@ pub fn cmd_bench(a: &BenchArgs) -> anyhow::Result<i32> {
     Ok(if ok { 0 } else { 1 })
 }
 
-/// `stillwater report DIR`.
-pub fn cmd_report(a: &ReportArgs) -> anyhow::Result<i32> {
-    let r = report::read(&a.dir)?;
-    let title = match r.tracking.get("scenario").and_then(|v| v.as_str()) {
-        Some(s) => format!(
-            "run {s} / {}",
-            r.tracking
-                .get("controller")
-                .and_then(|v| v.as_str())
-                .unwrap_or("?")
-        ),
-        None => "run".to_string(),
+/// The launch configuration of the run in `dir`: its `launch.toml`, else
+/// the one its recording holds.
+fn run_config(dir: &Path) -> anyhow::Result<LaunchConfig> {
+    let path = dir.join("launch.toml");
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(_) => {
+            let files = recorder::recording::write::files(dir);
+            let Some(first) = files.first() else {
+                anyhow::bail!(
+                    "{}: no launch.toml and no recording: not a run directory",
+                    dir.display()
+                );
+            };
+            let rec = recorder::recording::read::read_file(first, &[])?;
+            rec.metadata
+                .get("launch")
+                .and_then(|m| m.get("toml"))
+                .cloned()
+                .with_context(|| format!("{}: no launch metadata", first.display()))?
+        }
     };
-    let (files, warns) = report::render_plots(&a.dir, &title);
-    print!("{}", report::table(&r));
-    for w in &r.warnings {
-        println!("WARNING: {w}");
+    LaunchConfig::load(Some((path.as_path(), &text)), &[])
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// `stillwater report DIR`: the run's table and plots again, the tracking
+/// figures computed afresh from its recording (or `trace.csv`). A run
+/// without `report.json` (its supervisor did not finish) or a lockstep
+/// run is reported from what it left.
+pub fn cmd_report(a: &ReportArgs) -> anyhow::Result<i32> {
+    let cfg = run_config(&a.dir)?;
+    let title = format!(
+        "run {} / {}",
+        cfg.reference.scenario.name(),
+        cfg.controller.kind.name()
+    );
+    let until_stopped = cfg.run.until_stopped;
+    let mut warnings = Vec::new();
+    let tracking = report::tracking(&a.dir, &cfg, &mut warnings);
+    if a.dir.join("report.json").exists() {
+        let mut r = report::read(&a.dir)?;
+        if !tracking.is_null() {
+            r.tracking = tracking;
+        }
+        print!("{}", report::table(&r));
+        warnings.extend(r.warnings.iter().cloned());
+    } else if a.dir.join("metrics.json").exists() {
+        // a lockstep run: its metrics from its rows
+        let l = launch_report::rows::load(&a.dir, false).map_err(|e| anyhow::anyhow!(e))?;
+        let m = metrics::of_launch(&l.rows, &cfg, cfg.run.duration_s, l.rows.len() as u64);
+        print!("{}", metrics::summary_table(&m));
+        for w in l.damage.iter() {
+            println!("WARNING: recording not read whole: {w}");
+        }
+        let files = plots::plot_run(&l.rows, &a.dir, &cfg.reference.scenario.name())?;
+        println!("wrote {} plots into {}", files.len(), a.dir.display());
+        return Ok(0);
+    } else {
+        warnings.push(format!(
+            "{}: no report.json (the run did not finish): the report of what it left",
+            a.dir.display()
+        ));
+        let r = report::collect(
+            &a.dir,
+            &cfg,
+            "",
+            &std::collections::BTreeMap::new(),
+            warnings,
+        );
+        print!("{}", report::table(&r));
+        warnings = r.warnings;
     }
-    for w in warns {
+    let (files, warns) = report::render_plots(&a.dir, &title, until_stopped);
+    for w in warnings.iter().chain(&warns) {
         println!("WARNING: {w}");
     }
     println!("wrote {} plots into {}", files.len(), a.dir.display());

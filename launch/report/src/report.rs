@@ -19,7 +19,7 @@ mod hgrm;
 mod render;
 mod table;
 
-pub use collect::{collect, read_hist_json};
+pub use collect::{collect, read_hist_json, tracking};
 pub use hgrm::{buckets_from_hgrm, parse_hgrm, percentile_curve, read_hgrm, HgrmRow};
 pub use render::render_plots;
 pub use table::table;

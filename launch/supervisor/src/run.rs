@@ -354,9 +354,10 @@ fn remove_prefix(prefix: &str, warnings: &mut Vec<String>) {
 /// The faults' peak and recovery figures from the trace, into the report.
 fn add_fault_figures(report: &mut Report, dir: &Path, mut faults: Vec<FaultRecord>) {
     if !faults.is_empty() {
-        if let Ok(rows) = recorder::trace::read_trace(&dir.join("trace.csv")) {
+        // the whole run's rows: a fault may lie before the newest file
+        if let Ok(l) = launch_report::rows::load(dir, false) {
             report.fault_steady_bound_deg =
-                Some(launch_report::faults::analyse(&rows, &mut faults));
+                Some(launch_report::faults::analyse(&l.rows, &mut faults));
         }
     }
     report.faults = faults;
@@ -369,7 +370,7 @@ fn plots(cfg: &LaunchConfig, dir: &Path) -> Vec<PathBuf> {
         cfg.reference.scenario.name(),
         cfg.controller.kind.name()
     );
-    let (files, w) = report::render_plots(dir, &title);
+    let (files, w) = report::render_plots(dir, &title, cfg.run.until_stopped);
     for line in w {
         tracing::warn!("{line}");
     }

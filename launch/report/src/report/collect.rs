@@ -9,7 +9,6 @@ use runtime::rt::RtReport;
 use runtime::timing::Summary;
 
 use launch_config::LaunchConfig;
-use recorder::trace;
 
 use super::{all_processes, ProcessExit, Report, RtEntry, RECORDER};
 use crate::metrics;
@@ -128,12 +127,17 @@ fn rt_entry(dir: &Path, cfg: &LaunchConfig, name: &str, warnings: &mut Vec<Strin
     }
 }
 
-/// The tracking metrics of `trace.csv` as JSON (`null`, with a warning, if
-/// the trace cannot be read).
-fn tracking(dir: &Path, cfg: &LaunchConfig, warnings: &mut Vec<String>) -> serde_json::Value {
-    match trace::read_trace(&dir.join("trace.csv")) {
-        Ok(rows) => {
-            // a run until stopped: the rows of its current trace segment
+/// The tracking metrics of the run's rows ([`crate::rows::load`]: the
+/// recording, else `trace.csv`) as JSON (`null`, with a warning, if there
+/// are none to read).
+pub fn tracking(dir: &Path, cfg: &LaunchConfig, warnings: &mut Vec<String>) -> serde_json::Value {
+    match crate::rows::load(dir, cfg.run.until_stopped) {
+        Ok(loaded) => {
+            for d in &loaded.damage {
+                warnings.push(format!("recording not read whole: {d}"));
+            }
+            let rows = loaded.rows;
+            // a run until stopped: the rows of its newest file
             let duration = if cfg.run.until_stopped {
                 rows.last().map_or(0.0, |r| r.t_s) - rows.first().map_or(0.0, |r| r.t_s)
             } else {

@@ -4,8 +4,6 @@
 
 use std::path::{Path, PathBuf};
 
-use recorder::trace;
-
 use super::all_processes;
 use super::hgrm::{buckets_from_hgrm, percentile_curve, read_hgrm};
 use crate::plots;
@@ -30,14 +28,15 @@ impl Rendered {
 /// Renders the plots of a run directory: latency percentile curves
 /// (`latency_e2e.svg`, `latency_input_age.svg`, `latency_compute.svg`), the
 /// tick-jitter histogram (`tick_jitter_hist.svg`) and the tracking plots of
-/// `stillwater sim` from `trace.csv`. Missing inputs are skipped with a
-/// message in the returned warnings.
-pub fn render_plots(dir: &Path, title: &str) -> (Vec<PathBuf>, Vec<String>) {
+/// `stillwater sim` from the run's rows ([`crate::rows::load`]: the
+/// recording, else `trace.csv`; a run `until_stopped`, its newest file).
+/// Missing inputs are skipped with a message in the returned warnings.
+pub fn render_plots(dir: &Path, title: &str, until_stopped: bool) -> (Vec<PathBuf>, Vec<String>) {
     let mut r = Rendered::default();
     e2e_plot(&mut r, dir, title);
     stage_plots(&mut r, dir, title);
     tick_jitter_hist(&mut r, dir, title);
-    tracking_plots(&mut r, dir, title);
+    tracking_plots(&mut r, dir, title, until_stopped);
     (r.files, r.warnings)
 }
 
@@ -105,14 +104,16 @@ fn tick_jitter_hist(r: &mut Rendered, dir: &Path, title: &str) {
     }
 }
 
-/// The tracking plots of `trace.csv` ([`plots::plot_run`]).
-fn tracking_plots(r: &mut Rendered, dir: &Path, title: &str) {
-    match trace::read_trace(&dir.join("trace.csv")) {
-        Ok(rows) if !rows.is_empty() => match plots::plot_run(&rows, dir, title) {
+/// The tracking plots of the run's rows ([`plots::plot_run`]).
+fn tracking_plots(r: &mut Rendered, dir: &Path, title: &str, until_stopped: bool) {
+    match crate::rows::load(dir, until_stopped) {
+        Ok(l) if !l.rows.is_empty() => match plots::plot_run(&l.rows, dir, title) {
             Ok(v) => r.files.extend(v),
             Err(e) => r.warnings.push(format!("tracking plots: {e}")),
         },
-        Ok(_) => r.warnings.push("tracking plots: trace.csv is empty".into()),
+        Ok(l) => r
+            .warnings
+            .push(format!("tracking plots: no complete cycle in {}", l.source)),
         Err(e) => r.warnings.push(format!("tracking plots: {e}")),
     }
 }

@@ -8,11 +8,13 @@
 
 pub mod log;
 pub mod read;
+pub mod rows;
 pub mod schema;
 pub mod write;
 
 pub use log::{LogLevel, LogLine};
 pub use read::{read_dir, Rec, Recording};
+pub use rows::trace_rows;
 pub use schema::{Channel, Recorded};
 pub use write::{RunWriter, WriteSettings};
 

@@ -36,6 +36,9 @@ pub enum Command {
     Run(RunArgs),
     /// Print the table of a finished run directory and render its plots again.
     Report(ReportArgs),
+    /// Replay a run's recording through the stages again (lockstep, the
+    /// same stage code) and compare every sample with the recorded one.
+    Replay(crate::replay::ReplayArgs),
     /// Benchmark the stack's end-to-end latency against a raw iceoryx2
     /// chain of the same hops and the scheduling floor, one after the
     /// other with the same placement and priorities; write DIR/bench.json.
@@ -573,6 +576,7 @@ pub fn main_with(cli: Cli) -> anyhow::Result<i32> {
         Command::Sim(a) => cmd_sim(&a),
         Command::Run(a) => cmd_run(&a),
         Command::Report(a) => cmd_report(&a),
+        Command::Replay(a) => crate::replay::cmd_replay(&a),
         Command::Bench(a) => cmd_bench(&a),
         Command::Inject(a) => cmd_inject(&a),
         Command::Cmd(a) => crate::operate::cmd_cmd(&a),

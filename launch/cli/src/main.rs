@@ -5,6 +5,7 @@ use clap::Parser;
 mod cli;
 mod operate;
 mod progress;
+mod replay;
 
 fn main() {
     tracing_subscriber::fmt()

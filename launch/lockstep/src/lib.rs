@@ -21,6 +21,37 @@ use recorder::trace::TraceRow;
 
 pub mod calibrate;
 
+/// Each stage of `cfg` as its process builds it, with `epoch`.
+pub mod build {
+    use super::*;
+
+    pub fn sensor(cfg: &LaunchConfig, epoch: u32) -> anyhow::Result<SensorStage> {
+        Ok(SensorStage::new(&cfg.sensor, &cfg.sensors, epoch)?)
+    }
+
+    pub fn estimator(cfg: &LaunchConfig, epoch: u32) -> anyhow::Result<EstimatorStage> {
+        Ok(
+            EstimatorStage::new(&cfg.estimator, &cfg.platform, &cfg.sensors, epoch)?
+                .with_calibration(cfg.sensor.for_specs(&cfg.sensors).imu_offsets()),
+        )
+    }
+
+    pub fn controller(cfg: &LaunchConfig, epoch: u32) -> anyhow::Result<ControllerStage> {
+        Ok(ControllerStage::with_operator(
+            &cfg.controller,
+            &cfg.reference,
+            &cfg.operator,
+            cfg.expected_disturbance(),
+            &cfg.platform,
+            epoch,
+        )?)
+    }
+
+    pub fn allocator(cfg: &LaunchConfig, epoch: u32) -> anyhow::Result<AllocatorStage> {
+        Ok(AllocatorStage::new(&cfg.allocator, &cfg.platform, epoch)?)
+    }
+}
+
 /// Every sample of `s` into the recording `w`, each logged and published
 /// at its stamp on `clock` (in lockstep every stamp is the cycle's time).
 pub fn record(
@@ -85,18 +116,10 @@ impl Chain {
         let epoch = 1;
         Ok(Chain {
             hw: SimHardware::new(&cfg.hardware(), epoch)?,
-            sensor: SensorStage::new(&cfg.sensor, &cfg.sensors, epoch)?,
-            estimator: EstimatorStage::new(&cfg.estimator, &cfg.platform, &cfg.sensors, epoch)?
-                .with_calibration(cfg.sensor.for_specs(&cfg.sensors).imu_offsets()),
-            controller: ControllerStage::with_operator(
-                &cfg.controller,
-                &cfg.reference,
-                &cfg.operator,
-                cfg.expected_disturbance(),
-                &cfg.platform,
-                epoch,
-            )?,
-            allocator: AllocatorStage::new(&cfg.allocator, &cfg.platform, epoch)?,
+            sensor: build::sensor(cfg, epoch)?,
+            estimator: build::estimator(cfg, epoch)?,
+            controller: build::controller(cfg, epoch)?,
+            allocator: build::allocator(cfg, epoch)?,
             delay_ns: u64::from(cfg.sim.command_delay_us) * 1000,
         })
     }

@@ -234,6 +234,150 @@ pub fn decode<T: Recorded>(data: &[u8]) -> Result<T, DecodeError> {
     Ok(bytemuck::pod_read_unaligned(&data[4..]))
 }
 
+/// A primitive of a schema.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Prim {
+    F64,
+    U64,
+    U32,
+}
+
+impl Prim {
+    fn size(self) -> usize {
+        match self {
+            Prim::F64 | Prim::U64 => 8,
+            Prim::U32 => 4,
+        }
+    }
+}
+
+/// One field of a sample as its schema lays it out.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Field {
+    /// `header.cycle`, `theta_rad`, ...
+    pub name: String,
+    /// Byte offset in the sample.
+    pub offset: usize,
+    pub prim: Prim,
+    /// Elements (1: not an array).
+    pub count: usize,
+}
+
+fn parse_fields(def: &str, prefix: &str, base: usize, out: &mut Vec<Field>) -> usize {
+    let mut off = base;
+    for line in def.lines() {
+        let line = line.split('#').next().unwrap_or("").trim();
+        let mut it = line.split_whitespace();
+        let (Some(ty), Some(name)) = (it.next(), it.next()) else {
+            continue;
+        };
+        let (base_ty, count) = match ty.split_once('[') {
+            Some((b, n)) => (b, n.trim_end_matches(']').parse::<usize>().unwrap_or(1)),
+            None => (ty, 1),
+        };
+        let prim = match base_ty {
+            "float64" => Prim::F64,
+            "uint64" => Prim::U64,
+            "uint32" => Prim::U32,
+            HEADER_TYPE => {
+                off = parse_fields(HEADER_DEF, &format!("{prefix}{name}."), off, out);
+                continue;
+            }
+            _ => continue,
+        };
+        off = off.next_multiple_of(prim.size());
+        out.push(Field {
+            name: format!("{prefix}{name}"),
+            offset: off,
+            prim,
+            count,
+        });
+        off += prim.size() * count;
+    }
+    off
+}
+
+/// The fields of `c`'s sample, in order, with their offsets: the schema
+/// read as a layout (what a reader of the schema decodes).
+pub fn fields(c: Channel) -> Vec<Field> {
+    let mut v = Vec::new();
+    parse_fields(
+        &format!("{HEADER_TYPE} header\n{}", c.definition()),
+        "",
+        0,
+        &mut v,
+    );
+    v
+}
+
+/// One element of `f` in `bytes` (a sample's), as text.
+fn element(f: &Field, bytes: &[u8], i: usize) -> (u64, String) {
+    let at = f.offset + i * f.prim.size();
+    let b = |n: usize| -> [u8; 8] {
+        let mut a = [0u8; 8];
+        a[..n].copy_from_slice(&bytes[at..at + n]);
+        a
+    };
+    match f.prim {
+        Prim::F64 => {
+            let x = f64::from_ne_bytes(b(8));
+            (x.to_bits(), format!("{x:e}"))
+        }
+        Prim::U64 => {
+            let x = u64::from_ne_bytes(b(8));
+            (x, x.to_string())
+        }
+        Prim::U32 => {
+            let x = u32::from_ne_bytes(b(4)[..4].try_into().unwrap_or([0; 4]));
+            (u64::from(x), x.to_string())
+        }
+    }
+}
+
+/// A field that differs between two samples of one channel.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct FieldDiff {
+    /// `theta_rad[1]`, `header.flags`.
+    pub field: String,
+    pub a: String,
+    pub b: String,
+}
+
+/// The first field (in layout order) whose bits differ between samples
+/// `a` and `b` of `fields`' channel, leaving out the fields named in
+/// `skip`; and how many elements differ in all.
+pub fn differences(
+    fields: &[Field],
+    a: &[u8],
+    b: &[u8],
+    skip: &[&str],
+) -> (Option<FieldDiff>, usize) {
+    let mut first = None;
+    let mut n = 0;
+    for f in fields.iter().filter(|f| !skip.contains(&f.name.as_str())) {
+        for i in 0..f.count {
+            if f.offset + (i + 1) * f.prim.size() > a.len().min(b.len()) {
+                break;
+            }
+            let (x, xs) = element(f, a, i);
+            let (y, ys) = element(f, b, i);
+            if x != y {
+                n += 1;
+                first.get_or_insert_with(|| FieldDiff {
+                    field: if f.count > 1 {
+                        format!("{}[{i}]", f.name)
+                    } else {
+                        f.name.clone()
+                    },
+                    a: xs,
+                    b: ys,
+                });
+            }
+        }
+    }
+    (first, n)
+}
+
 const RAW_DEF: &str = "\
 # /hw/raw: what the hardware reports every cycle, before calibration
 float64[3] gyro_p_rad_s      # platform IMU gyro: absolute rate of {P}, in {P}
@@ -382,6 +526,7 @@ uint64 input_age_p99_1s_ns
 #[cfg(test)]
 mod tests {
     use super::*;
+    use shared_types::Header;
 
     /// The CDR size of a `ros2msg` definition (primitives and fixed arrays
     /// of them, and the header), aligned as CDR aligns.
@@ -409,6 +554,41 @@ mod tests {
             off = off.next_multiple_of(size) + size * n;
         }
         off
+    }
+
+    #[test]
+    fn fields_are_where_the_struct_has_them() {
+        let f = fields(Channel::Est);
+        let at = |n: &str| f.iter().find(|x| x.name == n).unwrap().offset;
+        assert_eq!(at("header.cycle"), core::mem::offset_of!(Header, cycle));
+        assert_eq!(at("theta_rad"), core::mem::offset_of!(EstState, theta));
+        assert_eq!(
+            at("heading_aided"),
+            core::mem::offset_of!(EstState, heading_aided)
+        );
+        let mut a = EstState::default();
+        let mut b = a;
+        b.theta[2] = 1.0;
+        b.header.stamp_ns = 5;
+        let (d, n) = differences(
+            &f,
+            bytemuck::bytes_of(&a),
+            bytemuck::bytes_of(&b),
+            &["header.stamp_ns"],
+        );
+        assert_eq!(n, 1);
+        assert_eq!(d.unwrap().field, "theta_rad[2]");
+        a.theta[2] = 1.0;
+        assert_eq!(
+            differences(
+                &f,
+                bytemuck::bytes_of(&a),
+                bytemuck::bytes_of(&b),
+                &["header.stamp_ns"]
+            )
+            .1,
+            0
+        );
     }
 
     #[test]

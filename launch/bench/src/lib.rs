@@ -57,6 +57,9 @@ pub struct BenchOpts {
     pub out: PathBuf,
     /// Where the binaries are; `None`: [`supervisor::bin_dir`].
     pub bin_dir: Option<PathBuf>,
+    /// Run the stack a second time without the MCAP recording, and
+    /// compare (`recording` in bench.json).
+    pub compare_recording: bool,
 }
 
 fn bins(opts: &BenchOpts) -> anyhow::Result<PathBuf> {
@@ -124,6 +127,11 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
     let raw_counters = read_counters(&raw_dir, "raw-clock");
     let stages = stage_rows(&stack_dir, &raw_dir);
     let p50 = ratio(e2e, raw, |s| s.p50);
+    let recording = if opts.compare_recording {
+        Some(compare_recording(&cfg, &bins, &out, &stack_dir, e2e, &mut warnings)?)
+    } else {
+        None
+    };
     let result = BenchResult {
         cycles: opts.cycles,
         placement: opts.placement,
@@ -150,6 +158,7 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
         memory,
         allocations,
         stages,
+        recording,
         warnings,
     };
     std::fs::write(
@@ -158,6 +167,55 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
     )?;
     plot_percentiles(opts, &out, [&stack_dir, &raw_dir, &floor_dir]);
     Ok(result)
+}
+
+/// The recorder's CPU share of one CPU (`recorder.counters.json`).
+fn recorder_cpu_share(dir: &Path) -> Option<f64> {
+    let c = read_counters(dir, "recorder")?;
+    let cpu = c.get("cpu_s")?.as_f64()?;
+    let wall = c.get("wall_s")?.as_f64()?;
+    (wall > 0.0).then(|| cpu / wall)
+}
+
+/// The stack once more, its recorder writing no `run.mcap`: the e2e
+/// latency and the recorder's CPU with the recording and without.
+fn compare_recording(
+    cfg: &LaunchConfig,
+    bins: &Path,
+    out: &Path,
+    stack_dir: &Path,
+    e2e_on: Option<runtime::timing::Summary>,
+    warnings: &mut Vec<String>,
+) -> anyhow::Result<result::RecordingAb> {
+    let mut off = cfg.clone();
+    off.record.mcap = false;
+    let dir = out.join("stack-no-mcap");
+    eprintln!(
+        "bench 4/4: the stack without the MCAP recording, {} cycles",
+        off.cycles()
+    );
+    let outcome = supervisor::run(
+        &off,
+        &supervisor::RunOpts {
+            out: dir.clone(),
+            bin_dir: Some(bins.to_path_buf()),
+            plots: false,
+        },
+    )?;
+    warnings.extend(outcome.report.warnings.iter().map(|w| format!("no-mcap run: {w}")));
+    let mcap_bytes = recorder::recording::write::files(stack_dir)
+        .iter()
+        .filter_map(|p| std::fs::metadata(p).ok())
+        .map(|m| m.len())
+        .sum();
+    Ok(result::RecordingAb {
+        e2e_on_us: e2e_on,
+        e2e_off_us: outcome.report.e2e_latency_us,
+        recorder_cpu_on: recorder_cpu_share(stack_dir),
+        recorder_cpu_off: recorder_cpu_share(&dir),
+        mcap_bytes,
+        deadline_misses_off: outcome.report.deadline_misses,
+    })
 }
 
 /// The launch configuration of the three runs: the placement, SCHED_OTHER

@@ -80,8 +80,28 @@ pub struct BenchResult {
     pub allocations: BTreeMap<String, serde_json::Value>,
     /// Per-stage histograms, stack and raw chain.
     pub stages: Vec<StageRow>,
+    /// `--compare-recording`: the stack with its MCAP recording and without.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recording: Option<RecordingAb>,
     /// What went wrong.
     pub warnings: Vec<String>,
+}
+
+/// The stack with the recorder writing `run.mcap` and without, in one
+/// sitting.
+#[derive(Debug, Clone, Serialize)]
+pub struct RecordingAb {
+    /// e2e latency with the recording (the main stack run).
+    pub e2e_on_us: Option<Summary>,
+    /// e2e latency without it (`record.mcap = false`).
+    pub e2e_off_us: Option<Summary>,
+    /// The recorder's CPU time over its wall time, each way.
+    pub recorder_cpu_on: Option<f64>,
+    pub recorder_cpu_off: Option<f64>,
+    /// Bytes of the main run's recording.
+    pub mcap_bytes: u64,
+    /// Deadline misses of the run without it (the main run's are above).
+    pub deadline_misses_off: u64,
 }
 
 pub fn hist(dir: &Path, name: &str, h: &str) -> Option<Summary> {
@@ -169,6 +189,21 @@ pub fn table(r: &BenchResult) -> String {
         r.raw_chain_deadline_misses
             .map_or("-".into(), |n| n.to_string())
     );
+    if let Some(a) = &r.recording {
+        let e = |v: Option<Summary>| {
+            v.map_or("-".to_string(), |x| format!("p50 {:.1} p99 {:.1}", x.p50, x.p99))
+        };
+        let pct = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{:.1}%", x * 100.0));
+        let _ = writeln!(
+            s,
+            "  recording: stack e2e with run.mcap {} µs, without {} µs; recorder CPU {} / {}; {:.1} MB written",
+            e(a.e2e_on_us),
+            e(a.e2e_off_us),
+            pct(a.recorder_cpu_on),
+            pct(a.recorder_cpu_off),
+            a.mcap_bytes as f64 / 1e6
+        );
+    }
     stages_and_memory(r, &mut s);
     for w in &r.warnings {
         let _ = writeln!(s, "  WARNING: {w}");

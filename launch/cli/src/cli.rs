@@ -182,6 +182,11 @@ pub struct BenchArgs {
     /// the runs in floor/, raw/, stack/.
     #[arg(long)]
     pub out: PathBuf,
+    /// Then run the stack once more without the MCAP recording
+    /// (`record.mcap = false`, into stack-no-mcap/) and compare its e2e
+    /// latency and the recorder's CPU with the main run's.
+    #[arg(long)]
+    pub compare_recording: bool,
 }
 
 #[derive(Debug, Args)]
@@ -413,6 +418,7 @@ pub fn cmd_bench(a: &BenchArgs) -> anyhow::Result<i32> {
         no_rt: a.no_rt,
         out: a.out.clone(),
         bin_dir: None,
+        compare_recording: a.compare_recording,
     };
     let r = launch_bench::run(&cfg, &opts)?;
     print!("{}", launch_bench::table(&r));

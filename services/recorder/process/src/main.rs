@@ -92,6 +92,10 @@ struct RecorderCounters {
     operator_answers: u64,
     /// The MCAP recording.
     recording: recording::RecordingCounters,
+    /// CPU time the recorder used (user + system, s) over its life
+    /// (`wall_s`): its share of one CPU is their ratio.
+    cpu_s: f64,
+    wall_s: f64,
 }
 
 #[derive(Debug, Default, Serialize)]
@@ -210,6 +214,20 @@ struct Recorder {
     receive_errors: u64,
     /// `run.mcap`.
     mcap: McapRecorder,
+    /// When it opened (CLOCK_MONOTONIC ns).
+    started_ns: u64,
+}
+
+/// The CPU time this process used so far (user + system, s).
+fn own_cpu_s() -> f64 {
+    // SAFETY: getrusage writes the struct it is given and nothing else.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: as above; `u` is a valid rusage.
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return 0.0;
+    }
+    let s = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    s(u.ru_utime) + s(u.ru_stime)
 }
 
 impl Recorder {
@@ -248,6 +266,7 @@ impl Recorder {
             timers: StageTimers::new()?,
             receive_errors: 0,
             mcap,
+            started_ns: monotonic_ns(),
         })
     }
 
@@ -390,6 +409,7 @@ impl Recorder {
             mut operator,
             operator_answers,
             mcap,
+            started_ns,
         } = self;
         let recording = mcap.finish();
         operator.flush()?;
@@ -420,6 +440,8 @@ impl Recorder {
             },
             operator_answers,
             recording,
+            cpu_s: own_cpu_s(),
+            wall_s: monotonic_ns().saturating_sub(started_ns) as f64 * 1e-9,
         };
         let rows = writer.finish();
         proc.write_histograms(&timers)?;

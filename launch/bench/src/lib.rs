@@ -128,7 +128,14 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
     let stages = stage_rows(&stack_dir, &raw_dir);
     let p50 = ratio(e2e, raw, |s| s.p50);
     let recording = if opts.compare_recording {
-        Some(compare_recording(&cfg, &bins, &out, &stack_dir, e2e, &mut warnings)?)
+        Some(compare_recording(
+            &cfg,
+            &bins,
+            &out,
+            &stack_dir,
+            e2e,
+            &mut warnings,
+        )?)
     } else {
         None
     };
@@ -202,7 +209,13 @@ fn compare_recording(
             plots: false,
         },
     )?;
-    warnings.extend(outcome.report.warnings.iter().map(|w| format!("no-mcap run: {w}")));
+    warnings.extend(
+        outcome
+            .report
+            .warnings
+            .iter()
+            .map(|w| format!("no-mcap run: {w}")),
+    );
     let mcap_bytes = recorder::recording::write::files(stack_dir)
         .iter()
         .filter_map(|p| std::fs::metadata(p).ok())

@@ -191,7 +191,9 @@ pub fn table(r: &BenchResult) -> String {
     );
     if let Some(a) = &r.recording {
         let e = |v: Option<Summary>| {
-            v.map_or("-".to_string(), |x| format!("p50 {:.1} p99 {:.1}", x.p50, x.p99))
+            v.map_or("-".to_string(), |x| {
+                format!("p50 {:.1} p99 {:.1}", x.p50, x.p99)
+            })
         };
         let pct = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{:.1}%", x * 100.0));
         let _ = writeln!(

@@ -482,7 +482,7 @@ pub fn cmd_report(a: &ReportArgs) -> anyhow::Result<i32> {
         for w in l.damage.iter() {
             println!("WARNING: recording not read whole: {w}");
         }
-        let files = plots::plot_run(&l.rows, &a.dir, &cfg.reference.scenario.name())?;
+        let files = plots::plot_run(&l.rows, &a.dir, cfg.reference.scenario.name())?;
         println!("wrote {} plots into {}", files.len(), a.dir.display());
         return Ok(0);
     } else {

@@ -128,6 +128,17 @@ pub struct Divergence {
     pub fields_differing: usize,
     /// The last restart of the process before this cycle, if any.
     pub after_restart: Option<Restart>,
+    /// The last gap of the recording before this cycle, if any.
+    pub after_gap: Option<Gap>,
+}
+
+/// Cycles the recording lacks (the recorder was down, or its buffers
+/// overflowed): the stages stepped on them in the run, the replay cannot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct Gap {
+    /// The first cycle missing.
+    pub from_cycle: u64,
+    pub cycles: u64,
 }
 
 /// A restart seen in the recording (a new epoch of a publisher).
@@ -165,6 +176,7 @@ pub struct Outcome {
     pub first: Option<Divergence>,
     pub services: BTreeMap<&'static str, ServiceFigures>,
     pub restarts: Vec<Restart>,
+    pub gaps: Vec<Gap>,
 }
 
 /// The samples one replayed cycle produced (for a recording of the replay).
@@ -278,6 +290,7 @@ struct Judge {
     first: Option<Divergence>,
     divergent_cycle: Option<u64>,
     divergent_cycles: u64,
+    last_gap: Option<Gap>,
 }
 
 impl Judge {
@@ -317,6 +330,7 @@ impl Judge {
                 replayed: d.b,
                 fields_differing: n,
                 after_restart,
+                after_gap: self.last_gap,
             });
         }
     }
@@ -339,6 +353,7 @@ impl Judge {
             replayed: format!("{upstream} produced no sample of this cycle"),
             fields_differing: 0,
             after_restart: after,
+            after_gap: self.last_gap,
         });
     }
 }
@@ -387,12 +402,24 @@ pub fn replay(
         first: None,
         divergent_cycle: None,
         divergent_cycles: 0,
+        last_gap: None,
     };
+    let mut gaps = Vec::new();
+    let mut prev: Option<u64> = None;
     let [r_sensor, r_est, r_ctrl, r_alloc] = replace.stages;
     let mut cycles = 0u64;
     let mut out = Cycle::default();
     for (&c, raw_c) in &raw.map {
         cycles += 1;
+        if let Some(p) = prev.filter(|&p| c > p + 1) {
+            let g = Gap {
+                from_cycle: p + 1,
+                cycles: c - p - 1,
+            };
+            gaps.push(g);
+            judge.last_gap = Some(g);
+        }
+        prev = Some(c);
         out.raw = Some(*raw_c);
         out.status.clear();
 
@@ -507,6 +534,7 @@ pub fn replay(
         first: judge.first,
         services: judge.services,
         restarts,
+        gaps,
     })
 }
 
@@ -537,6 +565,14 @@ impl Outcome {
                 r.process, r.cycle, r.epoch
             );
         }
+        for g in &self.gaps {
+            s += &format!(
+                "  the recording lacks cycles {}..{} ({} cycles: the recorder was down or fell behind)\n",
+                g.from_cycle,
+                g.from_cycle + g.cycles - 1,
+                g.cycles
+            );
+        }
         match &self.first {
             None => {
                 let n: u64 = self.services.values().map(|f| f.compared).sum();
@@ -550,6 +586,14 @@ impl Outcome {
                     "first divergence: cycle {} ({:.3} s), {}, {}: recorded {}, replayed {} ({} fields differ)\n",
                     d.cycle, d.t_s, d.service, d.field, d.recorded, d.replayed, d.fields_differing
                 );
+                if let Some(g) = d.after_gap {
+                    s += &format!(
+                        "  after the recording's gap at cycles {}..{}: the stages stepped on cycles the \
+                         replay does not have\n",
+                        g.from_cycle,
+                        g.from_cycle + g.cycles - 1
+                    );
+                }
                 if let Some(r) = d.after_restart {
                     s += &format!(
                         "  after {}'s restart at cycle {}: what the restarted process took over from its \

@@ -131,7 +131,7 @@ pub fn parse_line(line: &str) -> (Option<u64>, LogLevel, String) {
     };
     // the level word is the field `level` already
     let msg = match rest.split_once(char::is_whitespace) {
-        Some((w, m)) if matches!(w, "ERROR" | "WARN" | "INFO" | "DEBUG" | "TRACE") => m.trim(),
+        Some(("ERROR" | "WARN" | "INFO" | "DEBUG" | "TRACE", m)) => m.trim(),
         _ => rest,
     };
     (t, level, msg.to_string())

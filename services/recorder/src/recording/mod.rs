@@ -275,7 +275,7 @@ mod tests {
             "{dmg:?}"
         );
         let read_before = r.est.len();
-        assert!(read_before >= 1000 && read_before < 3500, "{read_before}");
+        assert!((1000..3500).contains(&read_before), "{read_before}");
         // a new writer makes it whole as run-0001.mcap and goes on
         let w = RunWriter::create(&d, WriteSettings::default(), context()).unwrap();
         w.finish().unwrap();
@@ -287,6 +287,35 @@ mod tests {
             "{:?}",
             r.logs
         );
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn damage_anywhere_is_an_answer_never_a_crash() {
+        let d = tmp("fuzz");
+        let mut w = RunWriter::create(&d, WriteSettings::default(), context()).unwrap();
+        for k in 0..2500u64 {
+            w.push(&est(k), k * 1_000_000, k * 1_000_000).unwrap();
+            w.push(&Truth::default(), k * 1_000_000, k * 1_000_000)
+                .unwrap();
+        }
+        w.finish().unwrap();
+        let good = std::fs::read(d.join(CURRENT)).unwrap();
+        let step = (good.len() / 97).max(1);
+        for at in (0..good.len()).step_by(step) {
+            for pattern in [0xffu8, 0x5a, 0x00] {
+                let mut bad = good.clone();
+                for b in &mut bad[at..(at + 12).min(good.len())] {
+                    *b = if pattern == 0 { 0 } else { *b ^ pattern };
+                }
+                std::fs::write(d.join(CURRENT), &bad).unwrap();
+                // Ok with damage named, or a refusal: both are answers
+                match read_dir(&d, &Channel::ALL) {
+                    Ok(r) => assert!(r.est.len() <= 2500),
+                    Err(e) => assert!(e.to_string().contains("run.mcap"), "{e}"),
+                }
+            }
+        }
         let _ = std::fs::remove_dir_all(&d);
     }
 

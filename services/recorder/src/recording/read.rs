@@ -11,7 +11,6 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use mcap::read::Options;
 use shared_types::{
     EstState, HeadingSample, OpCommand, OpStatus, PlantSnapshot, RawHw, SenseSample, Stats,
     TorqueCmd, Truth, WinchCmd,
@@ -66,60 +65,97 @@ pub struct ScanEnd {
 /// Walks the records of the MCAP file `bytes`, every chunk decompressed,
 /// handing `f` its metadata, each channel once (at its first record) and
 /// every message. Stops at the first damage and says where.
-pub fn scan<'b>(bytes: &'b [u8], mut f: impl FnMut(Item<'_>)) -> ScanEnd {
+pub fn scan(bytes: &[u8], mut f: impl FnMut(Item<'_>)) -> ScanEnd {
     let mut end = ScanEnd::default();
     if bytes.len() < 8 || &bytes[..8] != mcap::MAGIC {
         end.not_mcap = true;
         end.damage = Some("it does not begin with the MCAP magic bytes".into());
         return end;
     }
-    let opts = Options::IgnoreEndMagic | Options::ValidateChunkCrcs;
-    let records = match mcap::read::ChunkFlattener::new_with_options(bytes, opts) {
-        Ok(r) => r,
-        Err(e) => {
-            end.damage = Some(format!("at its start: {e}"));
-            return end;
-        }
-    };
-    let mut schemas: BTreeMap<u16, (String, String, Vec<u8>)> = BTreeMap::new();
-    let mut seen: BTreeMap<u16, ()> = BTreeMap::new();
-    let mut data_ended = false;
-    for r in records {
-        let r = match r {
-            Ok(r) => r,
-            Err(e) => {
-                if !data_ended {
-                    end.damage = Some(match end.last_log_ns {
-                        Some(t) => format!(
-                            "after {} messages, the last logged at {}: {e}",
-                            end.messages,
-                            fmt_unix_ns(t)
-                        ),
-                        None => format!("before its first message: {e}"),
-                    });
-                }
-                break;
+    // Every chunk's CRC is checked before any record in it is parsed, and
+    // no record or chunk may claim more than MAX_CHUNK_BYTES: a damaged
+    // length field cannot make the reader allocate what it says.
+    let opts = mcap::sans_io::LinearReaderOptions::default()
+        .with_skip_end_magic(true)
+        .with_prevalidate_chunk_crcs(true)
+        .with_record_length_limit(MAX_CHUNK_BYTES);
+    let mut reader = mcap::sans_io::LinearReader::new_with_options(opts);
+    let mut rest = bytes;
+    let mut st = ScanState::default();
+    while let Some(ev) = reader.next_event() {
+        let what = match ev {
+            Ok(mcap::sans_io::LinearReadEvent::ReadRequest(need)) => {
+                let n = need.min(rest.len());
+                reader.insert(n).copy_from_slice(&rest[..n]);
+                reader.notify_read(n);
+                rest = &rest[n..];
+                continue;
             }
+            Ok(mcap::sans_io::LinearReadEvent::Record { data, opcode }) => {
+                match mcap::read::parse_record(opcode, data) {
+                    Ok(r) => {
+                        st.record(r, &mut end, &mut f);
+                        continue;
+                    }
+                    Err(e) => e.to_string(),
+                }
+            }
+            Err(e) => e.to_string(),
         };
+        if !st.data_ended {
+            let read = bytes.len() - rest.len();
+            let at = format!("in its first {read} of {} bytes", bytes.len());
+            end.damage = Some(match end.last_log_ns {
+                Some(t) => format!(
+                    "after {} messages, the last logged at {}, {at}: {what}",
+                    end.messages,
+                    fmt_unix_ns(t)
+                ),
+                None => format!("before its first message, {at}: {what}"),
+            });
+        }
+        break;
+    }
+    end
+}
+
+/// The largest chunk a reader decompresses (bytes): far above what the
+/// recorder writes (`WriteSettings::chunk_bytes`), low enough that a
+/// damaged size field cannot exhaust the memory.
+const MAX_CHUNK_BYTES: usize = 1 << 30;
+
+/// What a scan has learnt of the file so far.
+#[derive(Default)]
+struct ScanState {
+    schemas: BTreeMap<u16, (String, String, Vec<u8>)>,
+    seen: BTreeMap<u16, ()>,
+    data_ended: bool,
+}
+
+impl ScanState {
+    fn record(
+        &mut self,
+        r: mcap::records::Record<'_>,
+        end: &mut ScanEnd,
+        f: &mut impl FnMut(Item<'_>),
+    ) {
         match r {
             mcap::records::Record::Schema { header, data } => {
-                schemas
+                self.schemas
                     .entry(header.id)
                     .or_insert_with(|| (header.name, header.encoding, data.into_owned()));
             }
-            mcap::records::Record::Channel(c) => {
-                if seen.insert(c.id, ()).is_none() {
-                    let (schema_name, schema_encoding, schema_data) =
-                        schemas.get(&c.schema_id).cloned().unwrap_or_default();
-                    f(Item::Channel(ChannelInfo {
-                        id: c.id,
-                        topic: c.topic,
-                        message_encoding: c.message_encoding,
-                        schema_name,
-                        schema_encoding,
-                        schema_data,
-                    }));
-                }
+            mcap::records::Record::Channel(c) if self.seen.insert(c.id, ()).is_none() => {
+                let (schema_name, schema_encoding, schema_data) =
+                    self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                f(Item::Channel(ChannelInfo {
+                    id: c.id,
+                    topic: c.topic,
+                    message_encoding: c.message_encoding,
+                    schema_name,
+                    schema_encoding,
+                    schema_data,
+                }));
             }
             mcap::records::Record::Message { header, data } => {
                 end.messages += 1;
@@ -132,14 +168,13 @@ pub fn scan<'b>(bytes: &'b [u8], mut f: impl FnMut(Item<'_>)) -> ScanEnd {
                     data: &data,
                 }));
             }
-            mcap::records::Record::Metadata(m) if !data_ended => {
+            mcap::records::Record::Metadata(m) if !self.data_ended => {
                 f(Item::Metadata(m.name, m.metadata))
             }
-            mcap::records::Record::DataEnd(_) => data_ended = true,
+            mcap::records::Record::DataEnd(_) => self.data_ended = true,
             _ => {}
         }
     }
-    end
 }
 
 /// `t` (ns since the Unix epoch) as RFC 3339 UTC.

@@ -175,7 +175,21 @@ pub const PROCESSES: &[ProcessSpec] = &[
         name: RECORDER,
         code: 6,
         role: Role::Observer,
-        inputs: &[HW_TRUTH, EST_STATE, CTRL_TORQUE, HW_WINCH_CMD, OP_STATUS],
+        // the join's four and the operator's answers; the recording takes
+        // every other service too
+        inputs: &[
+            HW_TRUTH,
+            EST_STATE,
+            CTRL_TORQUE,
+            HW_WINCH_CMD,
+            OP_STATUS,
+            HW_RAW,
+            HW_HEADING,
+            SENSE_SAMPLE,
+            HW_STATE,
+            OP_COMMAND,
+            DIAG_STATS,
+        ],
         outputs: &[],
         start_order: 0,
         placement: DefaultPlacement {

@@ -20,7 +20,7 @@ use shared_types::{Truth, FLAG_BRAKED};
 use stillwater_tests::fault_trace;
 use stillwater_tests::steady::{self, assert_tensions_within_range};
 use stillwater_tests::{
-    bin, fresh_dir, json, run_prefix, run_with_timeout, shm_left, spawn_run, wait_for,
+    bin, describe, fresh_dir, json, run_prefix, run_with_timeout, shm_left, spawn_run, wait_for,
 };
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -59,15 +59,6 @@ fn run(
     cmd.arg("--out").arg(&out);
     let o = run_with_timeout(&mut cmd, Duration::from_secs(u64::from(duration_s) + 90));
     (out, o)
-}
-
-fn describe(o: &Output) -> String {
-    format!(
-        "exit {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
 }
 
 /// The bounds of a fault's excursion: about twice the worst figure of its

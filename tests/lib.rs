@@ -61,6 +61,16 @@ pub fn run_with_timeout(cmd: &mut Command, timeout: Duration) -> Output {
     }
 }
 
+/// A finished command's exit status, stdout and stderr, for a message.
+pub fn describe(o: &Output) -> String {
+    format!(
+        "exit {:?}\nstdout:\n{}\nstderr:\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
 /// A fresh, empty directory under the system temp dir, unique to this test.
 /// The directories of earlier runs of the same tag whose test process has
 /// ended are removed first, so that what a run leaves for inspection (the

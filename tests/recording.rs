@@ -13,7 +13,7 @@ use std::sync::Mutex;
 use std::time::Duration;
 
 use recorder::trace::read_trace;
-use stillwater_tests::{bin, fresh_dir, json, run_with_timeout, shm_left};
+use stillwater_tests::{bin, describe, fresh_dir, json, run_with_timeout, shm_left};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
@@ -150,15 +150,6 @@ fn log_lines(f: &FileChannels) -> Vec<String> {
                 .collect()
         })
         .unwrap_or_default()
-}
-
-fn describe(o: &Output) -> String {
-    format!(
-        "exit {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
 }
 
 fn stillwater(args: &[&str], timeout_s: u64) -> Output {

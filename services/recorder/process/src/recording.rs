@@ -112,6 +112,21 @@ struct LogTail {
     offsets: BTreeMap<PathBuf, u64>,
 }
 
+/// What `path` holds from `*off` on (from 0 again if the file is shorter
+/// than that: it was started anew); `None` if it cannot be read.
+fn read_from(path: &Path, off: &mut u64) -> Option<Vec<u8>> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = std::fs::File::open(path).ok()?;
+    let len = f.metadata().ok()?.len();
+    if len < *off {
+        *off = 0;
+    }
+    f.seek(SeekFrom::Start(*off)).ok()?;
+    let mut v = Vec::with_capacity((len - *off) as usize);
+    f.read_to_end(&mut v).ok()?;
+    Some(v)
+}
+
 /// Where the recording stands, for `recorder.counters.json`.
 #[derive(Debug, Default, serde::Serialize)]
 pub struct RecordingCounters {
@@ -394,14 +409,10 @@ impl McapRecorder {
             let name = p
                 .file_stem()
                 .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
-            let Ok(bytes) = std::fs::read(&p) else {
+            let off = self.tail.offsets.entry(p.clone()).or_insert(0);
+            let Some(new) = read_from(&p, off) else {
                 continue;
             };
-            let off = self.tail.offsets.entry(p.clone()).or_insert(0);
-            if (bytes.len() as u64) < *off {
-                *off = 0; // the file was started again
-            }
-            let new = &bytes[*off as usize..];
             let Some(end) = new.iter().rposition(|&b| b == b'\n') else {
                 continue;
             };

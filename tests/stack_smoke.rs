@@ -203,3 +203,40 @@ fn five_processes_run_a_two_second_scenario() {
     assert!(left.is_empty(), "left in /dev/shm: {left:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The benchmark's chain floor: the five processes pass every cycle on by
+/// futex (each relay one hop per cycle, the clock each cycle back) and
+/// remove their shared file.
+#[test]
+fn the_chain_floor_passes_every_cycle_through_five_processes() {
+    let dir = fresh_dir("chain-floor");
+    let cfg = launch_config::LaunchConfig::default();
+    let bin_dir = stillwater_tests::bin_dir();
+    let warnings = launch_bench::baselines::run_futex_chain(
+        &bin_dir.join(launch_bench::RAW_HOP_BIN),
+        &dir,
+        &cfg,
+        500,
+    )
+    .expect("the chain floor runs");
+    assert!(warnings.is_empty(), "{warnings:?}");
+    let clock = stillwater_tests::json(&dir.join("raw-futex-clock.counters.json"));
+    assert_eq!(clock["cycles"], 500, "{clock}");
+    // every cycle that came back came through all four
+    let back = 500 - clock["missing_commands"].as_u64().unwrap();
+    assert!(back >= 450, "{clock}");
+    for r in ["sensor", "estimator", "controller", "allocator"] {
+        let c = stillwater_tests::json(&dir.join(format!("raw-futex-{r}.counters.json")));
+        let n = c["cycles"].as_u64().unwrap();
+        assert!((back..=500).contains(&n), "{r}: {c}");
+        let h = stillwater_tests::json(&dir.join(format!("raw-futex-{r}.hist.json")));
+        assert!(h["hop"]["count"].as_u64().unwrap() >= back, "{r}: {h}");
+    }
+    let left: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with("futex-chain"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}

@@ -1,6 +1,7 @@
-//! The two baselines of the benchmark, run with `stillwater-raw-hop` as
-//! children of the supervisor's kind ([`Proc`]): the timer wake-up floor and
-//! the raw iceoryx2 chain of the stack's hops.
+//! The three baselines of the benchmark, run with `stillwater-raw-hop` as
+//! children of the supervisor's kind ([`Proc`]): the timer wake-up floor,
+//! the chain floor (the stack's hops by futex, [`crate::futex`]) and the
+//! raw iceoryx2 chain of the stack's hops.
 
 use std::path::Path;
 use std::process::Command;
@@ -103,6 +104,78 @@ fn run_raw_to_end(
     );
     Ok(())
 }
+
+/// The chain floor: the stack's five processes (placement, priorities)
+/// passing each cycle on by futex; returns warnings.
+pub fn run_futex_chain(
+    bin: &Path,
+    dir: &Path,
+    cfg: &LaunchConfig,
+    cycles: u64,
+) -> anyhow::Result<Vec<String>> {
+    std::fs::create_dir_all(dir)?;
+    let prefix = supervisor::new_prefix();
+    let file = std::path::PathBuf::from(format!("/dev/shm/{prefix}futex-chain"));
+    crate::futex::create(&file)?;
+    let file_arg = format!("--futex-file={}", file.display());
+    let mut relays: Vec<Proc> = Vec::new();
+    let mut result = Ok(());
+    let stages = topology::control_path().filter(|p| p.role == topology::Role::Stage);
+    for (name, role) in stages.map(|p| p.name).zip(FUTEX_RELAYS) {
+        let s = cfg.processes.get(name).cloned().unwrap_or_default();
+        let mut extra = raw_args(&s);
+        extra.push(file_arg.clone());
+        match spawn_raw(bin, dir, role, &prefix, &extra) {
+            Ok(mut c) => {
+                let r = c
+                    .wait_file(
+                        &dir.join(format!("raw-{role}.ready")),
+                        supervisor::READY_TIMEOUT,
+                    )
+                    .map_err(stop_to_error);
+                relays.push(c);
+                if let Err(e) = r {
+                    result = Err(e);
+                    break;
+                }
+            }
+            Err(e) => {
+                result = Err(e);
+                break;
+            }
+        }
+    }
+    if result.is_ok() {
+        let hw = cfg.processes.hardware();
+        let mut extra = raw_args(hw);
+        extra.push(format!("--cycles={cycles}"));
+        extra.push(format!("--deadline-us={}", hw.deadline_us));
+        extra.push(file_arg.clone());
+        result = run_raw_to_end(bin, dir, "futex-clock", &prefix, &extra, cycles);
+    }
+    for c in &relays {
+        c.signal(Signal::SIGTERM);
+    }
+    for c in relays.iter_mut() {
+        c.stop();
+    }
+    let mut warnings = Vec::new();
+    if let Err(e) = std::fs::remove_file(&file) {
+        warnings.push(format!(
+            "chain floor: cannot remove {}: {e}",
+            file.display()
+        ));
+    }
+    result.map(|()| warnings)
+}
+
+/// The chain floor's stages, in the order of the control path.
+const FUTEX_RELAYS: [&str; 4] = [
+    "futex-sensor",
+    "futex-estimator",
+    "futex-controller",
+    "futex-allocator",
+];
 
 /// The raw chain; returns warnings.
 pub fn run_raw_chain(

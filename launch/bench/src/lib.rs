@@ -29,6 +29,7 @@ use launch_report::{plots, report};
 use launch_supervisor as supervisor;
 
 pub mod baselines;
+pub mod futex;
 pub mod machine;
 pub mod placement;
 pub mod result;
@@ -38,7 +39,7 @@ pub use machine::{machine, Machine, Memory, ProcMemory};
 pub use placement::{apply_no_rt, apply_placement, Placement};
 pub use result::{table, BenchResult, StageRow};
 
-use baselines::{run_floor, run_raw_chain};
+use baselines::{run_floor, run_futex_chain, run_raw_chain};
 use machine::sample_memory;
 use result::{
     baseline_rt_allocations, hist, ratio, read_counters, stack_rt_allocations_cpus, stage_rows,
@@ -86,18 +87,27 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
     runtime::shutdown::install();
 
     let (floor_dir, raw_dir, stack_dir) = (out.join("floor"), out.join("raw"), out.join("stack"));
+    let chain_floor_dir = out.join("chain-floor");
     let mut warnings = Vec::new();
 
-    eprintln!("bench 1/3: scheduling floor, {} cycles", opts.cycles);
+    eprintln!("bench 1/4: scheduling floor, {} cycles", opts.cycles);
     if let Err(e) = run_floor(&raw_bin, &floor_dir, &cfg, opts.cycles) {
         warnings.push(format!("{e:#}"));
     }
-    eprintln!("bench 2/3: raw iceoryx2 chain, {} cycles", opts.cycles);
+    eprintln!(
+        "bench 2/4: chain floor (the five processes by futex), {} cycles",
+        opts.cycles
+    );
+    match run_futex_chain(&raw_bin, &chain_floor_dir, &cfg, opts.cycles) {
+        Ok(w) => warnings.extend(w),
+        Err(e) => warnings.push(format!("{e:#}")),
+    }
+    eprintln!("bench 3/4: raw iceoryx2 chain, {} cycles", opts.cycles);
     match run_raw_chain(&raw_bin, &raw_dir, &cfg, opts.cycles) {
         Ok(w) => warnings.extend(w),
         Err(e) => warnings.push(format!("{e:#}")),
     }
-    eprintln!("bench 3/3: the stack, {} cycles", opts.cycles);
+    eprintln!("bench 4/4: the stack, {} cycles", opts.cycles);
     let stop_flag = Arc::new(AtomicBool::new(false));
     let since = SystemTime::now();
     let sampler = {
@@ -127,6 +137,20 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
     let raw_counters = read_counters(&raw_dir, "raw-clock");
     let stages = stage_rows(&stack_dir, &raw_dir);
     let p50 = ratio(e2e, raw, |s| s.p50);
+    let chain_floor = hist(&chain_floor_dir, "raw-futex-clock", "e2e_latency");
+    let hop_floor_us: std::collections::BTreeMap<String, runtime::timing::Summary> = [
+        "futex-sensor",
+        "futex-estimator",
+        "futex-controller",
+        "futex-allocator",
+        "futex-clock",
+    ]
+    .iter()
+    .filter_map(|r| {
+        let s = hist(&chain_floor_dir, &format!("raw-{r}"), "hop")?;
+        Some((r.trim_start_matches("futex-").to_string(), s))
+    })
+    .collect();
     let recording = if opts.compare_recording {
         Some(compare_recording(
             &cfg,
@@ -150,6 +174,10 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
         tick_jitter_us: outcome.report.tick_jitter_us,
         raw_chain_tick_jitter_us: hist(&raw_dir, "raw-clock", "tick_jitter"),
         overhead_ratio_p50: p50,
+        chain_floor_us: chain_floor,
+        hop_floor_us,
+        floor_ratio_p50: ratio(e2e, chain_floor, |s| s.p50),
+        floor_ratio_p99: ratio(e2e, chain_floor, |s| s.p99),
         overhead_ratio_p99: ratio(e2e, raw, |s| s.p99),
         goal_p50_within_1_2x: p50.map(|r| r <= 1.2),
         deadline_misses: outcome.report.deadline_misses,
@@ -198,7 +226,7 @@ fn compare_recording(
     off.record.mcap = false;
     let dir = out.join("stack-no-mcap");
     eprintln!(
-        "bench 4/4: the stack without the MCAP recording, {} cycles",
+        "bench, then: the stack without the MCAP recording, {} cycles",
         off.cycles()
     );
     let outcome = supervisor::run(

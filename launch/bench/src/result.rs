@@ -54,6 +54,16 @@ pub struct BenchResult {
     pub tick_jitter_us: Option<Summary>,
     /// Raw chain: its clock's tick jitter.
     pub raw_chain_tick_jitter_us: Option<Summary>,
+    /// The chain floor: the same five processes (placement, priorities)
+    /// passing each cycle on by futex, clock to clock.
+    pub chain_floor_us: Option<Summary>,
+    /// Its hops, each from send to the receiver's wake-up (by receiver:
+    /// sensor ... allocator, and clock for the way back).
+    pub hop_floor_us: BTreeMap<String, Summary>,
+    /// e2e p50 / chain floor p50.
+    pub floor_ratio_p50: Option<f64>,
+    /// e2e p99 / chain floor p99.
+    pub floor_ratio_p99: Option<f64>,
     /// e2e p50 / raw chain p50.
     pub overhead_ratio_p50: Option<f64>,
     /// e2e p99 / raw chain p99.
@@ -152,6 +162,7 @@ pub fn table(r: &BenchResult) -> String {
     for (label, v) in [
         ("stack e2e", r.e2e_latency_us),
         ("raw chain e2e", r.raw_chain_latency_us),
+        ("chain floor (futex)", r.chain_floor_us),
         ("wake-up floor", r.wakeup_floor_us),
         ("stack tick jitter", r.tick_jitter_us),
         ("raw chain tick jitter", r.raw_chain_tick_jitter_us),
@@ -180,6 +191,17 @@ pub fn table(r: &BenchResult) -> String {
             Some(false) => "NOT met",
             None => "-",
         }
+    );
+    let _ = writeln!(
+        s,
+        "  against the chain floor: p50 {}×  p99 {}×  (hops p50 [µs]: {})",
+        f(r.floor_ratio_p50),
+        f(r.floor_ratio_p99),
+        r.hop_floor_us
+            .iter()
+            .map(|(k, v)| format!("{k} {:.1}", v.p50))
+            .collect::<Vec<_>>()
+            .join(", ")
     );
     let _ = writeln!(
         s,

@@ -11,6 +11,10 @@
 //!   publishes `RawHw` (`origin_ns` = its wake-up) and records
 //!   `e2e_latency` on the arrival of the `WinchCmd` of that cycle, and its
 //!   `tick_jitter`.
+//! - `--role futex-clock|futex-sensor|...|futex-allocator`: the chain
+//!   floor (`launch_bench::futex`): the same five processes passing each
+//!   cycle on by a shared futex, nothing else; the clock records
+//!   `e2e_latency` and every process `hop` (send to wake-up of its input).
 //! - `--role floor`: the scheduling floor, an absolute-deadline 1 kHz
 //!   sleeper (what cyclictest measures): `wakeup` = actual minus ideal
 //!   wake-up.
@@ -24,10 +28,12 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use clap::{Parser, ValueEnum};
 use iceoryx2::prelude::ZeroCopySend;
+use launch_bench::futex;
 use runtime::clock::{age_ns, monotonic_ns, sleep_until_ns, Wake};
 use runtime::cycle::{run_loop, Control, LoopSettings, WakeReason};
 use runtime::process::RateLimited;
@@ -52,6 +58,11 @@ enum Role {
     Controller,
     Allocator,
     Floor,
+    FutexClock,
+    FutexSensor,
+    FutexEstimator,
+    FutexController,
+    FutexAllocator,
 }
 
 impl Role {
@@ -63,6 +74,11 @@ impl Role {
             Role::Controller => "controller",
             Role::Allocator => "allocator",
             Role::Floor => "floor",
+            Role::FutexClock => "futex-clock",
+            Role::FutexSensor => "futex-sensor",
+            Role::FutexEstimator => "futex-estimator",
+            Role::FutexController => "futex-controller",
+            Role::FutexAllocator => "futex-allocator",
         }
     }
 }
@@ -96,6 +112,9 @@ struct Args {
     /// End-to-end deadline (µs) for the clock's deadline misses.
     #[arg(long, default_value_t = 800)]
     deadline_us: u64,
+    /// The chain floor's shared file (futex roles).
+    #[arg(long)]
+    futex_file: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -145,6 +164,11 @@ fn run(a: &Args) -> anyhow::Result<()> {
         Role::Estimator => relay::<SenseSample, EstState>(a, &name, SENSE_SAMPLE, EST_STATE),
         Role::Controller => relay::<EstState, TorqueCmd>(a, &name, EST_STATE, CTRL_TORQUE),
         Role::Allocator => relay::<TorqueCmd, WinchCmd>(a, &name, CTRL_TORQUE, HW_WINCH_CMD),
+        Role::FutexClock => futex_clock(a, &name),
+        Role::FutexSensor => futex_relay(a, &name, 1),
+        Role::FutexEstimator => futex_relay(a, &name, 2),
+        Role::FutexController => futex_relay(a, &name, 3),
+        Role::FutexAllocator => futex_relay(a, &name, 4),
     }
 }
 
@@ -331,4 +355,88 @@ where
     finish(a, name, &timers, counters)?;
     exit?;
     Ok(())
+}
+
+/// The chain floor's shared slots.
+fn futex_slots(a: &Args) -> anyhow::Result<futex::Mapped> {
+    let Some(p) = &a.futex_file else {
+        anyhow::bail!("--futex-file is needed by the futex roles");
+    };
+    futex::Mapped::open(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))
+}
+
+/// A stage of the chain floor: slot `i` in, slot `i + 1` out.
+fn futex_relay(a: &Args, name: &str, i: usize) -> anyhow::Result<()> {
+    let m = futex_slots(a)?;
+    let s = m.slots();
+    let (input, output) = (&s.slot[i], &s.slot[i + 1]);
+    let mut timers = StageTimers::new()?;
+    let hop = timers.add("hop")?;
+    ready(a)?;
+    let mut last = input.word.load(Ordering::Acquire);
+    let mut cycles = 0u64;
+    while let Some(w) = futex::receive(input, last, 100_000_000, shutdown_requested) {
+        last = w;
+        let now = monotonic_ns();
+        let origin = input.origin_ns.load(Ordering::Relaxed);
+        timers.record(hop, age_ns(now, input.sent_ns.load(Ordering::Relaxed)));
+        timers.record(StageTimers::INPUT_AGE, age_ns(now, origin));
+        timers.record_arrival(now);
+        futex::send(output, w, origin, monotonic_ns());
+        cycles += 1;
+    }
+    finish(a, name, &timers, serde_json::json!({ "cycles": cycles }))
+}
+
+/// The chain floor's clock: absolute 1 kHz deadlines, the cycle sent to
+/// the sensor, its return from the allocator awaited until the next tick.
+fn futex_clock(a: &Args, name: &str) -> anyhow::Result<()> {
+    let m = futex_slots(a)?;
+    let s = m.slots();
+    let (first, back) = (&s.slot[1], &s.slot[5]);
+    let mut timers = StageTimers::new()?;
+    let e2e = timers.add("e2e_latency")?;
+    let jitter = timers.add("tick_jitter")?;
+    let hop = timers.add("hop")?;
+    ready(a)?;
+    let deadline = a.deadline_us * 1_000;
+    let (mut misses, mut missing) = (0u64, 0u64);
+    let start = monotonic_ns() + PERIOD_NS;
+    let mut k = 0u64;
+    let mut last = back.word.load(Ordering::Acquire);
+    while k < a.cycles && !shutdown_requested() {
+        let t_k = start + k * PERIOD_NS;
+        if sleep_until_ns(t_k) == Wake::Interrupted {
+            continue;
+        }
+        let now = monotonic_ns();
+        timers.record(jitter, age_ns(now, t_k));
+        let word = (k + 1) as u32;
+        futex::send(first, word, now, now);
+        let next = t_k + PERIOD_NS;
+        let mut arrived = false;
+        while let Some(w) = futex::receive(back, last, 200_000, || monotonic_ns() >= next) {
+            last = w;
+            if w == word {
+                let t = monotonic_ns();
+                let age = age_ns(t, back.origin_ns.load(Ordering::Relaxed));
+                timers.record(e2e, age);
+                timers.record(hop, age_ns(t, back.sent_ns.load(Ordering::Relaxed)));
+                misses += u64::from(age > deadline);
+                arrived = true;
+                break;
+            }
+        }
+        if !arrived {
+            misses += 1;
+            missing += 1;
+        }
+        k += 1;
+    }
+    finish(
+        a,
+        name,
+        &timers,
+        serde_json::json!({ "cycles": k, "deadline_misses": misses, "missing_commands": missing }),
+    )
 }

@@ -113,24 +113,32 @@ impl Client {
         let _ = self.answers.drain_each(|_| true);
         let deadline = monotonic_ns() + timeout.as_nanos() as u64;
         // The controller's subscriber must be connected before a sample
-        // can reach it (no history on the service).
-        while self.commands.number_of_subscribers() == 0 {
-            if monotonic_ns() > deadline {
-                return Err(CmdError::NoAnswer(timeout));
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        self.commands.publish(*cmd).or_else(|e| match e {
-            runtime::ipc::IpcError::Notify { .. } => Ok(()),
-            e => Err(CmdError::NoStack(format!(
-                "cannot publish the command: {e}"
-            ))),
-        })?;
+        // can reach it (no history on the service). The recorder
+        // subscribes too, so a subscriber is not yet the controller (it
+        // may be restarting): whenever one more subscriber connects while
+        // the answer is awaited, the command goes out again (the same
+        // sequence number: a controller that had it refuses it as replayed,
+        // and its first answer is the one taken).
+        let mut reached = 0;
+        let publish = |c: &mut runtime::ipc::Output<OpCommand>| -> Result<usize, CmdError> {
+            let n = c.number_of_subscribers();
+            c.publish(*cmd).or_else(|e| match e {
+                runtime::ipc::IpcError::Notify { .. } => Ok(()),
+                e => Err(CmdError::NoStack(format!(
+                    "cannot publish the command: {e}"
+                ))),
+            })?;
+            Ok(n)
+        };
         loop {
+            let n = self.commands.number_of_subscribers();
+            if n > reached {
+                reached = publish(&mut self.commands)?;
+            }
             let mut found = None;
             let _ = self.answers.drain_each(|s| {
                 if s.command_seq == cmd.header.seq && s.issuer_pid == cmd.issuer_pid {
-                    found = Some(s);
+                    found.get_or_insert(s);
                 }
                 true
             });

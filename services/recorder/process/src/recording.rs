@@ -180,6 +180,7 @@ impl McapRecorder {
             header_clock: "CLOCK_MONOTONIC",
             unix_minus_header_ns: i128::from(unix) - i128::from(mono),
         };
+        let mut failed = None;
         let writer = if cfg.mcap {
             let ctx = recorder::recording::context(
                 launch_toml,
@@ -188,7 +189,15 @@ impl McapRecorder {
                 runtime::machine::machine().pairs(),
                 &clock,
             );
-            Some(RunWriter::create(dir, cfg.settings(), ctx)?)
+            // no recording is no reason to stop the trace, nor the stack
+            match RunWriter::create(dir, cfg.settings(), ctx) {
+                Ok(w) => Some(w),
+                Err(e) => {
+                    tracing::error!("no recording (the trace goes on): {e}");
+                    failed = Some(e.to_string());
+                    None
+                }
+            }
         } else {
             None
         };
@@ -202,7 +211,7 @@ impl McapRecorder {
             tail: LogTail::default(),
             next_tail_ns: 0,
             rt_seen: BTreeMap::new(),
-            failed: None,
+            failed,
         })
     }
 

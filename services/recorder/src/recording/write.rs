@@ -21,6 +21,11 @@ use super::log::{LogLevel, LOG_SCHEMA, LOG_SCHEMA_NAME, LOG_TOPIC};
 use super::read::{self, Item};
 use super::schema::{encode, Channel, Recorded, MESSAGE_ENCODING, SCHEMA_ENCODING};
 
+/// A cut `run.mcap` found at a start is rewritten complete up to this size
+/// (about a second to read and write again); a bigger one is kept as it is,
+/// readable up to its cut.
+pub const RECOVER_MAX_BYTES: u64 = 256 << 20;
+
 /// The current file of a recording.
 pub const CURRENT: &str = "run.mcap";
 
@@ -182,8 +187,9 @@ impl RunWriter {
     /// A recording in `dir`, with `context` at the start of every file.
     /// A `run.mcap` already there (the recording of an earlier instance
     /// of the recorder, cut when it was killed) becomes the next rotated
-    /// file, rewritten complete ([`recover`]); the recording goes on in
-    /// a new `run.mcap`.
+    /// file, rewritten complete ([`recover`]) if it is at most
+    /// [`RECOVER_MAX_BYTES`], else as it is; the recording goes on in a
+    /// new `run.mcap`.
     pub fn create(
         dir: &Path,
         settings: WriteSettings,
@@ -207,7 +213,24 @@ impl RunWriter {
         let cur = dir.join(CURRENT);
         if cur.exists() {
             let to = w.take_segment_name();
-            recover(&cur, &to)?;
+            // a big file is kept as it is (readable up to its cut): its
+            // rewrite would hold up the recorder's start
+            let small = std::fs::metadata(&cur).is_ok_and(|m| m.len() <= RECOVER_MAX_BYTES);
+            let r = if small {
+                recover(&cur, &to)
+            } else {
+                Err(WriteError::Io {
+                    path: cur.clone(),
+                    source: std::io::Error::other("too big to rewrite at a start"),
+                })
+            };
+            if r.is_err() {
+                // what cannot be rewritten is kept as it was
+                std::fs::rename(&cur, &to).map_err(|source| WriteError::Io {
+                    path: cur.clone(),
+                    source,
+                })?;
+            }
         }
         w.open_file()?;
         Ok(w)

@@ -26,8 +26,8 @@
 //!   or after the heading's own stamp (the estimator polls it after each
 //!   cycle);
 //! - an operator's command, and each status the controller published, is
-//!   judged after the controller's step of the cycle its answer names, at
-//!   the answer's stamp;
+//!   judged between the two steps of the controller it was published
+//!   between (by stamps), at the answer's stamp;
 //! - a publisher whose epoch changes restarted: its stage is built again
 //!   with the new epoch, as the supervisor started it again. What a
 //!   restarted process takes over from its predecessor (the controller's
@@ -377,13 +377,11 @@ pub fn replay(
     let mut headings: Vec<_> = rec.heading.iter().map(|r| r.sample).collect();
     headings.sort_by_key(|h| h.header.stamp_ns);
     let mut next_heading = 0usize;
-    // the controller's statuses by the cycle they follow, in stamp order
-    let mut statuses: BTreeMap<u64, Vec<OpStatus>> = BTreeMap::new();
-    let mut st: Vec<OpStatus> = rec.op_status.iter().map(|r| r.sample).collect();
-    st.sort_by_key(|s| s.header.stamp_ns);
-    for s in st {
-        statuses.entry(s.header.cycle).or_default().push(s);
-    }
+    // the controller's statuses (its answers and its 10 Hz status) in
+    // stamp order: each was published between two of its steps
+    let mut statuses: Vec<OpStatus> = rec.op_status.iter().map(|r| r.sample).collect();
+    statuses.sort_by_key(|s| s.header.stamp_ns);
+    let mut next_status = 0usize;
     let commands: BTreeMap<(u32, u64), OpCommand> = rec
         .op_command
         .iter()
@@ -476,9 +474,16 @@ pub fn replay(
                     let p = controller.stage_for(recorded.header.epoch, c, &mut restarts, |e| {
                         build::controller(cfg, e)
                     })?;
-                    let mine = p.stage.step(&input, recorded.header.stamp_ns);
-                    judge.compare(p.service, p.fields, recorded, &mine, p.last_restart);
-                    for status in statuses.get(&c).into_iter().flatten() {
+                    // what it published since its last step (before its
+                    // first, too), in order: the commands take effect now
+                    while next_status < statuses.len()
+                        && statuses[next_status].header.stamp_ns < recorded.header.stamp_ns
+                    {
+                        let status = &statuses[next_status];
+                        next_status += 1;
+                        if status.header.epoch != recorded.header.epoch {
+                            continue; // another instance's, before a restart
+                        }
                         let now = status.header.stamp_ns;
                         let answer = if status.command_seq == 0 {
                             p.stage.status(now)
@@ -492,6 +497,8 @@ pub fn replay(
                         judge.compare("op/status", &status_fields, status, &answer, p.last_restart);
                         out.status.push(answer);
                     }
+                    let mine = p.stage.step(&input, recorded.header.stamp_ns);
+                    judge.compare(p.service, p.fields, recorded, &mine, p.last_restart);
                     Some(mine)
                 }
                 (Some(_), None) => {

@@ -362,6 +362,10 @@ fn bad_recordings_are_refused_naming_the_file_and_the_place() {
     }
     case("corrupt", &corrupt, "Chunk CRC failed");
     case("foreign", b"t_s,alpha_deg\n0.0,0.0\n", "not an MCAP file");
+    // the replay's own recording never replaces the one it replays
+    let o = stillwater(&["replay", path(&out), "--out", path(&out)], 60);
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    assert!(out.join("run.mcap").exists());
     case("empty", b"", "not an MCAP file");
     // the report still reads a cut recording, and says so
     let d = base.join("cut");

@@ -51,6 +51,14 @@ pub fn cmd_replay(a: &ReplayArgs) -> anyhow::Result<i32> {
         eprintln!("stillwater: --speed must be 0 (as fast as it goes) or a positive factor");
         return Ok(2);
     }
+    let same = |p: &std::path::Path| std::fs::canonicalize(p).ok();
+    if a.out.exists() && same(&a.out) == same(&a.run_dir) {
+        eprintln!(
+            "stillwater: --out {} is the recorded run itself: the replay's own recording would replace it",
+            a.out.display()
+        );
+        return Ok(2);
+    }
     let rec = match recording::read_dir(&a.run_dir, &Channel::ALL) {
         Ok(r) => r,
         Err(e) => {

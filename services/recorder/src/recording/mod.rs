@@ -106,7 +106,7 @@ impl Clock {
 pub struct RecordConfig {
     /// Write `run.mcap` (the recording); `trace.csv` is written either way.
     pub mcap: bool,
-    /// Chunk compression: "zstd", "lz4" or "none".
+    /// Chunk compression: "zstd" or "none".
     pub compression: write::Compression,
     /// A chunk is finished and the file flushed this often (s): the most a
     /// recorder killed mid-run loses.
@@ -227,7 +227,7 @@ mod tests {
     fn files_rotate_by_time_each_complete_and_the_oldest_go() {
         let d = tmp("rot");
         let s = WriteSettings {
-            compression: Compression::Lz4,
+            compression: Compression::None,
             segment_ns: 2_000_000_000,
             segments_kept: 2,
             ..WriteSettings::default()

@@ -81,7 +81,6 @@ pub enum Compression {
     None,
     #[default]
     Zstd,
-    Lz4,
 }
 
 impl Compression {
@@ -89,7 +88,6 @@ impl Compression {
         match self {
             Compression::None => None,
             Compression::Zstd => Some(mcap::Compression::Zstd),
-            Compression::Lz4 => Some(mcap::Compression::Lz4),
         }
     }
 }

@@ -118,23 +118,60 @@ pub fn run_futex_chain(
     let file = std::path::PathBuf::from(format!("/dev/shm/{prefix}futex-chain"));
     crate::futex::create(&file)?;
     let file_arg = format!("--futex-file={}", file.display());
+    let roles = |i: usize| FUTEX_RELAYS[i];
+    let result = run_chain(
+        bin,
+        dir,
+        cfg,
+        cycles,
+        &prefix,
+        roles,
+        "futex-clock",
+        &[file_arg],
+    );
+    let mut warnings = Vec::new();
+    if let Err(e) = std::fs::remove_file(&file) {
+        warnings.push(format!(
+            "chain floor: cannot remove {}: {e}",
+            file.display()
+        ));
+    }
+    result.map(|()| warnings)
+}
+
+/// A chain of `stillwater-raw-hop` processes: the relay `role(i)` for the
+/// `i`th stage of the control path (with that stage's RT settings), each
+/// ready before the next, then `clock` (the hardware's settings) for
+/// `cycles`; the relays stopped after. `extra` goes to every process.
+#[allow(clippy::too_many_arguments)]
+fn run_chain(
+    bin: &Path,
+    dir: &Path,
+    cfg: &LaunchConfig,
+    cycles: u64,
+    prefix: &str,
+    role: impl Fn(usize) -> &'static str,
+    clock: &'static str,
+    extra: &[String],
+) -> anyhow::Result<()> {
     let mut relays: Vec<Proc> = Vec::new();
     let mut result = Ok(());
     let stages = topology::control_path().filter(|p| p.role == topology::Role::Stage);
-    for (name, role) in stages.map(|p| p.name).zip(FUTEX_RELAYS) {
+    for (i, name) in stages.map(|p| p.name).enumerate() {
         let s = cfg.processes.get(name).cloned().unwrap_or_default();
-        let mut extra = raw_args(&s);
-        extra.push(file_arg.clone());
-        match spawn_raw(bin, dir, role, &prefix, &extra) {
+        let r = role(i);
+        let mut args = raw_args(&s);
+        args.extend_from_slice(extra);
+        match spawn_raw(bin, dir, r, prefix, &args) {
             Ok(mut c) => {
-                let r = c
+                let ready = c
                     .wait_file(
-                        &dir.join(format!("raw-{role}.ready")),
+                        &dir.join(format!("raw-{r}.ready")),
                         supervisor::READY_TIMEOUT,
                     )
                     .map_err(stop_to_error);
                 relays.push(c);
-                if let Err(e) = r {
+                if let Err(e) = ready {
                     result = Err(e);
                     break;
                 }
@@ -147,26 +184,20 @@ pub fn run_futex_chain(
     }
     if result.is_ok() {
         let hw = cfg.processes.hardware();
-        let mut extra = raw_args(hw);
-        extra.push(format!("--cycles={cycles}"));
-        extra.push(format!("--deadline-us={}", hw.deadline_us));
-        extra.push(file_arg.clone());
-        result = run_raw_to_end(bin, dir, "futex-clock", &prefix, &extra, cycles);
+        let mut args = raw_args(hw);
+        args.push(format!("--cycles={cycles}"));
+        args.push(format!("--deadline-us={}", hw.deadline_us));
+        args.extend_from_slice(extra);
+        result = run_raw_to_end(bin, dir, clock, prefix, &args, cycles);
     }
+    std::thread::sleep(supervisor::DRAIN_GRACE);
     for c in &relays {
         c.signal(Signal::SIGTERM);
     }
     for c in relays.iter_mut() {
         c.stop();
     }
-    let mut warnings = Vec::new();
-    if let Err(e) = std::fs::remove_file(&file) {
-        warnings.push(format!(
-            "chain floor: cannot remove {}: {e}",
-            file.display()
-        ));
-    }
-    result.map(|()| warnings)
+    result
 }
 
 /// The chain floor's stages, in the order of the control path.
@@ -187,45 +218,11 @@ pub fn run_raw_chain(
     std::fs::create_dir_all(dir)?;
     let prefix = supervisor::new_prefix();
     let mut warnings = Vec::new();
-    let mut relays: Vec<Proc> = Vec::new();
-    let mut result = Ok(());
-    let stages = topology::control_path().filter(|p| p.role == topology::Role::Stage);
-    for name in stages.map(|p| p.name) {
-        let s = cfg.processes.get(name).cloned().unwrap_or_default();
-        match spawn_raw(bin, dir, name, &prefix, &raw_args(&s)) {
-            Ok(mut c) => {
-                let r = c
-                    .wait_file(
-                        &dir.join(format!("raw-{name}.ready")),
-                        supervisor::READY_TIMEOUT,
-                    )
-                    .map_err(stop_to_error);
-                relays.push(c);
-                if let Err(e) = r {
-                    result = Err(e);
-                    break;
-                }
-            }
-            Err(e) => {
-                result = Err(e);
-                break;
-            }
-        }
-    }
-    if result.is_ok() {
-        let hw = cfg.processes.hardware();
-        let mut extra = raw_args(hw);
-        extra.push(format!("--cycles={cycles}"));
-        extra.push(format!("--deadline-us={}", hw.deadline_us));
-        result = run_raw_to_end(bin, dir, "clock", &prefix, &extra, cycles);
-    }
-    std::thread::sleep(supervisor::DRAIN_GRACE);
-    for c in &relays {
-        c.signal(Signal::SIGTERM);
-    }
-    for c in relays.iter_mut() {
-        c.stop();
-    }
+    let stages: Vec<&'static str> = topology::control_path()
+        .filter(|p| p.role == topology::Role::Stage)
+        .map(|p| p.name)
+        .collect();
+    let result = run_chain(bin, dir, cfg, cycles, &prefix, |i| stages[i], "clock", &[]);
     match runtime::ipc::remove_run_leftovers(&prefix) {
         Ok(_) => {}
         Err(e) => warnings.push(format!("raw chain cleanup of {prefix}: {e}")),

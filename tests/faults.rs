@@ -9,7 +9,7 @@
 //! processes on a small machine).
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Command;
 use std::sync::Mutex;
 use std::time::Duration;
 
@@ -20,7 +20,8 @@ use shared_types::{Truth, FLAG_BRAKED};
 use stillwater_tests::fault_trace;
 use stillwater_tests::steady::{self, assert_tensions_within_range};
 use stillwater_tests::{
-    bin, describe, fresh_dir, json, run_prefix, run_with_timeout, shm_left, spawn_run, wait_for,
+    bin, describe, fresh_dir, json, run_ideal as run, run_prefix, run_with_timeout, shm_left,
+    spawn_run, wait_for,
 };
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -32,34 +33,6 @@ const STAGES: [&str; 5] = [
     "controller",
     "allocator",
 ];
-
-/// `stillwater run` of `duration_s` with ideal sensors and `faults`.
-fn run(
-    tag: &str,
-    duration_s: u32,
-    faults: &[&str],
-    extra: &[&str],
-) -> (std::path::PathBuf, Output) {
-    let out = fresh_dir(tag).join("run");
-    let mut cmd = Command::new(bin("stillwater"));
-    cmd.args([
-        "run",
-        "--duration",
-        &duration_s.to_string(),
-        "--set",
-        "sensors.ideal=true",
-        "--no-plots",
-    ]);
-    for f in faults {
-        cmd.arg("--fault").arg(f);
-    }
-    for s in extra {
-        cmd.arg("--set").arg(s);
-    }
-    cmd.arg("--out").arg(&out);
-    let o = run_with_timeout(&mut cmd, Duration::from_secs(u64::from(duration_s) + 90));
-    (out, o)
-}
 
 /// The bounds of a fault's excursion: about twice the worst figure of its
 /// kind at the sine's steepest (a fault at 3 s: killed stage 0.56–1.3°, the

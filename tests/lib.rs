@@ -9,6 +9,31 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+/// `stillwater run` of `duration_s` with ideal sensors, the fault plan
+/// `faults` and the `--set` overrides `extra`, into a fresh directory
+/// named after `tag`; the run's directory and its output.
+pub fn run_ideal(tag: &str, duration_s: u32, faults: &[&str], extra: &[&str]) -> (PathBuf, Output) {
+    let out = fresh_dir(tag).join("run");
+    let mut cmd = Command::new(bin("stillwater"));
+    cmd.args([
+        "run",
+        "--duration",
+        &duration_s.to_string(),
+        "--set",
+        "sensors.ideal=true",
+        "--no-plots",
+    ]);
+    for f in faults {
+        cmd.arg("--fault").arg(f);
+    }
+    for s in extra {
+        cmd.arg("--set").arg(s);
+    }
+    cmd.arg("--out").arg(&out);
+    let o = run_with_timeout(&mut cmd, Duration::from_secs(u64::from(duration_s) + 90));
+    (out, o)
+}
+
 /// The directory of the workspace's binaries of the profile these tests were
 /// built with (`target/<profile>/`), or `$STILLWATER_BIN_DIR`.
 pub fn bin_dir() -> PathBuf {

@@ -95,6 +95,11 @@ pub struct ProcessArgs {
     /// running). controller: the operator's mode and target in force.
     #[arg(long, value_name = "FILE")]
     pub resume: Option<PathBuf>,
+    /// The process of the topology table this start is, when the binary
+    /// serves more than one (the standby chain's `sensor-b` runs
+    /// `stillwater-sensor --name sensor-b`); absent: the binary's own.
+    #[arg(long, value_name = "NAME")]
+    pub name: Option<String>,
 }
 
 /// An error that ends the process with a given exit code.
@@ -142,18 +147,31 @@ where
 /// signal on the supervisor's death ([`crate::parent::die_with_parent`]),
 /// reads the launch file, then runs `body`. An error from `body` is logged
 /// and mapped to its exit code ([`ExitError`], else [`EXIT_FAILURE`]).
-pub fn process_main<F>(name: &'static str, body: F) -> ExitCode
+pub fn process_main<F>(program: &'static str, body: F) -> ExitCode
 where
     F: FnOnce(&Process) -> anyhow::Result<()>,
 {
     let args = ProcessArgs::parse();
     init_logging();
+    let name = args.name.clone().unwrap_or_else(|| program.to_string());
     let span = tracing::info_span!("proc", name).entered();
-    let result = match topology::process(name) {
-        Some(spec) => Process::new(spec, args).and_then(|p| body(&p)),
-        None => Err(anyhow::anyhow!(
-            "`{name}` is not a process of the topology table (shared_types::topology)"
-        )),
+    let result = match topology::process(&name) {
+        Some(spec) if spec.program == program => Process::new(spec, args).and_then(|p| body(&p)),
+        Some(spec) => Err(ExitError::new(
+            EXIT_USAGE,
+            anyhow::anyhow!(
+                "--name {name}: that process runs stillwater-{}, not stillwater-{program}",
+                spec.program
+            ),
+        )
+        .into()),
+        None => Err(ExitError::new(
+            EXIT_USAGE,
+            anyhow::anyhow!(
+                "`{name}` is not a process of the topology table (shared_types::topology)"
+            ),
+        )
+        .into()),
     };
     let code = match result {
         Ok(()) => EXIT_OK,

@@ -49,6 +49,12 @@ pub const FLAG_SENSOR_FAULT: Flags = 1 << 15;
 /// A sensor delivered no new reading for `sensor.silent_cycles` cycles in
 /// a row (it stopped).
 pub const FLAG_SILENT: Flags = 1 << 16;
+/// The winch drives took the standby chain's command in the cycle before
+/// (the hardware sets it on `hw/raw`; every stage passes it on). A
+/// controller whose chain did not serve holds its sliding surfaces at zero
+/// (it tracks, as a bumpless start does), so its integrals never wind up
+/// against an error its commands do not act on.
+pub const FLAG_STANDBY_SERVES: Flags = 1 << 17;
 
 /// Flags that make a sample unusable for control: a command carrying any of
 /// these must never reach the winches. A stage that cannot produce a sound
@@ -58,7 +64,7 @@ pub const FLAG_SILENT: Flags = 1 << 16;
 pub const FLAGS_FATAL: Flags = FLAG_DEGRADED;
 
 /// Human names of the flag bits, for logs and reports.
-pub const FLAG_NAMES: [(Flags, &str); 17] = [
+pub const FLAG_NAMES: [(Flags, &str); 18] = [
     (FLAG_NON_FINITE, "non-finite"),
     (FLAG_OUT_OF_RANGE, "out-of-range"),
     (FLAG_STUCK, "stuck"),
@@ -76,6 +82,7 @@ pub const FLAG_NAMES: [(Flags, &str); 17] = [
     (FLAG_REFERENCE_LIMITED, "reference-limited"),
     (FLAG_SENSOR_FAULT, "sensor-fault"),
     (FLAG_SILENT, "silent"),
+    (FLAG_STANDBY_SERVES, "standby-serves"),
 ];
 
 /// Per-channel validity bits of a [`crate::SenseSample`] (`valid` field).

@@ -14,6 +14,7 @@
 //! cycle. A simulation integrates its plant to `t_ns`; a real driver has
 //! no use for it.
 
+use crate::topology::Chain;
 use crate::{Header, PlantSnapshot, RawHw, Reject, Truth, WinchCmd};
 
 /// One tick of the clock: the sensors are read now.
@@ -26,13 +27,17 @@ pub struct Tick {
     pub now_ns: u64,
 }
 
-/// The moment a winch command is applied.
+/// The moment a winch command is checked or applied, and the chain it
+/// came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Arrival {
     /// Time since the start of the scenario (ns).
     pub t_ns: u64,
     /// The clock of the headers (ns).
     pub now_ns: u64,
+    /// The chain whose allocator published it: each chain's commands are
+    /// one stream of their own (order, epoch), checked apart.
+    pub chain: Chain,
 }
 
 /// Why the drives refused a winch command.
@@ -81,11 +86,26 @@ pub trait Hardware {
         None
     }
 
-    /// Apply a winch command that arrived at `at`. The drives never trust
-    /// the rest of the stack: a command that is broken, stale, out of
-    /// order, from a foreign publisher or flagged degraded is refused, and
-    /// the drives keep what they had.
-    fn write(&mut self, cmd: &WinchCmd, at: Arrival) -> Result<(), Refusal>;
+    /// Check a winch command that arrived at `at` from `at.chain`, without
+    /// applying it. The drives never trust the rest of the stack: a
+    /// command that is broken, stale, out of order in its chain's stream,
+    /// from a foreign publisher or flagged degraded is refused. An accepted
+    /// one (and a degraded one) advances its chain's stream. The tick loop
+    /// checks every command, and applies ([`Self::apply`]) the one that
+    /// serves the cycle; the other chain's is compared with it.
+    fn check(&mut self, cmd: &WinchCmd, at: Arrival) -> Result<(), Refusal>;
+
+    /// Apply a command that [`Self::check`] accepted: the drives follow it
+    /// (or park, for the operator's park brake) from `at` on.
+    fn apply(&mut self, cmd: &WinchCmd, at: Arrival);
+
+    /// Check and apply a command that arrived at `at` (one chain: the
+    /// lockstep simulator); on a refusal the drives keep what they had.
+    fn write(&mut self, cmd: &WinchCmd, at: Arrival) -> Result<(), Refusal> {
+        self.check(cmd, at)?;
+        self.apply(cmd, at);
+        Ok(())
+    }
 
     /// Nothing more is applied in this cycle until `t_ns`, the next tick
     /// (the drives hold the last command). A simulation integrates its

@@ -33,6 +33,23 @@ pub const HW_WINCH_CMD: &str = "stillwater/hw/winch-cmd";
 /// Per-process statistics at 10 Hz.
 pub const DIAG_STATS: &str = "stillwater/diag/stats";
 
+/// The standby chain's services (`[redundancy] standby`): the same samples
+/// as the primary chain's, each on the primary's service name with `b/`
+/// after `stillwater/`. The standby reads the primary's inputs from
+/// outside the chain (`hw/raw`, `hw/heading`, `op/command`).
+/// `sense/sample` of `sensor-b`.
+pub const B_SENSE_SAMPLE: &str = "stillwater/b/sense/sample";
+/// `est/state` of `estimator-b`.
+pub const B_EST_STATE: &str = "stillwater/b/est/state";
+/// `ctrl/torque` of `controller-b`.
+pub const B_CTRL_TORQUE: &str = "stillwater/b/ctrl/torque";
+/// `op/status` of `controller-b`: its answers to the operator's commands
+/// (`stillwater cmd` listens to the primary's).
+pub const B_OP_STATUS: &str = "stillwater/b/op/status";
+/// `hw/winch-cmd` of `allocator-b`: the drives take it in a cycle whose
+/// primary command is missing, late or refused.
+pub const B_HW_WINCH_CMD: &str = "stillwater/b/hw/winch-cmd";
+
 /// History kept for late joiners: none on the control path (a stage that
 /// starts acts on the next fresh sample, never on an old one).
 pub const HISTORY_SIZE: usize = 0;
@@ -42,15 +59,16 @@ pub const CONTROL_SUBSCRIBER_BUFFER: usize = 4;
 /// Subscriber buffer of the recorder: deep enough to ride out a disk stall
 /// of a quarter second at 1 kHz without loss.
 pub const RECORDER_SUBSCRIBER_BUFFER: usize = 256;
-/// Maximum subscribers per service (five stages, recorder, monitor, tests).
-pub const MAX_SUBSCRIBERS: usize = 8;
+/// Maximum subscribers per service (the stages of both chains, recorder,
+/// supervisor, monitor, tests).
+pub const MAX_SUBSCRIBERS: usize = 12;
 /// Maximum publishers per service (one owner, plus a replacement that starts
 /// while the dead one's resources are being cleaned, plus a test injector).
 pub const MAX_PUBLISHERS: usize = 3;
 /// Maximum publishers of `diag/stats`: every process of the stack publishes
-/// there (five, the recorder, and replacements starting while a dead one's
+/// there (nine, the recorder, and replacements starting while a dead one's
 /// resources are being cleaned), so it needs more than a control-path service.
-pub const DIAG_STATS_MAX_PUBLISHERS: usize = 16;
+pub const DIAG_STATS_MAX_PUBLISHERS: usize = 24;
 
 /// The maximum publishers (and notifiers) of `service`: every opener of a
 /// service must ask for the same limits.

@@ -22,8 +22,9 @@
 use serde::{Deserialize, Serialize};
 
 use crate::services::{
-    CTRL_TORQUE, DIAG_STATS, EST_STATE, HW_HEADING, HW_RAW, HW_STATE, HW_TRUTH, HW_WINCH_CMD,
-    OP_COMMAND, OP_STATUS, SENSE_SAMPLE,
+    B_CTRL_TORQUE, B_EST_STATE, B_HW_WINCH_CMD, B_OP_STATUS, B_SENSE_SAMPLE, CTRL_TORQUE,
+    DIAG_STATS, EST_STATE, HW_HEADING, HW_RAW, HW_STATE, HW_TRUTH, HW_WINCH_CMD, OP_COMMAND,
+    OP_STATUS, SENSE_SAMPLE,
 };
 
 /// `sim-hardware`: the clock and the physics (or the real drivers).
@@ -38,6 +39,57 @@ pub const CONTROLLER: &str = "controller";
 pub const ALLOCATOR: &str = "allocator";
 /// `recorder`: the trace, off the control path.
 pub const RECORDER: &str = "recorder";
+/// `sensor-b`: the standby chain's sensor stage (`stillwater-sensor`).
+pub const SENSOR_B: &str = "sensor-b";
+/// `estimator-b`: the standby chain's estimator.
+pub const ESTIMATOR_B: &str = "estimator-b";
+/// `controller-b`: the standby chain's controller.
+pub const CONTROLLER_B: &str = "controller-b";
+/// `allocator-b`: the standby chain's allocator.
+pub const ALLOCATOR_B: &str = "allocator-b";
+
+/// The two control chains between the hardware's samples and its drives.
+/// The primary runs always; the standby (`[redundancy] standby`) computes
+/// the same commands from the same samples, at lower priorities, and the
+/// drives take its command in a cycle whose primary command is missing,
+/// late or refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Chain {
+    /// `sensor`, `estimator`, `controller`, `allocator`.
+    Primary,
+    /// `sensor-b`, `estimator-b`, `controller-b`, `allocator-b`.
+    Standby,
+}
+
+impl Chain {
+    /// Both chains, primary first.
+    pub const BOTH: [Chain; 2] = [Chain::Primary, Chain::Standby];
+
+    /// 0 for the primary, 1 for the standby.
+    pub fn index(self) -> usize {
+        match self {
+            Chain::Primary => 0,
+            Chain::Standby => 1,
+        }
+    }
+
+    /// The other chain.
+    pub fn other(self) -> Chain {
+        match self {
+            Chain::Primary => Chain::Standby,
+            Chain::Standby => Chain::Primary,
+        }
+    }
+
+    /// "primary" or "standby".
+    pub fn name(self) -> &'static str {
+        match self {
+            Chain::Primary => "primary",
+            Chain::Standby => "standby",
+        }
+    }
+}
 
 /// What a process is to the rest of the stack.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -77,6 +129,11 @@ pub struct ProcessSpec {
     pub code: u32,
     /// What it is to the rest of the stack.
     pub role: Role,
+    /// Its binary's process: `stillwater-PROGRAM` (the standby's stages run
+    /// their primary's binary under their own name, `--name`).
+    pub program: &'static str,
+    /// The chain of a stage; `None` for the hardware and the observers.
+    pub chain: Option<Chain>,
     /// The services it subscribes to; the first one wakes it (a stage),
     /// the others it polls.
     pub inputs: &'static [&'static str],
@@ -93,7 +150,13 @@ pub struct ProcessSpec {
 impl ProcessSpec {
     /// The binary of this process (next to the `stillwater` binary).
     pub fn binary(&self) -> String {
-        binary_name(self.name)
+        binary_name(self.program)
+    }
+
+    /// True for a stage of the standby chain (started only with
+    /// `[redundancy] standby = true`).
+    pub fn is_standby(&self) -> bool {
+        self.chain == Some(Chain::Standby)
     }
 
     /// True for the processes on the control path (the hardware and the
@@ -114,6 +177,9 @@ pub fn binary_name(name: &str) -> String {
 /// that fed it only when that one is done with its cycle. On a 2-CPU
 /// machine one CPU for the chain gives by far the lowest latency (waking an
 /// idle CPU costs more than a whole hop on the same one; docs/BENCHMARKS.md).
+/// The standby chain runs on the same CPU below every primary stage, in the
+/// same falling order: it computes only while the whole primary chain
+/// waits, so the primary's latency is the same with it or without it.
 const fn chain(priority: u8) -> DefaultPlacement {
     DefaultPlacement {
         realtime: true,
@@ -128,15 +194,19 @@ const fn chain(priority: u8) -> DefaultPlacement {
 pub const PROCESSES: &[ProcessSpec] = &[
     ProcessSpec {
         name: SIM_HARDWARE,
+        program: SIM_HARDWARE,
+        chain: None,
         code: 1,
         role: Role::Hardware,
-        inputs: &[HW_WINCH_CMD],
+        inputs: &[HW_WINCH_CMD, B_HW_WINCH_CMD],
         outputs: &[HW_RAW, HW_HEADING, HW_TRUTH, HW_STATE, DIAG_STATS],
-        start_order: 5,
+        start_order: 9,
         placement: chain(90),
     },
     ProcessSpec {
         name: SENSOR,
+        program: SENSOR,
+        chain: Some(Chain::Primary),
         code: 2,
         role: Role::Stage,
         inputs: &[HW_RAW],
@@ -146,6 +216,8 @@ pub const PROCESSES: &[ProcessSpec] = &[
     },
     ProcessSpec {
         name: ESTIMATOR,
+        program: ESTIMATOR,
+        chain: Some(Chain::Primary),
         code: 3,
         role: Role::Stage,
         inputs: &[SENSE_SAMPLE, HW_HEADING],
@@ -155,6 +227,8 @@ pub const PROCESSES: &[ProcessSpec] = &[
     },
     ProcessSpec {
         name: CONTROLLER,
+        program: CONTROLLER,
+        chain: Some(Chain::Primary),
         code: 4,
         role: Role::Stage,
         inputs: &[EST_STATE, OP_COMMAND],
@@ -164,6 +238,8 @@ pub const PROCESSES: &[ProcessSpec] = &[
     },
     ProcessSpec {
         name: ALLOCATOR,
+        program: ALLOCATOR,
+        chain: Some(Chain::Primary),
         code: 5,
         role: Role::Stage,
         inputs: &[CTRL_TORQUE],
@@ -173,6 +249,8 @@ pub const PROCESSES: &[ProcessSpec] = &[
     },
     ProcessSpec {
         name: RECORDER,
+        program: RECORDER,
+        chain: None,
         code: 6,
         role: Role::Observer,
         // the join's four and the operator's answers; the recording takes
@@ -198,6 +276,50 @@ pub const PROCESSES: &[ProcessSpec] = &[
             cpus: &[0],
             mlockall: false,
         },
+    },
+    ProcessSpec {
+        name: SENSOR_B,
+        program: SENSOR,
+        chain: Some(Chain::Standby),
+        code: 7,
+        role: Role::Stage,
+        inputs: &[HW_RAW],
+        outputs: &[B_SENSE_SAMPLE, DIAG_STATS],
+        start_order: 5,
+        placement: chain(75),
+    },
+    ProcessSpec {
+        name: ESTIMATOR_B,
+        program: ESTIMATOR,
+        chain: Some(Chain::Standby),
+        code: 8,
+        role: Role::Stage,
+        inputs: &[B_SENSE_SAMPLE, HW_HEADING],
+        outputs: &[B_EST_STATE, DIAG_STATS],
+        start_order: 6,
+        placement: chain(74),
+    },
+    ProcessSpec {
+        name: CONTROLLER_B,
+        program: CONTROLLER,
+        chain: Some(Chain::Standby),
+        code: 9,
+        role: Role::Stage,
+        inputs: &[B_EST_STATE, OP_COMMAND],
+        outputs: &[B_CTRL_TORQUE, B_OP_STATUS, DIAG_STATS],
+        start_order: 7,
+        placement: chain(73),
+    },
+    ProcessSpec {
+        name: ALLOCATOR_B,
+        program: ALLOCATOR,
+        chain: Some(Chain::Standby),
+        code: 10,
+        role: Role::Stage,
+        inputs: &[B_CTRL_TORQUE],
+        outputs: &[B_HW_WINCH_CMD, DIAG_STATS],
+        start_order: 8,
+        placement: chain(72),
     },
 ];
 
@@ -227,15 +349,33 @@ pub fn start_order() -> Vec<&'static ProcessSpec> {
     v
 }
 
-/// The processes of the control path (hardware and stages), in data-path
-/// order.
+/// The processes of the primary control path (the hardware and the
+/// primary chain's stages), in data-path order.
 pub fn control_path() -> impl Iterator<Item = &'static ProcessSpec> {
-    PROCESSES.iter().filter(|p| p.on_control_path())
+    PROCESSES
+        .iter()
+        .filter(|p| p.on_control_path() && !p.is_standby())
 }
 
-/// The process that publishes `service` on the control path.
+/// The stages of `chain`, in data-path order.
+pub fn chain_stages(chain: Chain) -> impl Iterator<Item = &'static ProcessSpec> {
+    PROCESSES.iter().filter(move |p| p.chain == Some(chain))
+}
+
+/// The process of the control path (either chain) that publishes
+/// `service`.
 pub fn publisher_of(service: &str) -> Option<&'static ProcessSpec> {
-    control_path().find(|p| p.outputs.contains(&service))
+    PROCESSES
+        .iter()
+        .filter(|p| p.on_control_path())
+        .find(|p| p.outputs.contains(&service))
+}
+
+/// The stage of the other chain that does what `spec` does (`sensor` and
+/// `sensor-b`); `None` for the hardware and the observers.
+pub fn twin(spec: &ProcessSpec) -> Option<&'static ProcessSpec> {
+    let chain = spec.chain?;
+    chain_stages(chain.other()).find(|p| p.program == spec.program)
 }
 
 /// The hardware process (the one with [`Role::Hardware`]).
@@ -374,6 +514,78 @@ impl ProcessSettings {
     }
 }
 
+/// `[redundancy]`: the hot-standby chain and how the drives choose between
+/// the two chains' commands (`docs/faults.md`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RedundancyConfig {
+    /// Run the standby chain (`sensor-b` … `allocator-b`) beside the
+    /// primary; false: the primary alone (a stage's outage then brakes the
+    /// drives until it is back).
+    pub standby: bool,
+    /// In a cycle whose command comes first from the chain that does not
+    /// lead, the drives wait this long after the cycle's tick (µs) for the
+    /// leading chain's command before they take the other's (a failover):
+    /// longer than the leading chain's own latency, shorter than the
+    /// end-to-end deadline.
+    pub failover_us: u32,
+    /// The two chains' commands of a cycle disagree when a cable's tensions
+    /// differ by more than this (N).
+    pub disagree_n: f64,
+    /// The primary leads again after a failover once its commands agreed
+    /// with the standby's in this many cycles in a row.
+    pub rejoin_cycles: u32,
+}
+
+impl Default for RedundancyConfig {
+    fn default() -> Self {
+        RedundancyConfig {
+            standby: false,
+            failover_us: 700,
+            disagree_n: 3.0,
+            rejoin_cycles: 200,
+        }
+    }
+}
+
+impl RedundancyConfig {
+    /// Refuse values that cannot work, naming the key.
+    pub fn validate(&self, deadline_us: u32) -> Result<(), SettingError> {
+        let err = |key: &str, message: String| SettingError {
+            key: format!("redundancy.{key}"),
+            message,
+        };
+        if !(50..deadline_us.max(51)).contains(&self.failover_us) {
+            return Err(err(
+                "failover_us",
+                format!(
+                    "must be in 50..{deadline_us} µs (below the end-to-end deadline \
+                     processes.sim-hardware.deadline_us), got {}",
+                    self.failover_us
+                ),
+            ));
+        }
+        if !(self.disagree_n.is_finite() && self.disagree_n > 0.0) {
+            return Err(err(
+                "disagree_n",
+                format!("must be a positive number of N, got {}", self.disagree_n),
+            ));
+        }
+        if !(1..=60_000).contains(&self.rejoin_cycles) {
+            return Err(err(
+                "rejoin_cycles",
+                format!("must be in 1..=60000 cycles, got {}", self.rejoin_cycles),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Whether process `spec` runs under this configuration.
+    pub fn runs(&self, spec: &ProcessSpec) -> bool {
+        self.standby || !spec.is_standby()
+    }
+}
+
 /// `[processes]`: one section per process of [`PROCESSES`]; a section the
 /// launch file leaves out takes the table's default placement, an unknown
 /// process name is refused.
@@ -491,31 +703,64 @@ mod tests {
     }
 
     #[test]
-    fn the_control_path_is_one_loop_through_every_stage() {
-        // Each control-path input is published by exactly one control-path
-        // process; following them from the hardware visits every stage
-        // once and comes back to the hardware.
+    fn each_chain_is_one_path_from_the_samples_to_the_drives() {
+        // From the hardware's samples, each chain's outputs feed exactly
+        // one stage of the same chain until its last stage's output, which
+        // the hardware takes: every stage of the chain once, in table
+        // order, each doing what its twin of the other chain does.
         let hw = hardware();
-        let mut at = hw;
-        let mut visited = vec![hw.name];
-        loop {
-            let out = at.outputs[0];
-            let next: Vec<_> = control_path().filter(|p| p.inputs.contains(&out)).collect();
-            assert_eq!(next.len(), 1, "{out} feeds one process");
-            at = next[0];
-            if at.name == hw.name {
-                break;
+        for chain in Chain::BOTH {
+            let stages: Vec<_> = chain_stages(chain).collect();
+            let mut out = hw.outputs[0];
+            let mut visited = vec![];
+            loop {
+                let next: Vec<_> = stages.iter().filter(|p| p.inputs[0] == out).collect();
+                if next.is_empty() {
+                    break;
+                }
+                assert_eq!(
+                    next.len(),
+                    1,
+                    "{out} feeds one stage of the {chain:?} chain"
+                );
+                assert!(!visited.contains(&next[0].name), "{} twice", next[0].name);
+                visited.push(next[0].name);
+                out = next[0].outputs[0];
             }
-            assert!(!visited.contains(&at.name), "{} twice", at.name);
-            visited.push(at.name);
+            assert!(
+                hw.inputs.contains(&out),
+                "the {chain:?} chain ends at the drives"
+            );
+            assert_eq!(visited, stages.iter().map(|p| p.name).collect::<Vec<_>>());
+            for p in &stages {
+                assert_eq!(p.role, Role::Stage);
+                let t = twin(p).expect("a twin");
+                assert_eq!((t.program, twin(t).unwrap().name), (p.program, p.name));
+                assert_eq!(p.inputs.len(), t.inputs.len());
+                assert_eq!(p.outputs.len(), t.outputs.len());
+                for i in p.inputs.iter().filter(|i| !EXTERNAL_INPUTS.contains(i)) {
+                    assert!(publisher_of(i).is_some(), "{i} has a publisher");
+                }
+            }
         }
-        assert_eq!(visited.len(), control_path().count());
-        // The table lists the control path in data-path order.
-        assert_eq!(visited, control_path().map(|p| p.name).collect::<Vec<_>>());
-        for p in control_path() {
-            for i in p.inputs.iter().filter(|i| !EXTERNAL_INPUTS.contains(i)) {
-                assert!(publisher_of(i).is_some(), "{i} has a publisher");
-            }
+        // The primary control path is the hardware and the primary chain.
+        let primary: Vec<_> = control_path().map(|p| p.name).collect();
+        assert_eq!(
+            primary,
+            [SIM_HARDWARE, SENSOR, ESTIMATOR, CONTROLLER, ALLOCATOR]
+        );
+    }
+
+    #[test]
+    fn the_standby_runs_below_every_primary_stage() {
+        let lowest_primary = chain_stages(Chain::Primary)
+            .map(|p| p.placement.priority)
+            .min()
+            .unwrap();
+        for p in chain_stages(Chain::Standby) {
+            assert!(p.placement.priority < lowest_primary, "{}", p.name);
+            assert_eq!(p.placement.cpus, twin(p).unwrap().placement.cpus);
+            assert_eq!(p.binary(), twin(p).unwrap().binary());
         }
     }
 

@@ -18,7 +18,7 @@ use platform::sensors::SensorSpecs;
 use platform::waves::WaveParams;
 use sensor::SensorConfig;
 use serde::{Deserialize, Serialize};
-use shared_types::topology::ProcessesConfig;
+use shared_types::topology::{ProcessesConfig, RedundancyConfig};
 use sim_hardware::{HardwareConfig, HardwareSetup, InitialState, SimConfig, WinchConfig};
 
 use crate::overlay::OverlayError;
@@ -180,6 +180,7 @@ pub struct LaunchConfig {
     pub operator: OperatorConfig,
     pub allocator: AllocatorConfig,
     pub processes: ProcessesConfig,
+    pub redundancy: RedundancyConfig,
     pub supervisor: SupervisorConfig,
     pub record: recorder::recording::RecordConfig,
     /// `[[faults]]`: the fault plan of `stillwater run` (see
@@ -247,6 +248,7 @@ impl Default for LaunchConfig {
             operator: OperatorConfig::default(),
             allocator: AllocatorConfig::default(),
             processes: ProcessesConfig::default(),
+            redundancy: RedundancyConfig::default(),
             supervisor: SupervisorConfig::default(),
             record: recorder::recording::RecordConfig::default(),
             faults: Vec::new(),
@@ -284,6 +286,8 @@ impl LaunchConfig {
         cfg.validate()?;
         cfg.processes
             .validate(shared_types::topology::cpu_count())?;
+        cfg.redundancy
+            .validate(cfg.processes.hardware().deadline_us)?;
         Ok(cfg)
     }
 

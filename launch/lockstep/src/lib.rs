@@ -197,6 +197,7 @@ impl Chain {
             Arrival {
                 t_ns: t_apply,
                 now_ns: t_apply,
+                chain: shared_types::topology::Chain::Primary,
             },
         );
         self.hw.hold_until(t + PERIOD_NS);

@@ -199,8 +199,10 @@ impl History {
         let observed = now_ns.saturating_sub(self.started_ns);
         let rate_ns = w.rate_ns.min(observed);
         let count_ns = w.count_ns.min(observed);
+        // The standby chain's rows only when the run has it.
         let processes = topology::PROCESSES
             .iter()
+            .filter(|spec| !spec.is_standby() || run.child(spec.name).is_some())
             .map(|spec| self.row(spec, run, now_ns, rate_ns, count_ns))
             .collect();
         Snapshot {

@@ -20,8 +20,8 @@ use ratatui::{Frame, Terminal};
 
 use crate::snapshot::{Link, Platform, ProcState, ProcessRow, Snapshot};
 
-/// Rows the screen needs (it fits in 24).
-pub const HEIGHT: u16 = 20;
+/// The rows the layout needs with the standby chain (four fewer without).
+pub const HEIGHT: u16 = 24;
 /// Columns the screen is laid out for.
 pub const WIDTH: u16 = 80;
 /// Not known, or not a finite number.

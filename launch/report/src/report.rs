@@ -80,6 +80,13 @@ pub struct Report {
     pub deadline_misses: u64,
     /// Cycles that got no command at all.
     pub missing_commands: u64,
+    /// What the drives did with the two chains (`[redundancy]`): cycles
+    /// each served (`served_by`: primary, standby), comparisons and
+    /// disagreements, failovers and handbacks with their cycles (the
+    /// hardware's counters; after a restart of the hardware, its last
+    /// instance's). Null for a hardware that does not say.
+    #[serde(default)]
+    pub redundancy: serde_json::Value,
     /// Samples lost, summed over the processes (recorder included).
     pub lost_samples: u64,
     /// The same per process.
@@ -130,6 +137,16 @@ impl Report {
 /// table's start order: recorder first, the hardware last).
 pub fn all_processes() -> Vec<&'static str> {
     topology::start_order().iter().map(|p| p.name).collect()
+}
+
+/// The processes of a run with `redundancy`, in start order (the standby
+/// chain's only when it ran).
+pub fn processes_run(redundancy: &topology::RedundancyConfig) -> Vec<&'static str> {
+    topology::start_order()
+        .into_iter()
+        .filter(|p| redundancy.runs(p))
+        .map(|p| p.name)
+        .collect()
 }
 
 /// Writes `report.json` into `dir`.

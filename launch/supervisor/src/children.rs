@@ -249,6 +249,12 @@ impl<'a> Stack<'a> {
         }
     }
 
+    /// Whether process `spec` runs in this stack (the standby chain only
+    /// with `[redundancy] standby`: it has a binary then).
+    pub fn runs(&self, spec: &topology::ProcessSpec) -> bool {
+        self.binaries.contains_key(spec.name)
+    }
+
     /// Starts process `name` and records it in `supervisor.json`.
     pub fn spawn(&mut self, name: &'static str) -> Result<(), Stop> {
         let p = self.start(name, None, false)?;
@@ -275,6 +281,9 @@ impl<'a> Stack<'a> {
             .wrapping_add(self.starts.wrapping_mul(7919))
             .max(1);
         let mut cmd = Command::new(&bin);
+        if let Some(spec) = topology::process(name).filter(|s| s.program != s.name) {
+            cmd.arg("--name").arg(spec.name);
+        }
         if let Some(r) = resume {
             cmd.arg("--resume").arg(r);
         }

@@ -151,7 +151,7 @@ pub fn run(cfg: &LaunchConfig, opts: &RunOpts) -> anyhow::Result<RunOutcome> {
     let _ = std::fs::remove_file(registry::registry_file());
     // (A fault with no command after it at all keeps `outage_ms: null`.)
     let fault_records = std::mem::take(&mut sup.faults);
-    let restarts: BTreeMap<String, u32> = report::all_processes()
+    let restarts: BTreeMap<String, u32> = report::processes_run(&cfg.redundancy)
         .iter()
         .map(|n| (n.to_string(), sup.restarts_of(&stack, n)))
         .collect();
@@ -216,6 +216,9 @@ pub fn binaries(
 ) -> anyhow::Result<BTreeMap<&'static str, PathBuf>> {
     let mut out = BTreeMap::new();
     for (spec, settings) in cfg.processes.iter() {
+        if !cfg.redundancy.runs(spec) {
+            continue;
+        }
         let b = match settings.binary.as_str() {
             "" => bins.join(spec.binary()),
             s if s.contains('/') => PathBuf::from(s),
@@ -256,6 +259,9 @@ fn fresh_prefix() -> String {
 /// clock), then supervises them. `None`: the scenario ran to its end.
 fn start_and_supervise(stack: &mut Stack<'_>, sup: &mut Supervisor<'_>) -> Option<Stop> {
     for spec in topology::start_order() {
+        if !stack.runs(spec) {
+            continue;
+        }
         let started = stack.spawn(spec.name);
         let ready = match spec.role {
             Role::Hardware => started,
@@ -320,7 +326,7 @@ fn exits_and_log_warnings(stack: &Stack<'_>) -> (BTreeMap<String, ProcessExit>, 
             }
         }
     }
-    for name in report::all_processes() {
+    for &name in stack.binaries.keys() {
         exits
             .entry(name.to_string())
             .or_insert_with(|| ProcessExit {

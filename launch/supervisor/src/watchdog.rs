@@ -14,7 +14,7 @@ use launch_report::faults::FaultRecord;
 use nix::sys::signal::Signal;
 use runtime::clock::monotonic_ns;
 use runtime::ipc::{remove_dead_nodes, Input, IpcError, IpcNode};
-use shared_types::services::{DIAG_STATS, HW_STATE, HW_WINCH_CMD, OP_STATUS};
+use shared_types::services::{B_HW_WINCH_CMD, DIAG_STATS, HW_STATE, HW_WINCH_CMD, OP_STATUS};
 use shared_types::topology;
 use shared_types::{OpStatus, PlantSnapshot, Stats, WinchCmd};
 
@@ -41,6 +41,8 @@ pub struct Ipc {
     stats: Input<Stats>,
     state: Input<PlantSnapshot>,
     cmds: Input<WinchCmd>,
+    /// The standby's commands (nothing comes without it).
+    cmds_b: Input<WinchCmd>,
     status: Input<OpStatus>,
     lag: lag::LagWatch,
     // Dropped last: the ports above belong to it.
@@ -56,6 +58,7 @@ impl Ipc {
             stats: node.input_polled(DIAG_STATS, 64)?,
             state: node.input_polled(HW_STATE, 16)?,
             cmds: node.input_polled(HW_WINCH_CMD, 256)?,
+            cmds_b: node.input_polled(B_HW_WINCH_CMD, 256)?,
             status: node.input_polled(OP_STATUS, 16)?,
             lag: lag::LagWatch::new(&node, cfg.lag_cycles, cfg.lag_ms)?,
             _node: node,
@@ -317,14 +320,17 @@ impl<'c> Supervisor<'c> {
         while let Ok(Some(s)) = ipc.status.drain_valid(theirs) {
             self.pointing = Some(s);
         }
+        // Either chain's command reaches the drives: an outage is a gap in
+        // both.
         let mut heads: Vec<shared_types::Header> = Vec::new();
-        let _ = ipc.cmds.drain_each(|c| {
-            heads.push(c.header);
-            true
-        });
-        for h in &heads {
-            ipc.lag.observe_cmd(h, now);
+        for (service, input) in [(HW_WINCH_CMD, &ipc.cmds), (B_HW_WINCH_CMD, &ipc.cmds_b)] {
+            let _ = input.drain_each(|c| {
+                ipc.lag.observe_cmd(service, &c.header, now);
+                heads.push(c.header);
+                true
+            });
         }
+        heads.sort_by_key(|h| h.stamp_ns);
         for st in heads.iter().map(|h| h.stamp_ns) {
             let prev = self.last_cmd_stamp;
             self.last_cmd_stamp = Some(prev.map_or(st, |p| p.max(st)));
@@ -496,15 +502,16 @@ impl<'c> Supervisor<'c> {
                 .map_err(|e| Stop::Failed(format!("cannot write {}: {e}", file.display())))?;
             resume = Some(file);
         }
-        if name == topology::CONTROLLER {
-            // The operator's pointing in force when it died.
+        if topology::process(name).is_some_and(|p| p.program == topology::CONTROLLER) {
+            // The operator's pointing in force when it died (the primary's
+            // status: both chains' controllers follow the same commands).
             self.drain(stack);
             if let Some(r) = self
                 .pointing
                 .as_ref()
                 .and_then(controller::PointingResume::from_status)
             {
-                let file = stack.dir.join("controller.resume.json");
+                let file = stack.dir.join(format!("{name}.resume.json"));
                 let text = serde_json::to_string_pretty(&r).unwrap_or_default() + "\n";
                 std::fs::write(&file, text)
                     .map_err(|e| Stop::Failed(format!("cannot write {}: {e}", file.display())))?;

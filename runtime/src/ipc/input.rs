@@ -242,71 +242,15 @@ where
     /// for), CLOCK_MONOTONIC reaches `deadline_ns`, or shutdown is
     /// requested; waits with [`Self::wait_until`] in between. The clock's
     /// wait for its command: never busy, never late by a jiffy.
-    pub fn serve_until(&self, deadline_ns: u64, mut drain: impl FnMut() -> bool) -> Served {
-        loop {
-            if drain() {
-                return Served::Done;
-            }
-            if crate::shutdown::shutdown_requested() {
-                return Served::Shutdown;
-            }
-            match self.wait_until(deadline_ns) {
-                Waited::Notified | Waited::Interrupted => {}
-                Waited::Deadline => return Served::Deadline,
-                Waited::Failed(errno) => {
-                    crate::clock::sleep_until_ns(deadline_ns);
-                    return Served::WaitFailed(errno);
-                }
-            }
-        }
+    pub fn serve_until(&self, deadline_ns: u64, drain: impl FnMut() -> bool) -> Served {
+        serve_any_until(&[self.listener.as_ref()], deadline_ns, drain)
     }
 
     /// Blocks until a notification is pending on this input or
-    /// CLOCK_MONOTONIC reaches `deadline_ns`, whichever is first, to the
-    /// resolution of a high-resolution timer. Consumes nothing: drain next.
-    ///
-    /// iceoryx2 0.10's own timed waits are coarse: `Listener::timed_wait`
-    /// sets `SO_RCVTIMEO`, which the kernel rounds up to whole jiffies (4 ms
-    /// at HZ 250), and the WaitSet rounds up to whole milliseconds. The
-    /// clock of the stack cannot wait like that for a command that may not
-    /// come, so this waits with `ppoll(2)` on the listener's socket.
-    #[allow(unsafe_code)]
+    /// CLOCK_MONOTONIC reaches `deadline_ns`, whichever is first
+    /// ([`wait_any_until`] on this one input). Consumes nothing: drain next.
     pub fn wait_until(&self, deadline_ns: u64) -> Waited {
-        use iceoryx2_bb_posix::file_descriptor::FileDescriptorBased;
-        let now = crate::clock::monotonic_ns();
-        if now >= deadline_ns {
-            return Waited::Deadline;
-        }
-        let Some(listener) = &self.listener else {
-            // Nothing can notify a polled input: just the deadline.
-            return match crate::clock::sleep_until_ns(deadline_ns) {
-                crate::clock::Wake::Interrupted => Waited::Interrupted,
-                _ => Waited::Deadline,
-            };
-        };
-        let left = deadline_ns - now;
-        // SAFETY: the descriptor is the listener's own and lives as long as
-        // `self`; it is only polled, never closed or read here.
-        let fd = unsafe { listener.file_descriptor().native_handle() };
-        let mut pfd = libc::pollfd {
-            fd,
-            events: libc::POLLIN,
-            revents: 0,
-        };
-        let ts = libc::timespec {
-            tv_sec: (left / 1_000_000_000) as libc::time_t,
-            tv_nsec: (left % 1_000_000_000) as libc::c_long,
-        };
-        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
-        let r = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
-        match r {
-            n if n > 0 => Waited::Notified,
-            0 => Waited::Deadline,
-            _ => match std::io::Error::last_os_error().raw_os_error() {
-                Some(libc::EINTR) => Waited::Interrupted,
-                e => Waited::Failed(e.unwrap_or(0)),
-            },
-        }
+        wait_any_until(&[self.listener.as_ref()], deadline_ns)
     }
 
     /// The publishers connected to this service now, read from the
@@ -318,6 +262,87 @@ where
     /// The notifiers of this service's event now: publishers that can wake us.
     pub fn number_of_notifiers(&self) -> usize {
         self.event.dynamic_config().number_of_notifiers()
+    }
+}
+
+/// Calls `drain` at once and after every notification on any of
+/// `listeners` until it returns true (it drains the inputs and says whether
+/// it got what it waits for), CLOCK_MONOTONIC reaches `deadline_ns`, or
+/// shutdown is requested; waits with [`wait_any_until`] in between. The
+/// clock's wait for its commands: never busy, never late by a jiffy.
+pub fn serve_any_until(
+    listeners: &[Option<&Listener<ipc::Service>>],
+    deadline_ns: u64,
+    mut drain: impl FnMut() -> bool,
+) -> Served {
+    loop {
+        if drain() {
+            return Served::Done;
+        }
+        if crate::shutdown::shutdown_requested() {
+            return Served::Shutdown;
+        }
+        match wait_any_until(listeners, deadline_ns) {
+            Waited::Notified | Waited::Interrupted => {}
+            Waited::Deadline => return Served::Deadline,
+            Waited::Failed(errno) => {
+                crate::clock::sleep_until_ns(deadline_ns);
+                return Served::WaitFailed(errno);
+            }
+        }
+    }
+}
+
+/// Blocks until a notification is pending on any of `listeners` (at most
+/// four; `None`s are skipped) or CLOCK_MONOTONIC reaches `deadline_ns`,
+/// whichever is first, to the resolution of a high-resolution timer.
+/// Consumes nothing: drain next.
+///
+/// iceoryx2 0.10's own timed waits are coarse: `Listener::timed_wait`
+/// sets `SO_RCVTIMEO`, which the kernel rounds up to whole jiffies (4 ms
+/// at HZ 250), and the WaitSet rounds up to whole milliseconds. The
+/// clock of the stack cannot wait like that for a command that may not
+/// come, so this waits with `ppoll(2)` on the listeners' sockets.
+#[allow(unsafe_code)]
+pub fn wait_any_until(listeners: &[Option<&Listener<ipc::Service>>], deadline_ns: u64) -> Waited {
+    use iceoryx2_bb_posix::file_descriptor::FileDescriptorBased;
+    let now = crate::clock::monotonic_ns();
+    if now >= deadline_ns {
+        return Waited::Deadline;
+    }
+    let mut pfds = [libc::pollfd {
+        fd: -1,
+        events: libc::POLLIN,
+        revents: 0,
+    }; 4];
+    let mut n = 0usize;
+    for l in listeners.iter().flatten().take(pfds.len()) {
+        // SAFETY: the descriptor is the listener's own and lives as long as
+        // the listener; it is only polled, never closed or read here.
+        pfds[n].fd = unsafe { l.file_descriptor().native_handle() };
+        n += 1;
+    }
+    if n == 0 {
+        // Nothing can notify a polled input: just the deadline.
+        return match crate::clock::sleep_until_ns(deadline_ns) {
+            crate::clock::Wake::Interrupted => Waited::Interrupted,
+            _ => Waited::Deadline,
+        };
+    }
+    let left = deadline_ns - now;
+    let ts = libc::timespec {
+        tv_sec: (left / 1_000_000_000) as libc::time_t,
+        tv_nsec: (left % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: `n` valid pollfds, a valid timespec, no signal mask change.
+    let r = unsafe { libc::ppoll(pfds.as_mut_ptr(), n as libc::nfds_t, &ts, std::ptr::null()) };
+    match r {
+        n if n > 0 => Waited::Notified,
+        0 => Waited::Deadline,
+        _ => match std::io::Error::last_os_error().raw_os_error() {
+            Some(libc::EINTR) => Waited::Interrupted,
+            e => Waited::Failed(e.unwrap_or(0)),
+        },
     }
 }
 

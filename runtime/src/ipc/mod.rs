@@ -48,7 +48,7 @@ mod output;
 pub use cleanup::{remove_dead_nodes, remove_run_leftovers, Leftovers};
 pub use counters::InputCounters;
 pub use error::IpcError;
-pub use input::{Input, Served, Waited, Wakeable};
+pub use input::{serve_any_until, wait_any_until, Input, Served, Waited, Wakeable};
 pub use output::Output;
 
 /// The environment variable holding the per-run iceoryx2 prefix.

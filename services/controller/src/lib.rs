@@ -55,6 +55,11 @@ pub struct ControllerStage {
     braked: bool,
     /// Brake onsets seen in the estimates.
     brakes_seen: u64,
+    /// This controller is the standby chain's (`controller-b`).
+    standby: bool,
+    /// Cycles in which the other chain's command acted and this law
+    /// tracked (its sliding surfaces held at zero).
+    tracking_cycles: u64,
 }
 
 impl ControllerStage {
@@ -119,12 +124,27 @@ impl ControllerStage {
             heading: heading::HeadingFrame::new(op.heading, op.follow_tau_s),
             braked: false,
             brakes_seen: 0,
+            standby: false,
+            tracking_cycles: 0,
         })
     }
 
     /// Inputs refused so far.
     pub fn rejected(&self) -> u64 {
         self.rejected
+    }
+
+    /// Cycles this law tracked the other chain (its surfaces held at zero:
+    /// the other chain's command acted).
+    pub fn tracking_cycles(&self) -> u64 {
+        self.tracking_cycles
+    }
+
+    /// Makes this the standby chain's controller (`standby`) or the
+    /// primary's: which of the two acts the estimates say
+    /// (`FLAG_STANDBY_SERVES`); the one that does not tracks.
+    pub fn set_standby(&mut self, standby: bool) {
+        self.standby = standby;
     }
 
     /// Brake onsets seen so far (the drives' `FLAG_BRAKED` rising in the
@@ -217,6 +237,16 @@ impl ControllerStage {
         }
         if braked {
             self.law.hold_integrals();
+        }
+        // The other chain's command acted in the cycle before: this law's
+        // integrals would wind up against an error its torque does not act
+        // on (the two estimates differ by a sample one chain missed). It
+        // tracks instead, its surfaces at zero as at a bumpless start, and
+        // takes over from there when its chain serves.
+        let standby_serves = est.header.flags & FLAG_STANDBY_SERVES != 0;
+        if standby_serves != self.standby {
+            self.law.start_at_zero_surface();
+            self.tracking_cycles += 1;
         }
         if braked && !self.braked {
             self.brakes_seen += 1;

@@ -29,6 +29,7 @@ use platform::catamaran::CatamaranParams;
 use platform::params::{ParamError, PlatformParams};
 use platform::sensors::SensorSpecs;
 use platform::waves::WaveParams;
+use shared_types::topology::Chain;
 use shared_types::*;
 
 /// Everything the hardware stage is built from.
@@ -73,7 +74,8 @@ pub struct SimHardware {
     period_ns: u64,
     epoch: u32,
     seq: u64,
-    last_cmd: SeqTracker,
+    /// Each chain's command stream.
+    last_cmd: [SeqTracker; 2],
     ranges: Ranges,
     counters: HardwareCounters,
     /// The header of the last read (a heading sample carries it).
@@ -101,7 +103,7 @@ impl SimHardware {
             period_ns: PERIOD_NS,
             epoch,
             seq: 0,
-            last_cmd: SeqTracker::default(),
+            last_cmd: [SeqTracker::default(); 2],
             ranges,
             counters: HardwareCounters::default(),
             last_header: Header::default(),
@@ -125,18 +127,42 @@ impl SimHardware {
         self.plant.advance_to(t_ns, &mut self.winches);
     }
 
-    /// Take a winch command now. Refused (and counted) when invalid, flagged
-    /// fatal, out of order, from a foreign publisher, or older than the
-    /// command timeout; the drives then keep their previous set-points.
+    /// Take a winch command of the primary chain now ([`Self::apply_from`]).
     pub fn apply(&mut self, cmd: &WinchCmd, now_ns: u64) -> Result<(), Refusal> {
+        self.apply_from(cmd, now_ns, Chain::Primary)
+    }
+
+    /// Take a winch command of `chain` now. Refused (and counted) when
+    /// invalid, flagged fatal, out of order in its chain's stream, from a
+    /// foreign publisher, or older than the command timeout; the drives
+    /// then keep their previous set-points, and a braked drive starts
+    /// counting good commands again.
+    pub fn apply_from(&mut self, cmd: &WinchCmd, now_ns: u64, chain: Chain) -> Result<(), Refusal> {
+        let checked = self.check_command(cmd, now_ns, chain);
+        match checked {
+            Ok(()) => self.apply_checked(cmd),
+            Err(_) => self.winches.refused(),
+        }
+        checked
+    }
+
+    /// Check a winch command of `chain` without applying it: payload, then
+    /// header against the chain's own stream (the order tracker advances on
+    /// the allocator's own commands, degraded ones too), then the flag. A
+    /// refusal is counted.
+    pub fn check_command(
+        &mut self,
+        cmd: &WinchCmd,
+        now_ns: u64,
+        chain: Chain,
+    ) -> Result<(), Refusal> {
         let max_age = self.winches.timeout_ns().max(1);
-        // Payload, then header (the order tracker advances on the
-        // allocator's own commands, degraded ones too), then the flag.
+        let tracker = &mut self.last_cmd[chain.index()];
         let checked = cmd
             .validate(&self.ranges)
             .map_err(Refusal::Payload)
             .and_then(|()| {
-                self.last_cmd
+                tracker
                     .check(&cmd.header, now_ns, max_age)
                     .map_err(Refusal::Header)
             })
@@ -144,24 +170,24 @@ impl SimHardware {
                 0 => Ok(()),
                 _ => Err(Refusal::Flagged),
             });
-        match checked {
-            Ok(()) if cmd.header.flags & FLAG_PARK_BRAKE != 0 => {
-                let (len, ldot) = self
-                    .plant
-                    .cable_state(&self.plant.theta(), &self.plant.omega_p());
-                self.winches.park(&len, &ldot, self.plant.time_ns());
-                self.counters.commands_applied += 1;
-            }
-            Ok(()) => {
-                self.winches.command(&cmd.tension, self.plant.time_ns());
-                self.counters.commands_applied += 1;
-            }
-            Err(_) => {
-                self.winches.refused();
-                self.counters.commands_rejected += 1;
-            }
+        if checked.is_err() {
+            self.counters.commands_rejected += 1;
         }
         checked
+    }
+
+    /// Apply a command [`Self::check_command`] accepted, at the plant's
+    /// present time.
+    pub fn apply_checked(&mut self, cmd: &WinchCmd) {
+        if cmd.header.flags & FLAG_PARK_BRAKE != 0 {
+            let (len, ldot) = self
+                .plant
+                .cable_state(&self.plant.theta(), &self.plant.omega_p());
+            self.winches.park(&len, &ldot, self.plant.time_ns());
+        } else {
+            self.winches.command(&cmd.tension, self.plant.time_ns());
+        }
+        self.counters.commands_applied += 1;
     }
 
     /// The raw readings and the truth at the present instant; `now_ns` is the

@@ -26,9 +26,18 @@ impl Hardware for SimHardware {
         self.heading_sample()
     }
 
+    fn check(&mut self, cmd: &WinchCmd, at: Arrival) -> Result<(), Refusal> {
+        self.check_command(cmd, at.now_ns, at.chain)
+    }
+
+    fn apply(&mut self, cmd: &WinchCmd, at: Arrival) {
+        self.advance_to(at.t_ns);
+        self.apply_checked(cmd);
+    }
+
     fn write(&mut self, cmd: &WinchCmd, at: Arrival) -> Result<(), Refusal> {
         self.advance_to(at.t_ns);
-        self.apply(cmd, at.now_ns)
+        self.apply_from(cmd, at.now_ns, at.chain)
     }
 
     fn hold_until(&mut self, t_ns: u64) {

@@ -246,9 +246,11 @@ impl Hardware for NoHardware {
         None
     }
 
-    fn write(&mut self, _cmd: &WinchCmd, _at: Arrival) -> Result<(), Refusal> {
+    fn check(&mut self, _cmd: &WinchCmd, _at: Arrival) -> Result<(), Refusal> {
         Ok(())
     }
+
+    fn apply(&mut self, _cmd: &WinchCmd, _at: Arrival) {}
 
     fn hold_until(&mut self, _t_ns: u64) {}
 
@@ -298,6 +300,11 @@ fn clock(a: &Args, name: &str) -> anyhow::Result<()> {
             deadline_ns: a.deadline_us * 1_000,
             c: &mut c,
             io_warn: RateLimited::default(),
+            // The raw chain is one chain.
+            vote: runtime::tick::vote::Vote::new(&shared_types::topology::RedundancyConfig {
+                standby: false,
+                ..Default::default()
+            }),
         };
         c.stopped_by = clock.run(0, a.cycles);
     }

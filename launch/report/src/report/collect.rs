@@ -10,7 +10,7 @@ use runtime::timing::Summary;
 
 use launch_config::LaunchConfig;
 
-use super::{all_processes, ProcessExit, Report, RtEntry, RECORDER};
+use super::{ProcessExit, Report, RtEntry, RECORDER};
 use crate::metrics;
 
 fn read_json(path: &Path) -> Option<serde_json::Value> {
@@ -162,7 +162,7 @@ pub fn collect(
     exits: &BTreeMap<String, ProcessExit>,
     mut warnings: Vec<String>,
 ) -> Report {
-    let names = all_processes();
+    let names = super::processes_run(&cfg.redundancy);
     let mut g = Gathered::default();
     for &name in &names {
         g.read_process(dir, cfg, name, &mut warnings);
@@ -199,6 +199,10 @@ pub fn collect(
         deadline_us: cfg.processes.hardware().deadline_us,
         deadline_misses: u64_at(hw_counters, "deadline_misses").unwrap_or(0),
         missing_commands: u64_at(hw_counters, "missing_commands").unwrap_or(0),
+        redundancy: hw_counters
+            .get("redundancy")
+            .cloned()
+            .unwrap_or(serde_json::Value::Null),
         lost_samples: g.lost_by_process.values().sum(),
         lost_by_process: g.lost_by_process,
         deadline_misses_by_process: g.misses_by_process,

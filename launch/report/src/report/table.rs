@@ -100,6 +100,56 @@ fn compute_rows(s: &mut String, r: &Report) {
     }
 }
 
+/// The drives' choice between the chains, when the standby ran.
+fn redundancy_row(s: &mut String, red: &serde_json::Value) {
+    if red.get("standby").and_then(serde_json::Value::as_bool) != Some(true) {
+        return;
+    }
+    let n = |k: &str| red.get(k).and_then(serde_json::Value::as_u64).unwrap_or(0);
+    let served = |i: usize| {
+        red.get("served_by")
+            .and_then(|v| v.get(i))
+            .and_then(serde_json::Value::as_u64)
+            .unwrap_or(0)
+    };
+    let events: Vec<String> = red
+        .get("events")
+        .and_then(serde_json::Value::as_array)
+        .map(|e| {
+            e.iter()
+                .map(|e| {
+                    format!(
+                        "{} to {} at cycle {}",
+                        e["kind"].as_str().unwrap_or("?"),
+                        e["to"].as_str().unwrap_or("?"),
+                        e["cycle"]
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let _ = writeln!(
+        s,
+        "standby chain: primary served {} cycles, standby {}, none {}; {} of {} compared \
+         cycles disagreed by more than {} N; {} failovers, {} handbacks{}",
+        served(0),
+        served(1),
+        n("unserved"),
+        n("disagreements"),
+        n("compared"),
+        red.get("disagree_n")
+            .and_then(serde_json::Value::as_f64)
+            .unwrap_or(0.0),
+        n("failovers"),
+        n("handbacks"),
+        if events.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", events.join(", "))
+        }
+    );
+}
+
 /// Deadline misses, lost samples and the recorder's counters.
 fn deadline_and_loss_rows(s: &mut String, r: &Report) {
     let _ = writeln!(
@@ -107,6 +157,7 @@ fn deadline_and_loss_rows(s: &mut String, r: &Report) {
         "deadline {} µs: {} misses, {} missing commands (of {} cycles)",
         r.deadline_us, r.deadline_misses, r.missing_commands, r.cycles
     );
+    redundancy_row(s, &r.redundancy);
     let per: Vec<String> = r
         .lost_by_process
         .iter()

@@ -48,7 +48,10 @@
 
 use runtime::clock::monotonic_ns;
 use runtime::ipc::{Input, IpcError, IpcNode};
-use shared_types::services::{CTRL_TORQUE, EST_STATE, HW_RAW, HW_WINCH_CMD, SENSE_SAMPLE};
+use shared_types::services::{
+    B_CTRL_TORQUE, B_EST_STATE, B_HW_WINCH_CMD, B_SENSE_SAMPLE, CTRL_TORQUE, EST_STATE, HW_RAW,
+    HW_WINCH_CMD, SENSE_SAMPLE,
+};
 use shared_types::topology::{self, Role};
 use shared_types::{EstState, HasHeader, Header, RawHw, SenseSample, TorqueCmd, PERIOD_NS};
 
@@ -175,6 +178,10 @@ pub struct LagWatch {
     sense: Input<SenseSample>,
     est: Input<EstState>,
     torque: Input<TorqueCmd>,
+    /// The standby chain's (nothing comes without it).
+    sense_b: Input<SenseSample>,
+    est_b: Input<EstState>,
+    torque_b: Input<TorqueCmd>,
     /// One per service of the chain (the winch command's come from the
     /// supervisor's own port, [`LagWatch::observe_cmd`]).
     services: Vec<Sightings>,
@@ -191,10 +198,23 @@ impl LagWatch {
             sense: node.input_polled(SENSE_SAMPLE, 16)?,
             est: node.input_polled(EST_STATE, 16)?,
             torque: node.input_polled(CTRL_TORQUE, 16)?,
-            services: [HW_RAW, SENSE_SAMPLE, EST_STATE, CTRL_TORQUE, HW_WINCH_CMD]
-                .into_iter()
-                .map(Sightings::new)
-                .collect(),
+            sense_b: node.input_polled(B_SENSE_SAMPLE, 16)?,
+            est_b: node.input_polled(B_EST_STATE, 16)?,
+            torque_b: node.input_polled(B_CTRL_TORQUE, 16)?,
+            services: [
+                HW_RAW,
+                SENSE_SAMPLE,
+                EST_STATE,
+                CTRL_TORQUE,
+                HW_WINCH_CMD,
+                B_SENSE_SAMPLE,
+                B_EST_STATE,
+                B_CTRL_TORQUE,
+                B_HW_WINCH_CMD,
+            ]
+            .into_iter()
+            .map(Sightings::new)
+            .collect(),
             lag_cycles: u64::from(lag_cycles),
             lag_ns: lag_ms * 1_000_000,
             suspects: Vec::new(),
@@ -205,9 +225,10 @@ impl LagWatch {
         self.services.iter_mut().find(|s| s.service == service)
     }
 
-    /// A winch command the supervisor drained from its own port.
-    pub fn observe_cmd(&mut self, h: &Header, now: u64) {
-        if let Some(s) = self.sightings(HW_WINCH_CMD) {
+    /// A winch command of `service` (either chain's) the supervisor
+    /// drained from its own port.
+    pub fn observe_cmd(&mut self, service: &str, h: &Header, now: u64) {
+        if let Some(s) = self.sightings(service) {
             s.observe(h, now);
         }
     }
@@ -230,6 +251,9 @@ impl LagWatch {
         take!(self.sense, SENSE_SAMPLE);
         take!(self.est, EST_STATE);
         take!(self.torque, CTRL_TORQUE);
+        take!(self.sense_b, B_SENSE_SAMPLE);
+        take!(self.est_b, B_EST_STATE);
+        take!(self.torque_b, B_CTRL_TORQUE);
     }
 
     /// The stage of `stack` (among those `watched`) that is hung now, if

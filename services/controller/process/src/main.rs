@@ -118,9 +118,16 @@ impl Sidecar<ControllerStage> for Operator {
     }
 }
 
-fn operator_ports(node: &IpcNode, epoch: u32) -> anyhow::Result<Operator> {
+/// The operator's channel: `op/command` (polled) and this controller's
+/// answers, on the service the topology table names after its torque
+/// (`op/status`; the standby's `b/op/status`).
+fn operator_ports(
+    node: &IpcNode,
+    epoch: u32,
+    status_service: &'static str,
+) -> anyhow::Result<Operator> {
     let commands = node.input_polled::<OpCommand>(OP_COMMAND, OP_COMMAND_BUFFER)?;
-    let mut status = node.output::<OpStatus>(OP_STATUS)?;
+    let mut status = node.output::<OpStatus>(status_service)?;
     status.set_epoch(epoch);
     Ok(Operator {
         commands,
@@ -146,6 +153,7 @@ fn main() -> ExitCode {
             proc.epoch(),
         )
         .map_err(bad_config)?;
+        stage.set_standby(proc.spec().is_standby());
         if let Some(path) = &proc.args().resume {
             let resumed = std::fs::read_to_string(path)
                 .map_err(|e| e.to_string())
@@ -164,11 +172,12 @@ fn main() -> ExitCode {
             }
         }
         let epoch = proc.epoch();
+        let status_service = proc.spec().outputs.get(1).copied().unwrap_or(OP_STATUS);
         run_stage_with(
             proc,
             &mut stage,
             |s, est: &EstState, now| -> TorqueCmd { s.step(est, now) },
-            |node| operator_ports(node, epoch),
+            |node| operator_ports(node, epoch, status_service),
             |s| {
                 let (accepted, refused) = s.pointing().totals();
                 serde_json::json!({
@@ -177,6 +186,7 @@ fn main() -> ExitCode {
                     "operator_refused": refused,
                     "reference_limited_cycles": s.pointing().limited().1,
                     "brakes_seen": s.brakes_seen(),
+                    "tracking_cycles": s.tracking_cycles(),
                 })
             },
         )

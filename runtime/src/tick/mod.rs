@@ -32,18 +32,24 @@
 //! [`run_hardware`] is the whole life of a hardware process around that
 //! loop; a hardware main builds its [`Hardware`] and calls it.
 
+pub mod vote;
+
 use std::path::Path;
 use std::time::Duration;
 
 use serde::Serialize;
 use shared_types::hardware::{Arrival, Hardware, Refusal, Tick};
-use shared_types::services::{HW_HEADING, HW_RAW, HW_STATE, HW_TRUTH, HW_WINCH_CMD};
+use shared_types::services::{
+    B_HW_WINCH_CMD, HW_HEADING, HW_RAW, HW_STATE, HW_TRUTH, HW_WINCH_CMD,
+};
+use shared_types::topology::{Chain, RedundancyConfig};
 use shared_types::{
-    HeadingSample, PlantSnapshot, RawHw, Truth, WinchCmd, FLAG_BRAKED, FLAG_LAST_CYCLE, PERIOD_NS,
+    HeadingSample, PlantSnapshot, RawHw, Truth, WinchCmd, FLAG_BRAKED, FLAG_LAST_CYCLE,
+    FLAG_STANDBY_SERVES, PERIOD_NS,
 };
 
 use crate::clock::{age_ns, monotonic_ns, sleep_until_ns, Wake};
-use crate::ipc::{Input, InputCounters, IpcError, IpcNode, Output, Served};
+use crate::ipc::{serve_any_until, Input, InputCounters, IpcError, IpcNode, Output, Served};
 use crate::process::{
     ExitError, Process, RateLimited, RejectCounts, EXIT_NOT_CONNECTED, EXIT_USAGE,
 };
@@ -112,6 +118,10 @@ pub struct TickCounters {
     pub braked_at_exit: bool,
     /// Why the clock stopped: "end of scenario", "signal", "not connected".
     pub stopped_by: &'static str,
+    /// The standby's command port's counters (with the standby).
+    pub input_standby: Option<InputCounters>,
+    /// What the drives did with the two chains.
+    pub redundancy: Option<vote::RedundancyCounters>,
 }
 
 /// The ports of the hardware process. The raw chain's clock has the two
@@ -121,6 +131,8 @@ pub struct HwPorts {
     pub raw: Output<RawHw>,
     /// `hw/winch-cmd`.
     pub cmd: Input<WinchCmd>,
+    /// `b/hw/winch-cmd`, the standby chain's commands (with the standby).
+    pub cmd_b: Option<Input<WinchCmd>>,
     /// `hw/truth`, for hardware that knows its ground truth.
     pub truth: Option<Output<Truth>>,
     /// `hw/heading`, for hardware with a heading source.
@@ -139,6 +151,7 @@ impl HwPorts {
         Ok(HwPorts {
             raw,
             cmd: node.input::<WinchCmd>(HW_WINCH_CMD)?,
+            cmd_b: None,
             truth: None,
             heading: None,
             state: None,
@@ -146,9 +159,13 @@ impl HwPorts {
         })
     }
 
-    /// Every port of the hardware process `proc`.
-    pub fn all(node: &IpcNode, proc: &Process) -> Result<Self, IpcError> {
+    /// Every port of the hardware process `proc`; the standby's command
+    /// port when `standby`.
+    pub fn all(node: &IpcNode, proc: &Process, standby: bool) -> Result<Self, IpcError> {
         let mut p = Self::control(node, proc.epoch())?;
+        if standby {
+            p.cmd_b = Some(node.input::<WinchCmd>(B_HW_WINCH_CMD)?);
+        }
         let mut truth = node.output::<Truth>(HW_TRUTH)?;
         truth.set_epoch(proc.epoch());
         let mut state = node.output::<PlantSnapshot>(HW_STATE)?;
@@ -172,15 +189,26 @@ impl HwPorts {
 }
 
 /// Waits until the sensor subscribes to `hw/raw` and the allocator
-/// publishes on `hw/winch-cmd`. `Ok(false)`: shutdown was requested first.
+/// publishes on `hw/winch-cmd` (with the standby: both sensors and both
+/// allocators). `Ok(false)`: shutdown was requested first.
 pub fn wait_connected(ports: &HwPorts) -> Result<bool, ExitError> {
     let start = monotonic_ns();
+    let chains = if ports.cmd_b.is_some() { 2 } else { 1 };
     loop {
         let subscribers = ports.raw.number_of_subscribers();
         let listeners = ports.raw.number_of_listeners();
         let publishers = ports.cmd.number_of_publishers();
         let notifiers = ports.cmd.number_of_notifiers();
-        if subscribers > 0 && listeners > 0 && publishers > 0 && notifiers > 0 {
+        let standby_ready = ports
+            .cmd_b
+            .as_ref()
+            .is_none_or(|b| b.number_of_publishers() > 0 && b.number_of_notifiers() > 0);
+        if subscribers >= chains
+            && listeners >= chains
+            && publishers > 0
+            && notifiers > 0
+            && standby_ready
+        {
             return Ok(true);
         }
         if shutdown_requested() {
@@ -192,8 +220,14 @@ pub fn wait_connected(ports: &HwPorts) -> Result<bool, ExitError> {
                 EXIT_NOT_CONNECTED,
                 anyhow::anyhow!(
                     "the chain did not connect within {CONNECT_TIMEOUT:?}: {HW_RAW} has \
-                     {subscribers} subscriber(s) and {listeners} listener(s), {HW_WINCH_CMD} \
-                     has {publishers} publisher(s) and {notifiers} notifier(s) (each needs >= 1)"
+                     {subscribers} subscriber(s) and {listeners} listener(s) (needs {chains} \
+                     each), {HW_WINCH_CMD} has {publishers} publisher(s) and {notifiers} \
+                     notifier(s) (needs 1 each){}",
+                    if standby_ready {
+                        String::new()
+                    } else {
+                        format!(", {B_HW_WINCH_CMD} has no publisher or no notifier yet")
+                    }
                 ),
             ));
         }
@@ -236,6 +270,8 @@ pub struct TickLoop<'a, H: Hardware> {
     pub c: &'a mut TickCounters,
     /// Rate limit of the I/O warnings.
     pub io_warn: RateLimited,
+    /// The choice between the two chains' commands.
+    pub vote: vote::Vote,
 }
 
 impl<H: Hardware> TickLoop<'_, H> {
@@ -279,6 +315,10 @@ impl<H: Hardware> TickLoop<'_, H> {
             // Downstream then knows the silence after it is the end.
             raw.header.flags |= FLAG_LAST_CYCLE;
         }
+        if self.vote.last_served() == Some(Chain::Standby) {
+            // The chains' controllers learn which of them acts.
+            raw.header.flags |= FLAG_STANDBY_SERVES;
+        }
         let stamp = monotonic_ns();
         let result = self.ports.raw.publish_stamped(raw, stamp);
         self.published(result, stamp);
@@ -320,36 +360,82 @@ impl<H: Hardware> TickLoop<'_, H> {
         self.housekeeping(k);
     }
 
-    /// Offers every command that arrives until `t_next` to the drives;
-    /// true once the command of cycle `k` came.
+    /// Offers every command that arrives until `t_next` to the drives, and
+    /// lets the [`vote::Vote`] choose the one that serves cycle `k`: until
+    /// the failover time the leading chain's, after it either; true once
+    /// the cycle is served (or every running chain answered it degraded).
     fn serve_commands(&mut self, k: u64, t_k: u64, t_next: u64) -> bool {
-        let mut got = false;
+        self.vote.begin(k);
+        let failover_at = if self.vote.standby() {
+            (t_k + self.vote.failover_ns()).min(t_next)
+        } else {
+            t_next
+        };
+        let end = self.serve_phase(k, t_k, failover_at, false);
+        if !self.vote.is_done() && end != Served::Shutdown {
+            // The failover time: the other chain's held command serves.
+            self.drives(k, t_k).apply_due(true);
+            if !self.vote.is_done() && failover_at < t_next {
+                self.serve_phase(k, t_k, t_next, true);
+            }
+        }
+        self.vote.is_done()
+    }
+
+    /// What the drives work with while they serve cycle `k`.
+    fn drives(&mut self, k: u64, t_k: u64) -> Drives<'_, H> {
+        Drives {
+            hw: &mut *self.hw,
+            timers: &mut *self.timers,
+            c: &mut *self.c,
+            hists: self.hists,
+            deadline_ns: self.deadline_ns,
+            vote: &mut self.vote,
+            k,
+            t_k,
+        }
+    }
+
+    /// Drains both chains' commands as they come until `until` or the
+    /// cycle is done.
+    fn serve_phase(&mut self, k: u64, t_k: u64, until: u64, past_failover: bool) -> Served {
         let ports = &*self.ports;
-        let cmd_in = &ports.cmd;
-        let (hw, timers, c, io_warn, hists, deadline_ns) = (
-            &mut *self.hw,
-            &mut *self.timers,
-            &mut *self.c,
-            &mut self.io_warn,
-            self.hists,
-            self.deadline_ns,
-        );
-        let end = cmd_in.serve_until(t_next, || {
-            // Every queued command in order: the drives take each valid one
-            // (the last stands) and refuse the rest; only the allocator's
-            // own command of this cycle ends the wait.
-            let drained = cmd_in.drain_each(|cmd| {
-                let ours = take(hw, timers, c, hists, deadline_ns, cmd, k, t_k);
-                got |= ours == Some(true);
-                ours.is_some()
-            });
-            if let Err(e) = drained {
-                c.receive_errors += 1;
-                if let Some(n) = io_warn.hit(monotonic_ns()) {
-                    tracing::warn!(count = n, "receive failed: {e}");
+        let listeners = [
+            ports.cmd.listener(),
+            ports.cmd_b.as_ref().and_then(Input::listener),
+        ];
+        let inputs = [
+            (Chain::Primary, Some(&ports.cmd)),
+            (Chain::Standby, ports.cmd_b.as_ref()),
+        ];
+        let io_warn = &mut self.io_warn;
+        let mut d = Drives {
+            hw: &mut *self.hw,
+            timers: &mut *self.timers,
+            c: &mut *self.c,
+            hists: self.hists,
+            deadline_ns: self.deadline_ns,
+            vote: &mut self.vote,
+            k,
+            t_k,
+        };
+        let end = serve_any_until(&listeners, until, || {
+            // Every queued command in order, the primary's first: each is
+            // checked against its chain's stream (broken and foreign ones
+            // refused), and the vote says which one serves the cycle.
+            for (chain, input) in inputs {
+                let Some(input) = input else { continue };
+                let drained = input.drain_each(|cmd| d.take(chain, cmd, past_failover));
+                if let Err(e) = drained {
+                    d.c.receive_errors += 1;
+                    if let Some(n) = io_warn.hit(monotonic_ns()) {
+                        tracing::warn!(count = n, "receive failed: {e}");
+                    }
                 }
             }
-            got
+            // A leader that answered degraded hands the cycle over at once.
+            d.apply_due(past_failover);
+            d.vote.is_done()
         });
         if let Served::WaitFailed(errno) = end {
             // The next tick's drain takes what arrived meanwhile.
@@ -358,7 +444,7 @@ impl<H: Hardware> TickLoop<'_, H> {
                 tracing::warn!(count = n, errno, "waiting for the winch command failed");
             }
         }
-        got
+        end
     }
 
     /// The snapshot for a restart, and the stats when due.
@@ -404,55 +490,103 @@ impl<H: Hardware> TickLoop<'_, H> {
     }
 }
 
-/// Offers a command that arrived during cycle `k` to the drives. Returns
-/// `Some(is cycle k's)` for the allocator's own command in order (applied,
-/// or refused only for its degraded flag: the chain answered), `None` for
-/// one refused as broken or foreign.
-#[allow(clippy::too_many_arguments)]
-fn take<H: Hardware>(
-    hw: &mut H,
-    timers: &mut StageTimers,
-    c: &mut TickCounters,
+/// The drives while they serve cycle `k` (ticked at `t_k`): the hardware,
+/// the accounting and the vote.
+struct Drives<'a, H: Hardware> {
+    hw: &'a mut H,
+    timers: &'a mut StageTimers,
+    c: &'a mut TickCounters,
     hists: ClockHists,
     deadline_ns: u64,
-    cmd: WinchCmd,
+    vote: &'a mut vote::Vote,
     k: u64,
     t_k: u64,
-) -> Option<bool> {
-    let t_a = monotonic_ns();
-    c.commands_received += 1;
-    // The scenario time of the arrival, kept inside cycle k.
-    let offset = age_ns(t_a, t_k).min(PERIOD_NS - 1);
-    let at = Arrival {
-        t_ns: k * PERIOD_NS + offset,
-        now_ns: t_a,
-    };
-    match hw.write(&cmd, at) {
-        Ok(()) => c.commands_applied += 1,
-        Err(r) => {
-            c.rejected += 1;
-            match r {
-                Refusal::Payload(why) | Refusal::Header(why) => {
-                    c.rejected_by_reason.count(&why);
-                    return None;
-                }
-                Refusal::Flagged => c.rejected_fatal_flag += 1,
-            }
+}
+
+impl<H: Hardware> Drives<'_, H> {
+    /// The arrival of a command of `chain` now, at its scenario time kept
+    /// inside cycle `k`.
+    fn now(&self, chain: Chain) -> Arrival {
+        let t_a = monotonic_ns();
+        let offset = age_ns(t_a, self.t_k).min(PERIOD_NS - 1);
+        Arrival {
+            t_ns: self.k * PERIOD_NS + offset,
+            now_ns: t_a,
+            chain,
         }
     }
-    let age = age_ns(t_a, cmd.header.origin_ns);
-    timers.record(StageTimers::INPUT_AGE, age);
-    if cmd.header.cycle == k {
-        timers.record(hists.e2e, age);
-        if age > deadline_ns {
-            c.deadline_misses += 1;
+
+    /// A command of `chain` that arrived during cycle `k`: checked, then
+    /// applied, held or compared as the vote says. Returns false for one
+    /// refused as broken or foreign (not the chain's own stream).
+    fn take(&mut self, chain: Chain, cmd: WinchCmd, past_failover: bool) -> bool {
+        let at = self.now(chain);
+        self.c.commands_received += 1;
+        let age = age_ns(at.now_ns, cmd.header.origin_ns);
+        match self.hw.check(&cmd, at) {
+            Ok(()) => {}
+            Err(r) => {
+                self.c.rejected += 1;
+                match r {
+                    Refusal::Payload(why) | Refusal::Header(why) => {
+                        self.c.rejected_by_reason.count(&why);
+                        return false;
+                    }
+                    Refusal::Flagged => {
+                        // The chain answered: degraded.
+                        self.c.rejected_fatal_flag += 1;
+                        self.timers.record(StageTimers::INPUT_AGE, age);
+                        if cmd.header.cycle == self.k {
+                            self.vote.degraded(chain);
+                        }
+                        return true;
+                    }
+                }
+            }
         }
-        Some(true)
-    } else {
-        if cmd.header.cycle < k {
-            c.late_commands += 1;
+        self.timers.record(StageTimers::INPUT_AGE, age);
+        if cmd.header.cycle == self.k {
+            match self.vote.offer(chain, past_failover) {
+                vote::Offer::Apply => self.serve(chain, &cmd, at),
+                vote::Offer::Hold => self.vote.hold(chain, cmd),
+                vote::Offer::Compare => self.vote.compare(chain, &cmd),
+            }
+        } else {
+            if cmd.header.cycle < self.k {
+                self.c.late_commands += 1;
+            }
+            // A late command of the leader is the freshest the drives have
+            // while this cycle has none; any other is compared with what
+            // served its cycle.
+            if chain == self.vote.lead() && !self.vote.is_served() {
+                self.hw.apply(&cmd, at);
+                self.c.commands_applied += 1;
+            } else {
+                self.vote.compare(chain, &cmd);
+            }
         }
-        Some(false)
+        true
+    }
+
+    /// Applies `cmd` of `chain`: it serves cycle `k`; its end-to-end
+    /// latency is recorded and a deadline miss counted.
+    fn serve(&mut self, chain: Chain, cmd: &WinchCmd, at: Arrival) {
+        self.hw.apply(cmd, at);
+        self.c.commands_applied += 1;
+        self.vote.served(chain, cmd);
+        let age = age_ns(at.now_ns, cmd.header.origin_ns);
+        self.timers.record(self.hists.e2e, age);
+        if age > self.deadline_ns {
+            self.c.deadline_misses += 1;
+        }
+    }
+
+    /// Applies the held command when it is due.
+    fn apply_due(&mut self, past_failover: bool) {
+        if let Some((chain, cmd)) = self.vote.take_due(past_failover) {
+            let at = self.now(chain);
+            self.serve(chain, &cmd, at);
+        }
     }
 }
 
@@ -507,9 +641,15 @@ pub fn run_hardware<H: Hardware>(proc: &Process, hw: &mut H, cycles: u64) -> any
         None => None,
     };
 
+    #[derive(serde::Deserialize)]
+    struct Cfg {
+        #[serde(default)]
+        redundancy: RedundancyConfig,
+    }
+    let redundancy = proc.config::<Cfg>()?.redundancy;
     proc.apply_rt()?;
     let node = proc.node()?;
-    let mut ports = HwPorts::all(&node, proc)?;
+    let mut ports = HwPorts::all(&node, proc, redundancy.standby)?;
     let mut timers = StageTimers::new()?;
     let hists = ClockHists::add(&mut timers)?;
     proc.write_ready()?;
@@ -546,8 +686,12 @@ pub fn run_hardware<H: Hardware>(proc: &Process, hw: &mut H, cycles: u64) -> any
             deadline_ns: proc.deadline_ns(),
             c: &mut c,
             io_warn: RateLimited::default(),
+            vote: vote::Vote::new(&redundancy),
         };
-        c.stopped_by = clock.run(from, cycles);
+        let stopped = clock.run(from, cycles);
+        let served = clock.vote.finish().clone();
+        c.stopped_by = stopped;
+        c.redundancy = Some(served);
     } else if shutdown_requested() {
         c.stopped_by = "signal";
     }
@@ -555,7 +699,8 @@ pub fn run_hardware<H: Hardware>(proc: &Process, hw: &mut H, cycles: u64) -> any
     c.braked_at_exit = hw.enter_safe_state();
 
     c.input = ports.cmd.counters();
-    c.lost = c.input.lost();
+    c.input_standby = ports.cmd_b.as_ref().map(Input::counters);
+    c.lost = c.input.lost() + c.input_standby.map_or(0, |i| i.lost());
     c.notify_failures = ports.notify_failures();
     proc.write_histograms(&timers)?;
     proc.write_counters(&c)?;

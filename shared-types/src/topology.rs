@@ -515,7 +515,7 @@ impl ProcessSettings {
 }
 
 /// `[redundancy]`: the hot-standby chain and how the drives choose between
-/// the two chains' commands (`docs/faults.md`).
+/// the two chains' commands (`docs/redundancy.md`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RedundancyConfig {

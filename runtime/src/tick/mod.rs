@@ -374,7 +374,7 @@ impl<H: Hardware> TickLoop<'_, H> {
         let end = self.serve_phase(k, t_k, failover_at, false);
         if !self.vote.is_done() && end != Served::Shutdown {
             // The failover time: the other chain's held command serves.
-            self.drives(k, t_k).apply_due(true);
+            self.drives(k, t_k).0.apply_due(true);
             if !self.vote.is_done() && failover_at < t_next {
                 self.serve_phase(k, t_k, t_next, true);
             }
@@ -382,34 +382,10 @@ impl<H: Hardware> TickLoop<'_, H> {
         self.vote.is_done()
     }
 
-    /// What the drives work with while they serve cycle `k`.
-    fn drives(&mut self, k: u64, t_k: u64) -> Drives<'_, H> {
-        Drives {
-            hw: &mut *self.hw,
-            timers: &mut *self.timers,
-            c: &mut *self.c,
-            hists: self.hists,
-            deadline_ns: self.deadline_ns,
-            vote: &mut self.vote,
-            k,
-            t_k,
-        }
-    }
-
-    /// Drains both chains' commands as they come until `until` or the
-    /// cycle is done.
-    fn serve_phase(&mut self, k: u64, t_k: u64, until: u64, past_failover: bool) -> Served {
-        let ports = &*self.ports;
-        let listeners = [
-            ports.cmd.listener(),
-            ports.cmd_b.as_ref().and_then(Input::listener),
-        ];
-        let inputs = [
-            (Chain::Primary, Some(&ports.cmd)),
-            (Chain::Standby, ports.cmd_b.as_ref()),
-        ];
-        let io_warn = &mut self.io_warn;
-        let mut d = Drives {
+    /// What the drives work with while they serve cycle `k`, beside the
+    /// ports and the warnings' rate limit.
+    fn drives(&mut self, k: u64, t_k: u64) -> (Drives<'_, H>, &HwPorts, &mut RateLimited) {
+        let d = Drives {
             hw: &mut *self.hw,
             timers: &mut *self.timers,
             c: &mut *self.c,
@@ -419,6 +395,21 @@ impl<H: Hardware> TickLoop<'_, H> {
             k,
             t_k,
         };
+        (d, &*self.ports, &mut self.io_warn)
+    }
+
+    /// Drains both chains' commands as they come until `until` or the
+    /// cycle is done.
+    fn serve_phase(&mut self, k: u64, t_k: u64, until: u64, past_failover: bool) -> Served {
+        let (mut d, ports, io_warn) = self.drives(k, t_k);
+        let listeners = [
+            ports.cmd.listener(),
+            ports.cmd_b.as_ref().and_then(Input::listener),
+        ];
+        let inputs = [
+            (Chain::Primary, Some(&ports.cmd)),
+            (Chain::Standby, ports.cmd_b.as_ref()),
+        ];
         let end = serve_any_until(&listeners, until, || {
             // Every queued command in order, the primary's first: each is
             // checked against its chain's stream (broken and foreign ones

@@ -204,3 +204,66 @@ fn invalid_and_repeated_estimates_are_degraded_with_the_last_good_torque() {
         max_diff(&out.torque_p, &last) < 0.5 * last.iter().map(|m| m.abs()).fold(0.0, f64::max)
     );
 }
+
+/// The standby chain's controller, stepped on the same estimates while the
+/// primary's acts (it tracks) and seeing the primary's torque samples,
+/// takes the loop over with the primary's torque: its surfaces start where
+/// the primary's were, so the integral terms against the disturbance carry
+/// over. Tracking at s = 0 instead (the other chain's surfaces unknown)
+/// drops them, and the first torque differs by as much as a restart's.
+#[test]
+fn a_tracking_standby_controller_takes_over_with_the_running_torque() {
+    use shared_types::FLAG_STANDBY_SERVES;
+    let cfg = config(&["run.duration_s=4", "sensors.ideal=true"]);
+    let mut run = Chain::new(&cfg).expect("chain");
+    let mut kept = Chain::new(&cfg).expect("chain");
+    let mut with_peer = new_controller(&cfg);
+    let mut at_zero = new_controller(&cfg);
+    with_peer.set_standby(true);
+    at_zero.set_standby(true);
+    // 2 s: the primary acts, both standbys track (the estimates do not
+    // say the standby serves); one of them sees the primary's torque.
+    for _ in 0..2000 {
+        kept.cycle();
+        run.cycle_with(|own, est, t| {
+            let m = own.step(est, t);
+            with_peer.step(est, t);
+            at_zero.step(est, t);
+            with_peer.observe_peer(&m);
+            m
+        });
+    }
+    assert_eq!(with_peer.tracking_cycles(), (2000, 1999));
+    assert_eq!(at_zero.tracking_cycles(), (2000, 0));
+    // The primary is gone: the standby's chain serves (the drives say so
+    // from the next estimate on).
+    let serves = |est: &EstState| {
+        let mut e = *est;
+        e.header.flags |= FLAG_STANDBY_SERVES;
+        e
+    };
+    let (mut running, mut taken, mut zero) = Default::default();
+    run.cycle_with(|own, est, t| {
+        running = own.step(est, t);
+        zero = at_zero.step(&serves(est), t);
+        taken = with_peer.step(&serves(est), t);
+        taken
+    });
+    kept.cycle();
+    let (d_peer, d_zero) = (
+        max_diff(&taken.torque_p, &running.torque_p),
+        max_diff(&zero.torque_p, &running.torque_p),
+    );
+    println!("take-over torque vs the running one: {d_peer:.5} N·m tracking the surfaces, {d_zero:.5} N·m at s = 0");
+    assert!(d_peer < 0.1 * d_zero, "{d_peer} vs {d_zero}");
+    // It keeps the loop where the primary would have had it.
+    let mut worst = 0.0f64;
+    for _ in 0..1000 {
+        let a = run.cycle_with(|_, est, t| with_peer.step(&serves(est), t));
+        let b = kept.cycle();
+        worst = worst.max(max_diff(&a.actual(), &b.actual()));
+    }
+    println!("after the take-over: within {worst:.5}° of the primary's run");
+    assert!(worst < 0.005, "{worst}°");
+    assert_eq!(with_peer.tracking_cycles().0, 2000, "it stopped tracking");
+}

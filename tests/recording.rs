@@ -343,8 +343,9 @@ fn bad_recordings_are_refused_naming_the_file_and_the_place() {
         let o = stillwater(&["replay", path(&d), "--out", path(&d.join("out"))], 60);
         assert_eq!(o.status.code(), Some(2), "{tag}: {}", describe(&o));
         let err = String::from_utf8_lossy(&o.stderr);
+        // `want`: one of its `|`-separated alternatives
         assert!(
-            err.contains("run.mcap") && err.contains(want),
+            err.contains("run.mcap") && want.split('|').any(|w| err.contains(w)),
             "{tag}: {err}"
         );
         assert!(!err.contains("panicked"), "{tag}: {err}");
@@ -360,7 +361,13 @@ fn bad_recordings_are_refused_naming_the_file_and_the_place() {
     for b in &mut corrupt[mid..mid + 256] {
         *b ^= 0x5a;
     }
-    case("corrupt", &corrupt, "Chunk CRC failed");
+    // (where the damage lands decides which check sees it first: the
+    // chunk's decompression or its CRC)
+    case(
+        "corrupt",
+        &corrupt,
+        "Chunk CRC failed|Data corruption detected",
+    );
     case("foreign", b"t_s,alpha_deg\n0.0,0.0\n", "not an MCAP file");
     // the replay's own recording never replaces the one it replays
     let o = stillwater(&["replay", path(&out), "--out", path(&out)], 60);

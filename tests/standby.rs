@@ -12,9 +12,10 @@ use stillwater_tests::{describe, fault_trace, json, run_ideal};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
-/// The bound of a failover's excursion: twice the worst measured here (a
-/// killed primary controller 0.046°, a killed standby stage 0.01°).
-const EXCURSION_FAILOVER_DEG: f64 = 0.1;
+/// The bound of a failover's excursion, the crew's: a fault of one chain
+/// does not show in the shot. Measured here 0.009–0.012° for every stage
+/// killed or hung, the run's own tracking error with ideal sensors.
+const EXCURSION_FAILOVER_DEG: f64 = 0.05;
 
 const STANDBY: &str = "redundancy.standby=true";
 
@@ -72,8 +73,13 @@ fn a_stage_of_each_chain_killed_or_hung_costs_no_brake() {
     // The primary's controller died at 3 s: the standby took over within
     // two cycles of the last served one and served until the primary
     // was back; the primary leads again at the end.
+    // (A cycle the host held the primary back past `failover_us` may have
+    // failed over before: the kill's is the first event from 3 s on.)
     let events = red["events"].as_array().expect("events");
-    let first = &events[0];
+    let first = events
+        .iter()
+        .find(|e| e["cycle"].as_u64() >= Some(3000))
+        .expect("a failover after the kill");
     assert_eq!(
         (first["kind"].as_str(), first["to"].as_str()),
         (Some("failover"), Some("standby")),

@@ -63,10 +63,12 @@ pub struct StageCounters {
 
 /// The whole life of a downstream stage process around `step`:
 ///
-/// 1. real-time settings and `NAME.rt.json`;
-/// 2. the node, the input on the process's input service of the topology
+/// 1. the node, the input on the process's input service of the topology
 ///    table (control-path buffer), the output on its first output service
-///    (with this start's epoch), `diag/stats`, then `NAME.ready`;
+///    (with this start's epoch), `diag/stats`;
+/// 2. then the real-time settings, `NAME.rt.json` and `NAME.ready` (so
+///    that a restarting stage opens its ports below the running chain's
+///    priorities);
 /// 3. [`run_loop`] woken by the input, with a silence deadline of
 ///    [`SILENCE_PERIODS`] periods and the 10 Hz stats tick; per wake:
 ///    validate every queued sample (payload: [`Validate`]; header: a
@@ -126,12 +128,23 @@ where
     C: FnOnce(&S) -> serde_json::Value,
 {
     let (input_service, output_service) = stage_services(proc)?;
-    proc.apply_rt()?;
-
+    // Every port first, at the priority the process was started with; the
+    // real-time placement once they exist. Opening services and mapping
+    // their memory takes milliseconds: at the stage's priority on the
+    // chain's CPU a restarting stage would hold off the running chain
+    // (the standby's) for as long.
     let node = proc.node()?;
     let input = node.input::<In>(input_service)?;
     let mut side = sidecar(&node)?;
     let mut stage_loop = StageLoop::new(proc, &node, &input, output_service, stage, step)?;
+    proc.apply_rt()?;
+    proc.write_ready()?;
+    tracing::info!(
+        input = input_service,
+        output = output_service,
+        epoch = proc.epoch(),
+        "ready"
+    );
 
     let settings = LoopSettings::new(Duration::from_nanos(SILENCE_PERIODS * PERIOD_NS));
     let exit = run_loop(&[&input], settings, |reason| {
@@ -228,7 +241,7 @@ where
     F: FnMut(&mut S, &In, u64) -> Out,
 {
     /// Opens the output on `output_service` (with this start's epoch) and
-    /// `diag/stats`, writes `NAME.ready` and says so.
+    /// `diag/stats`.
     fn new(
         proc: &Process,
         node: &IpcNode,
@@ -242,13 +255,6 @@ where
         output.set_epoch(proc.epoch());
         let stats = StatsPublisher::new(node, proc.spec())?;
         let timers = StageTimers::new()?;
-        proc.write_ready()?;
-        tracing::info!(
-            input = input_service,
-            output = output_service,
-            epoch = proc.epoch(),
-            "ready"
-        );
         Ok(StageLoop {
             input_service,
             input,

@@ -216,6 +216,13 @@ pub struct TorqueCmd {
     pub theta_d: [f64; 3],
     /// The rate command of this cycle, in {P} (rad/s).
     pub omega_d: [f64; 3],
+    /// The law's sliding variables after this cycle: DIGFTSMC's attitude
+    /// surface s₁ (Eq. 31, in the law's unit, degrees), GFTSMC's or SMC's
+    /// single surface (Eqs. 55, 58, rad/s). The other chain's controller
+    /// starts from them when it takes over (`docs/redundancy.md`).
+    pub s1: [f64; 3],
+    /// DIGFTSMC's rate surface s₂ (Eq. 39, rad/s); zero for the single-loop laws.
+    pub s2: [f64; 3],
     /// Which controller produced it (`ControllerId as u32`).
     pub controller: u32,
     pub _pad: u32,

@@ -17,7 +17,9 @@
 //!
 //! Beside it, the operator's channel: `op/command` comes from outside the
 //! stack (`stillwater cmd`, [`EXTERNAL_INPUTS`]), the controller polls it
-//! once per cycle and answers on `op/status`.
+//! once per cycle and answers on `op/status`. With the standby chain on,
+//! each controller also polls the other chain's `ctrl/torque` after its
+//! cycle: the surfaces it starts from when it tracks (`docs/redundancy.md`).
 
 use serde::{Deserialize, Serialize};
 
@@ -234,7 +236,7 @@ pub const PROCESSES: &[ProcessSpec] = &[
         chain: Some(Chain::Primary),
         code: 4,
         role: Role::Stage,
-        inputs: &[EST_STATE, OP_COMMAND],
+        inputs: &[EST_STATE, OP_COMMAND, B_CTRL_TORQUE],
         outputs: &[CTRL_TORQUE, OP_STATUS, DIAG_STATS],
         start_order: 3,
         placement: chain(83),
@@ -308,7 +310,7 @@ pub const PROCESSES: &[ProcessSpec] = &[
         chain: Some(Chain::Standby),
         code: 9,
         role: Role::Stage,
-        inputs: &[B_EST_STATE, OP_COMMAND],
+        inputs: &[B_EST_STATE, OP_COMMAND, CTRL_TORQUE],
         outputs: &[B_CTRL_TORQUE, B_OP_STATUS, DIAG_STATS],
         start_order: 7,
         placement: chain(73),

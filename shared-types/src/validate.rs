@@ -168,6 +168,8 @@ impl Validate for TorqueCmd {
         within(&self.theta, r.angle_max, "theta")?;
         finite(&self.theta_d, "theta_d")?;
         finite(&self.omega_d, "omega_d")?;
+        finite(&self.s1, "s1")?;
+        finite(&self.s2, "s2")?;
         Ok(())
     }
 }

@@ -48,7 +48,7 @@ proptest! {
 
     #[test]
     fn torque_commands(h in header(), a in proptest::array::uniform3(any_f64()), b in proptest::array::uniform3(any_f64()), c in proptest::array::uniform3(any_f64())) {
-        let s = TorqueCmd { header: h, torque_p: a, theta: b, theta_d: c, omega_d: a, controller: 1, _pad: 0 };
+        let s = TorqueCmd { header: h, torque_p: a, theta: b, theta_d: c, omega_d: a, s1: b, s2: c, controller: 1, _pad: 0 };
         if s.validate(&Ranges::default()).is_ok() {
             prop_assert!(s.torque_p.iter().chain(&s.theta).chain(&s.theta_d).all(|x| x.is_finite()));
         }

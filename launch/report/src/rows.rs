@@ -17,9 +17,16 @@ pub struct Loaded {
     pub damage: Vec<String>,
 }
 
-/// The four channels of the trace.
-pub const TRACE_CHANNELS: [Channel; 4] =
-    [Channel::Truth, Channel::Est, Channel::Torque, Channel::Cmd];
+/// The channels of the trace: the truth and both chains' three.
+pub const TRACE_CHANNELS: [Channel; 7] = [
+    Channel::Truth,
+    Channel::Est,
+    Channel::Torque,
+    Channel::Cmd,
+    Channel::EstB,
+    Channel::TorqueB,
+    Channel::CmdB,
+];
 
 /// The rows of the run in `dir`. A run until stopped gives the rows of
 /// the recording's newest file only (at most `record.segment_s`), as its

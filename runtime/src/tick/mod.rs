@@ -638,11 +638,12 @@ pub fn run_hardware<H: Hardware>(proc: &Process, hw: &mut H, cycles: u64) -> any
         redundancy: RedundancyConfig,
     }
     let redundancy = proc.config::<Cfg>()?.redundancy;
-    proc.apply_rt()?;
+    // Ports first, real-time placement once they exist (as a stage does).
     let node = proc.node()?;
     let mut ports = HwPorts::all(&node, proc, redundancy.standby)?;
     let mut timers = StageTimers::new()?;
     let hists = ClockHists::add(&mut timers)?;
+    proc.apply_rt()?;
     proc.write_ready()?;
 
     let mut c = TickCounters {

@@ -342,7 +342,7 @@ proptest! {
         let mut s = stage(method);
         let c = TorqueCmd {
             header: Header { seq, cycle: seq, origin_ns: now, stamp_ns: seq, epoch: flags, flags },
-            torque_p, theta, theta_d, omega_d, controller: flags, _pad: 0,
+            torque_p, theta, theta_d, omega_d, s1: theta_d, s2: omega_d, controller: flags, _pad: 0,
         };
         for k in 0..2 {
             let out = s.step(&c, now.wrapping_add(k));

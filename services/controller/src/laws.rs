@@ -45,7 +45,14 @@ pub trait ControlLaw: Send {
     fn step(&mut self, plant: &Plant, r: &Ref, dt: f64) -> LawOutput;
     /// Start every integral surface at s = 0 on the next step (bumpless
     /// start: the first torque does not jump).
-    fn start_at_zero_surface(&mut self);
+    fn start_at_zero_surface(&mut self) {
+        self.start_at_surfaces([Vector3::zeros(); 2]);
+    }
+    /// Start the integral surfaces at `s` (as [`Self::surfaces`] reports
+    /// them) on the next step: the integrals take whatever value puts this
+    /// step's surfaces there. How a tracking controller takes over another
+    /// chain's law without a jump. No-op for a law without integrals.
+    fn start_at_surfaces(&mut self, _s: [Vector3<f64>; 2]) {}
     /// Do not integrate on the next step: the torque does not reach the
     /// platform (the drives hold the cables), so the error of that step is
     /// not the law's to integrate. No-op for a law without integrals.
@@ -121,7 +128,8 @@ pub struct Digftsmc {
     int2: Vector3<f64>,
     s1: Vector3<f64>,
     s2: Vector3<f64>,
-    zero_surface: bool,
+    /// The surfaces the next step starts at ([`ControlLaw::start_at_surfaces`]).
+    start_at: Option<[Vector3<f64>; 2]>,
     hold: bool,
 }
 
@@ -143,7 +151,7 @@ impl Digftsmc {
             int2: Vector3::zeros(),
             s1: Vector3::zeros(),
             s2: Vector3::zeros(),
-            zero_surface: false,
+            start_at: None,
             hold: false,
         }
     }
@@ -157,8 +165,8 @@ impl ControlLaw for Digftsmc {
         let thd_d = r.theta_d_dot * DEG;
         let thdd_d = r.theta_d_ddot * DEG;
         let reach1 = sig(&e, g.a1) * g.k1 + sig(&e, g.a2) * g.k2;
-        if self.zero_surface {
-            self.int1 = -e;
+        if let Some([s1, _]) = self.start_at {
+            self.int1 = s1 - e;
         }
         self.s1 = e + self.int1; // Eq. 31
         let v = thd_d + reach1 + self.s1 * g.h1 + self.sw1.apply(&self.s1) * g.h2;
@@ -175,9 +183,8 @@ impl ControlLaw for Digftsmc {
         // rate loop, SI
         let we = omega_d - p.omega_p;
         let reach2 = sig(&we, g.a3) * g.k3 + sig(&we, g.a4) * g.k4;
-        if self.zero_surface {
-            self.int2 = -we;
-            self.zero_surface = false;
+        if let Some([_, s2]) = self.start_at.take() {
+            self.int2 = s2 - we;
         }
         self.s2 = we + self.int2; // Eq. 39
         let torque = (omega_d_dot + reach2).component_mul(&p.inertia)
@@ -197,8 +204,8 @@ impl ControlLaw for Digftsmc {
         }
     }
 
-    fn start_at_zero_surface(&mut self) {
-        self.zero_surface = true;
+    fn start_at_surfaces(&mut self, s: [Vector3<f64>; 2]) {
+        self.start_at = Some(s);
     }
 
     fn hold_integrals(&mut self) {
@@ -275,8 +282,6 @@ impl ControlLaw for Gftsmc {
         }
     }
 
-    fn start_at_zero_surface(&mut self) {}
-
     fn surfaces(&self) -> [Vector3<f64>; 2] {
         [self.s, Vector3::zeros()]
     }
@@ -316,8 +321,6 @@ impl ControlLaw for Smc {
             omega_d,
         }
     }
-
-    fn start_at_zero_surface(&mut self) {}
 
     fn surfaces(&self) -> [Vector3<f64>; 2] {
         [self.s, Vector3::zeros()]

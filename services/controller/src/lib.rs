@@ -58,9 +58,18 @@ pub struct ControllerStage {
     /// This controller is the standby chain's (`controller-b`).
     standby: bool,
     /// Cycles in which the other chain's command acted and this law
-    /// tracked (its sliding surfaces held at zero).
+    /// tracked.
     tracking_cycles: u64,
+    /// Of those, the cycles it tracked the other chain's own surfaces (the
+    /// rest: at zero, the other's being unknown or old).
+    tracked_peer_cycles: u64,
+    /// The other chain's controller's last valid surfaces, with their cycle.
+    peer: Option<(u64, [Vector3<f64>; 2])>,
 }
+
+/// The other chain's surfaces are tracked while they are at most this many
+/// cycles older than the estimate being stepped on.
+pub const PEER_MAX_AGE_CYCLES: u64 = 2;
 
 impl ControllerStage {
     /// A controller for `cfg` following `reference` on the platform `p`,
@@ -126,6 +135,8 @@ impl ControllerStage {
             brakes_seen: 0,
             standby: false,
             tracking_cycles: 0,
+            tracked_peer_cycles: 0,
+            peer: None,
         })
     }
 
@@ -134,10 +145,24 @@ impl ControllerStage {
         self.rejected
     }
 
-    /// Cycles this law tracked the other chain (its surfaces held at zero:
-    /// the other chain's command acted).
-    pub fn tracking_cycles(&self) -> u64 {
-        self.tracking_cycles
+    /// Cycles this law tracked the other chain (the other chain's command
+    /// acted), and of those the cycles it took the other's surfaces.
+    pub fn tracking_cycles(&self) -> (u64, u64) {
+        (self.tracking_cycles, self.tracked_peer_cycles)
+    }
+
+    /// The other chain's controller published `cmd` (`b/ctrl/torque` for
+    /// the primary, `ctrl/torque` for the standby): its surfaces are what
+    /// this law starts from while it tracks. A command that is degraded,
+    /// invalid, of another law or older than the last one seen is ignored.
+    pub fn observe_peer(&mut self, cmd: &TorqueCmd) {
+        let ok = cmd.validate(&self.ranges).is_ok()
+            && cmd.header.flags & (FLAG_DEGRADED | FLAGS_FATAL) == 0
+            && cmd.controller == controller_id(self.cfg.kind)
+            && self.peer.is_none_or(|(c, _)| cmd.header.cycle > c);
+        if ok {
+            self.peer = Some((cmd.header.cycle, [v3(cmd.s1), v3(cmd.s2)]));
+        }
     }
 
     /// Makes this the standby chain's controller (`standby`) or the
@@ -173,9 +198,17 @@ impl ControllerStage {
             theta: [0.0; 3],
             theta_d: [0.0; 3],
             omega_d: [0.0; 3],
+            s1: [0.0; 3],
+            s2: [0.0; 3],
             controller: controller_id(self.cfg.kind),
             _pad: 0,
         }
+    }
+
+    /// Whether the other chain's command acted in the cycle before `est`
+    /// (its `FLAG_STANDBY_SERVES`): this law then tracks.
+    fn tracks(&self, est: &EstState) -> bool {
+        (est.header.flags & FLAG_STANDBY_SERVES != 0) != self.standby
     }
 
     /// One control step on the estimate `est`, at `now_ns`.
@@ -204,8 +237,12 @@ impl ControllerStage {
                     0.0,
                 );
                 let t = cycle as f64 * period;
-                self.pointing
-                    .begin_at(&v3(est.theta), t, &ca, &self.reference);
+                if self.tracks(est) {
+                    self.pointing.begin_on_reference(t, &ca, &self.reference);
+                } else {
+                    self.pointing
+                        .begin_at(&v3(est.theta), t, &ca, &self.reference);
+                }
                 period
             }
         };
@@ -241,11 +278,18 @@ impl ControllerStage {
         // The other chain's command acted in the cycle before: this law's
         // integrals would wind up against an error its torque does not act
         // on (the two estimates differ by a sample one chain missed). It
-        // tracks instead, its surfaces at zero as at a bumpless start, and
-        // takes over from there when its chain serves.
-        let standby_serves = est.header.flags & FLAG_STANDBY_SERVES != 0;
-        if standby_serves != self.standby {
-            self.law.start_at_zero_surface();
+        // tracks instead: its surfaces start where the other chain's law
+        // last had them (at zero, as at a bumpless start, when those are
+        // unknown or old), so that when its chain serves its torque goes on
+        // from the other's without a step.
+        if self.tracks(est) {
+            match self.peer {
+                Some((c, s)) if c + PEER_MAX_AGE_CYCLES >= cycle => {
+                    self.law.start_at_surfaces(s);
+                    self.tracked_peer_cycles += 1;
+                }
+                _ => self.law.start_at_zero_surface(),
+            }
             self.tracking_cycles += 1;
         }
         if braked && !self.braked {
@@ -280,6 +324,7 @@ impl ControllerStage {
             m.clamp(-lim, lim)
         });
         self.last_good = a3(&torque);
+        let surfaces = self.law.surfaces();
         let header = Header::derived(&est.header, self.seq, self.epoch, now_ns, flags);
         self.seq += 1;
         TorqueCmd {
@@ -288,6 +333,8 @@ impl ControllerStage {
             theta: est.theta,
             theta_d: a3(&r.theta_d),
             omega_d: a3(&out.omega_d),
+            s1: a3(&surfaces[0]),
+            s2: a3(&surfaces[1]),
             controller: controller_id(self.cfg.kind),
             _pad: 0,
         }

@@ -11,9 +11,18 @@
 //!
 //! Rows come out in cycle order: every input delivers its samples in cycle
 //! order, so cycle `k+1`'s last sample cannot arrive before cycle `k`'s.
+//!
+//! With the standby chain on ([`Joiner::with_standby`]) each cycle has two
+//! chains' samples, and its row is made of the chain whose command the
+//! drives applied: `hw/truth` of cycle `k+1` says which one that was
+//! (`FLAG_STANDBY_SERVES`), so a row comes one cycle later. The trace then
+//! has the platform's reference and commands through a failover, not a
+//! gap while the primary restarts. The scenario's last cycle, which no
+//! truth follows, takes the primary's samples if they came, else the
+//! standby's.
 
 use serde::Serialize;
-use shared_types::{EstState, TorqueCmd, Truth, WinchCmd};
+use shared_types::{EstState, TorqueCmd, Truth, WinchCmd, FLAG_LAST_CYCLE, FLAG_STANDBY_SERVES};
 
 use crate::record;
 use crate::trace::TraceRow;
@@ -33,6 +42,12 @@ pub enum Part {
     Torque(TorqueCmd),
     /// `hw/winch-cmd`.
     Cmd(WinchCmd),
+    /// `b/est/state`.
+    EstB(EstState),
+    /// `b/ctrl/torque`.
+    TorqueB(TorqueCmd),
+    /// `b/hw/winch-cmd`.
+    CmdB(WinchCmd),
 }
 
 impl Part {
@@ -40,9 +55,9 @@ impl Part {
     pub fn cycle(&self) -> u64 {
         match self {
             Part::Truth(s) => s.header.cycle,
-            Part::Est(s) => s.header.cycle,
-            Part::Torque(s) => s.header.cycle,
-            Part::Cmd(s) => s.header.cycle,
+            Part::Est(s) | Part::EstB(s) => s.header.cycle,
+            Part::Torque(s) | Part::TorqueB(s) => s.header.cycle,
+            Part::Cmd(s) | Part::CmdB(s) => s.header.cycle,
         }
     }
 }
@@ -62,21 +77,56 @@ pub struct JoinCounters {
     pub out_of_order_rows: u64,
 }
 
+/// One chain's samples of a cycle.
 #[derive(Debug, Clone, Copy, Default)]
-struct Slot {
-    open: bool,
-    cycle: u64,
-    truth: Option<Truth>,
+struct ChainParts {
     est: Option<EstState>,
     torque: Option<TorqueCmd>,
     cmd: Option<WinchCmd>,
 }
 
+impl ChainParts {
+    fn row(&self, t: &Truth) -> Option<TraceRow> {
+        match (&self.est, &self.torque, &self.cmd) {
+            (Some(e), Some(q), Some(c)) => Some(record::row(t, e, q, c)),
+            _ => None,
+        }
+    }
+}
+
+/// Which chain's samples make a cycle's row.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+enum Served {
+    /// Not known yet (the next cycle's truth has not come).
+    #[default]
+    Unknown,
+    Primary,
+    Standby,
+    /// The scenario's last cycle: the primary's if complete, else the standby's.
+    Either,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Slot {
+    open: bool,
+    /// Closed with its row written (`cycle` kept): the other chain's
+    /// samples of that cycle, still to come, are not a new cycle.
+    written: bool,
+    cycle: u64,
+    truth: Option<Truth>,
+    chains: [ChainParts; 2],
+    served: Served,
+}
+
 impl Slot {
     fn complete(&self) -> Option<TraceRow> {
-        match (&self.truth, &self.est, &self.torque, &self.cmd) {
-            (Some(t), Some(e), Some(q), Some(c)) => Some(record::row(t, e, q, c)),
-            _ => None,
+        let t = self.truth.as_ref()?;
+        let [a, b] = &self.chains;
+        match self.served {
+            Served::Unknown => None,
+            Served::Primary => a.row(t),
+            Served::Standby => b.row(t),
+            Served::Either => a.row(t).or_else(|| b.row(t)),
         }
     }
 }
@@ -88,6 +138,8 @@ pub struct Joiner {
     newest: Option<u64>,
     last_row: Option<u64>,
     counters: JoinCounters,
+    /// Two chains: a row waits for the next cycle's truth to say which.
+    standby: bool,
 }
 
 impl Default for Joiner {
@@ -97,19 +149,74 @@ impl Default for Joiner {
 }
 
 impl Joiner {
-    /// An empty ring of [`RING`] cycles.
+    /// An empty ring of [`RING`] cycles, for one chain.
     pub fn new() -> Self {
         Joiner {
             slots: vec![Slot::default(); RING],
             newest: None,
             last_row: None,
             counters: JoinCounters::default(),
+            standby: false,
         }
     }
 
-    /// Adds one sample; returns the trace row of its cycle if that cycle is
-    /// now complete.
+    /// The same for the primary and the standby chain: each row of the
+    /// chain the drives applied.
+    pub fn with_standby() -> Self {
+        Joiner {
+            standby: true,
+            ..Self::new()
+        }
+    }
+
+    /// Adds one sample; returns the trace row it completes, if any: of its
+    /// own cycle, or (with the standby chain, a truth) of the cycle before.
     pub fn push(&mut self, part: Part) -> Option<TraceRow> {
+        if let (true, Part::Truth(t)) = (self.standby, &part) {
+            let served = if t.header.flags & FLAG_STANDBY_SERVES != 0 {
+                Served::Standby
+            } else {
+                Served::Primary
+            };
+            let before = t.header.cycle.checked_sub(1);
+            if let Some(row) = before.and_then(|k| self.decide(k, served)) {
+                // the truth itself cannot complete its own cycle yet
+                let _ = self.add(part);
+                return Some(row);
+            }
+        }
+        self.add(part)
+    }
+
+    /// Cycle `k` was served by `served`: its row, if its samples are in.
+    fn decide(&mut self, k: u64, served: Served) -> Option<TraceRow> {
+        let slot = &mut self.slots[(k % RING as u64) as usize];
+        if !slot.open || slot.cycle != k {
+            return None;
+        }
+        slot.served = served;
+        self.emit(k)
+    }
+
+    /// The row of open cycle `k` if it is complete (the slot freed).
+    fn emit(&mut self, k: u64) -> Option<TraceRow> {
+        let slot = &mut self.slots[(k % RING as u64) as usize];
+        let row = slot.complete()?;
+        *slot = Slot {
+            written: true,
+            cycle: k,
+            ..Slot::default()
+        };
+        self.counters.rows += 1;
+        if self.last_row.is_some_and(|l| k <= l) {
+            self.counters.out_of_order_rows += 1;
+        }
+        self.last_row = Some(k);
+        Some(row)
+    }
+
+    /// Puts `part` into its cycle's slot; the cycle's row if now complete.
+    fn add(&mut self, part: Part) -> Option<TraceRow> {
         let cycle = part.cycle();
         if let Some(n) = self.newest {
             if cycle.saturating_add(RING as u64) <= n {
@@ -128,6 +235,10 @@ impl Joiner {
             self.counters.incomplete_cycles += 1;
             *slot = Slot::default();
         }
+        if !slot.open && slot.written && slot.cycle == cycle {
+            // The other chain's sample of a cycle already written.
+            return None;
+        }
         if !slot.open {
             *slot = Slot {
                 open: true,
@@ -135,24 +246,28 @@ impl Joiner {
                 ..Slot::default()
             };
         }
+        let [a, b] = &mut slot.chains;
         let dup = match part {
-            Part::Truth(s) => set(&mut slot.truth, s),
-            Part::Est(s) => set(&mut slot.est, s),
-            Part::Torque(s) => set(&mut slot.torque, s),
-            Part::Cmd(s) => set(&mut slot.cmd, s),
+            Part::Truth(s) => {
+                if !self.standby {
+                    slot.served = Served::Primary;
+                } else if s.header.flags & FLAG_LAST_CYCLE != 0 {
+                    slot.served = Served::Either;
+                }
+                set(&mut slot.truth, s)
+            }
+            Part::Est(s) => set(&mut a.est, s),
+            Part::Torque(s) => set(&mut a.torque, s),
+            Part::Cmd(s) => set(&mut a.cmd, s),
+            Part::EstB(s) => set(&mut b.est, s),
+            Part::TorqueB(s) => set(&mut b.torque, s),
+            Part::CmdB(s) => set(&mut b.cmd, s),
         };
         if dup {
             self.counters.duplicate_samples += 1;
             return None;
         }
-        let row = slot.complete()?;
-        *slot = Slot::default();
-        self.counters.rows += 1;
-        if self.last_row.is_some_and(|l| cycle <= l) {
-            self.counters.out_of_order_rows += 1;
-        }
-        self.last_row = Some(cycle);
-        Some(row)
+        self.emit(cycle)
     }
 
     /// Closes the join at the end of the run: every cycle still open is
@@ -278,6 +393,100 @@ mod tests {
         assert_eq!(c.incomplete_cycles, 2);
         assert_eq!(c.rows, 0);
         assert_eq!(j.open_cycles(), 0);
+    }
+
+    fn served_by_standby(p: Part) -> Part {
+        match p {
+            Part::Truth(mut s) => {
+                s.header.flags |= FLAG_STANDBY_SERVES;
+                Part::Truth(s)
+            }
+            p => p,
+        }
+    }
+    fn chain_b(p: Part) -> Part {
+        match p {
+            Part::Est(s) => Part::EstB(s),
+            Part::Torque(mut s) => {
+                s.theta_d = [1.0, 0.0, 0.0];
+                Part::TorqueB(s)
+            }
+            Part::Cmd(s) => Part::CmdB(s),
+            p => p,
+        }
+    }
+
+    #[test]
+    fn with_the_standby_each_row_is_of_the_chain_that_served() {
+        let mut j = Joiner::with_standby();
+        let mut rows = vec![];
+        // Cycles 0–9, both chains' samples, but: the standby served 3–7
+        // (the truth of the next cycle says so), the primary's samples of
+        // 6–7 never came, nor its command of cycle 1 (which it served).
+        for c in 0..10u64 {
+            let t = truth(c);
+            rows.extend(j.push(if (4..=8).contains(&c) {
+                served_by_standby(t)
+            } else {
+                t
+            }));
+            for p in [est(c), torque(c), cmd(c)] {
+                let lost = (6..=7).contains(&c) || (c == 1 && matches!(p, Part::Cmd(_)));
+                if !lost {
+                    rows.extend(j.push(p));
+                }
+                rows.extend(j.push(chain_b(p)));
+            }
+        }
+        let cycles: Vec<u64> = rows
+            .iter()
+            .map(|r| (r.t_s * 1000.0).round() as u64)
+            .collect();
+        assert_eq!(cycles, [0, 2, 3, 4, 5, 6, 7, 8]);
+        let from_b: Vec<bool> = rows.iter().map(|r| r.alpha_d_deg != 0.0).collect();
+        assert_eq!(from_b, [false, false, true, true, true, true, true, false]);
+        // Cycle 1 (its command lost) and cycle 9 (no truth after it) are open.
+        let c = j.finish();
+        assert_eq!(
+            (c.rows, c.incomplete_cycles, c.out_of_order_rows),
+            (8, 2, 0)
+        );
+    }
+
+    #[test]
+    fn with_the_standby_the_other_chains_later_samples_are_not_a_new_cycle() {
+        let mut j = Joiner::with_standby();
+        let mut rows = 0;
+        for p in [truth(0), est(0), torque(0), cmd(0), truth(1)] {
+            rows += usize::from(j.push(p).is_some());
+        }
+        assert_eq!(rows, 1, "cycle 0 from the primary, once truth 1 said so");
+        // The standby, lower in priority, delivers its cycle-0 samples after.
+        for p in [est(0), torque(0), cmd(0)] {
+            assert!(j.push(chain_b(p)).is_none());
+        }
+        assert_eq!(j.open_cycles(), 1, "only cycle 1");
+        let c = j.finish();
+        assert_eq!(
+            (c.rows, c.incomplete_cycles, c.duplicate_samples),
+            (1, 1, 0)
+        );
+    }
+
+    #[test]
+    fn with_the_standby_the_last_cycle_takes_either_chain() {
+        let mut j = Joiner::with_standby();
+        let mut last = Truth::default();
+        last.header.cycle = 0;
+        last.header.flags = FLAG_LAST_CYCLE;
+        assert!(j.push(Part::Truth(last)).is_none());
+        for p in [est(0), torque(0)] {
+            assert!(j.push(chain_b(p)).is_none());
+        }
+        let r = j
+            .push(chain_b(cmd(0)))
+            .expect("the standby's samples complete it");
+        assert_eq!(r.alpha_d_deg, 1.0f64.to_degrees());
     }
 
     #[test]

@@ -21,7 +21,7 @@ use runtime::process::{bad_config, process_main, RateLimited};
 use runtime::stage::{run_stage_with, Sidecar};
 use serde::Deserialize;
 use shared_types::services::{OP_COMMAND, OP_COMMAND_BUFFER, OP_STATUS};
-use shared_types::topology;
+use shared_types::topology::{self, RedundancyConfig};
 use shared_types::{EstState, OpCommand, OpStatus, TorqueCmd};
 
 /// The launch-file sections this process needs.
@@ -31,6 +31,8 @@ struct Cfg {
     controller: ControllerConfig,
     reference: ReferenceConfig,
     operator: OperatorConfig,
+    #[serde(default)]
+    redundancy: RedundancyConfig,
     platform: PlatformParams,
     waves: WaveParams,
     catamaran: CatamaranParams,
@@ -42,10 +44,14 @@ struct Run {
     seed: u64,
 }
 
-/// The operator's ports.
+/// The ports beside the control path: the operator's, and the other
+/// chain's torque (with the standby chain on).
 struct Operator {
     commands: Input<OpCommand>,
     status: Output<OpStatus>,
+    /// The twin controller's `ctrl/torque` (polled), whose surfaces this
+    /// law starts from while it tracks.
+    peer: Option<Input<TorqueCmd>>,
     warn: RateLimited,
     limit_warn: RateLimited,
 }
@@ -98,6 +104,17 @@ impl Sidecar<ControllerStage> for Operator {
                 tracing::warn!(count = n, "op/command receive failed: {e}");
             }
         }
+        if let Some(peer) = &self.peer {
+            match peer.drain_latest() {
+                Ok(Some(cmd)) => stage.observe_peer(&cmd),
+                Ok(None) => {}
+                Err(e) => {
+                    if let Some(n) = self.warn.hit(now_ns) {
+                        tracing::warn!(count = n, "the other chain's torque: receive failed: {e}");
+                    }
+                }
+            }
+        }
     }
 
     fn on_tick(&mut self, stage: &mut ControllerStage, now_ns: u64) {
@@ -120,18 +137,24 @@ impl Sidecar<ControllerStage> for Operator {
 
 /// The operator's channel: `op/command` (polled) and this controller's
 /// answers, on the service the topology table names after its torque
-/// (`op/status`; the standby's `b/op/status`).
+/// (`op/status`; the standby's `b/op/status`); and the other chain's
+/// torque, `peer`, when there is one.
 fn operator_ports(
     node: &IpcNode,
     epoch: u32,
     status_service: &'static str,
+    peer: Option<&'static str>,
 ) -> anyhow::Result<Operator> {
     let commands = node.input_polled::<OpCommand>(OP_COMMAND, OP_COMMAND_BUFFER)?;
     let mut status = node.output::<OpStatus>(status_service)?;
     status.set_epoch(epoch);
+    let peer = peer
+        .map(|service| node.input_polled::<TorqueCmd>(service, 1))
+        .transpose()?;
     Ok(Operator {
         commands,
         status,
+        peer,
         warn: RateLimited::default(),
         limit_warn: RateLimited::default(),
     })
@@ -173,11 +196,18 @@ fn main() -> ExitCode {
         }
         let epoch = proc.epoch();
         let status_service = proc.spec().outputs.get(1).copied().unwrap_or(OP_STATUS);
+        // The other chain's torque (the twin controller's output), polled
+        // only when the standby chain runs.
+        let peer = if cfg.redundancy.standby {
+            topology::twin(proc.spec()).and_then(|t| t.outputs.first().copied())
+        } else {
+            None
+        };
         run_stage_with(
             proc,
             &mut stage,
             |s, est: &EstState, now| -> TorqueCmd { s.step(est, now) },
-            |node| operator_ports(node, epoch, status_service),
+            |node| operator_ports(node, epoch, status_service, peer),
             |s| {
                 let (accepted, refused) = s.pointing().totals();
                 serde_json::json!({
@@ -186,7 +216,8 @@ fn main() -> ExitCode {
                     "operator_refused": refused,
                     "reference_limited_cycles": s.pointing().limited().1,
                     "brakes_seen": s.brakes_seen(),
-                    "tracking_cycles": s.tracking_cycles(),
+                    "tracking_cycles": s.tracking_cycles().0,
+                    "tracked_peer_cycles": s.tracking_cycles().1,
                 })
             },
         )

@@ -218,12 +218,33 @@ impl Pointing {
         ca: &CarrierAttitude,
         scenario: &Reference,
     ) {
+        self.begin(Some(theta), t, ca, scenario);
+    }
+
+    /// The first cycle of a resumed controller whose chain does not serve:
+    /// the other chain's controller holds the platform on the reference of
+    /// the same mode, so the resumed mode is in force at once, no blend
+    /// (a blend from where the platform is would lag the other chain's
+    /// reference, and the handover back would jump).
+    pub fn begin_on_reference(&mut self, t: f64, ca: &CarrierAttitude, scenario: &Reference) {
+        self.begin(None, t, ca, scenario);
+    }
+
+    /// [`Self::begin_at`] `theta`, or without a blend.
+    fn begin(
+        &mut self,
+        theta: Option<&Vector3<f64>>,
+        t: f64,
+        ca: &CarrierAttitude,
+        scenario: &Reference,
+    ) {
         let Some((state, target, slew, sine_t0)) = self.resumed.take() else {
             return;
         };
         let stow = v3(self.cfg.stow_deg).map(f64::to_radians);
-        let here = Gen::Carrier(*theta);
-        self.base = here;
+        if let Some(theta) = theta {
+            self.base = Gen::Carrier(*theta);
+        }
         self.blends = [None; MAX_BLENDS];
         self.slew = slew;
         self.sine_t0 = sine_t0;
@@ -261,9 +282,14 @@ impl Pointing {
                 stow,
             ),
         };
-        let from = here.at(t, ca, scenario);
-        let to = gen.at(t, ca, scenario);
-        let _ = self.push(gen, &from, &to, t, slew);
+        match theta {
+            Some(theta) => {
+                let from = Gen::Carrier(*theta).at(t, ca, scenario);
+                let to = gen.at(t, ca, scenario);
+                let _ = self.push(gen, &from, &to, t, slew);
+            }
+            None => self.base = gen,
+        }
         self.park = park;
         self.state = state;
         self.target = target;

@@ -22,7 +22,7 @@ use std::io::Write;
 
 mod recording;
 
-use recording::McapRecorder;
+use recording::{Any, McapRecorder};
 
 use recorder::join::{JoinCounters, Joiner, Part};
 use recorder::rotate::{RotatingTrace, Rotation};
@@ -35,9 +35,10 @@ use runtime::timing::StageTimers;
 use serde::Deserialize;
 use serde::Serialize;
 use shared_types::services::{
-    CTRL_TORQUE, EST_STATE, HW_TRUTH, HW_WINCH_CMD, OP_STATUS, RECORDER_SUBSCRIBER_BUFFER,
+    B_CTRL_TORQUE, B_EST_STATE, B_HW_WINCH_CMD, CTRL_TORQUE, EST_STATE, HW_TRUTH, HW_WINCH_CMD,
+    OP_STATUS, RECORDER_SUBSCRIBER_BUFFER,
 };
-use shared_types::topology::RECORDER;
+use shared_types::topology::{RedundancyConfig, RECORDER};
 use shared_types::{
     EstState, HasHeader, OpMode, OpStatus, PointingState, Ranges, Refusal, SeqTracker, TorqueCmd,
     Truth, Validate, WinchCmd,
@@ -57,6 +58,8 @@ struct Cfg {
     run: Run,
     #[serde(default)]
     record: recorder::recording::RecordConfig,
+    #[serde(default)]
+    redundancy: RedundancyConfig,
 }
 
 impl Run {
@@ -88,6 +91,12 @@ struct RecorderCounters {
     inputs: Inputs,
     /// Samples refused (not numbers, out of order, foreign), per input.
     rejected: Rejected,
+    /// The standby chain's inputs (`b/est/state`, `b/ctrl/torque`,
+    /// `b/hw/winch-cmd`), with the standby on.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    standby_inputs: Option<Inputs>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    standby_rejected: Option<Rejected>,
     /// Operator answers written to `operator.jsonl`.
     operator_answers: u64,
     /// The MCAP recording.
@@ -143,7 +152,8 @@ impl Gate {
 
 #[derive(Debug, Serialize)]
 struct Inputs {
-    truth: InputCounters,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    truth: Option<InputCounters>,
     est: InputCounters,
     torque: InputCounters,
     cmd: InputCounters,
@@ -173,12 +183,11 @@ fn main() -> ExitCode {
 }
 
 fn run(proc: &Process) -> anyhow::Result<()> {
-    // 1. RT settings (SCHED_OTHER by default: the recorder is off the control path).
-    proc.apply_rt()?;
-
-    // 2. Node, ports, trace file, then ready.
+    // 1. Node, ports, trace file; 2. RT settings (SCHED_OTHER by default:
+    // the recorder is off the control path), then ready.
     let node = proc.node()?;
     let mut recorder = Recorder::open(proc, &node)?;
+    proc.apply_rt()?;
     proc.write_ready()?;
     tracing::info!(prefix = %proc.prefix(), "ready");
 
@@ -201,6 +210,9 @@ struct Recorder {
     cmd: Input<WinchCmd>,
     /// Per input, in the order of the inputs above.
     gates: [Gate; 4],
+    /// The standby chain's, when it runs: its rows come from there while
+    /// it serves.
+    standby: Option<StandbyInputs>,
     joiner: Joiner,
     writer: RotatingTrace,
     /// `op/status`: the answers to the operator's commands.
@@ -216,6 +228,25 @@ struct Recorder {
     mcap: McapRecorder,
     /// When it opened (CLOCK_MONOTONIC ns).
     started_ns: u64,
+}
+
+/// The standby chain's three inputs of the join and their gates.
+struct StandbyInputs {
+    est: Input<EstState>,
+    torque: Input<TorqueCmd>,
+    cmd: Input<WinchCmd>,
+    gates: [Gate; 3],
+}
+
+impl StandbyInputs {
+    fn open(node: &IpcNode) -> anyhow::Result<Self> {
+        Ok(StandbyInputs {
+            est: node.input_polled(B_EST_STATE, RECORDER_SUBSCRIBER_BUFFER)?,
+            torque: node.input_polled(B_CTRL_TORQUE, RECORDER_SUBSCRIBER_BUFFER)?,
+            cmd: node.input_polled(B_HW_WINCH_CMD, RECORDER_SUBSCRIBER_BUFFER)?,
+            gates: Default::default(),
+        })
+    }
 }
 
 /// The CPU time this process used so far (user + system, s).
@@ -246,6 +277,16 @@ impl Recorder {
         // A restart (the supervisor removed trace.csv before the first start)
         // goes on with the trace of the earlier instance.
         let cfg: Cfg = proc.config()?;
+        let standby = cfg
+            .redundancy
+            .standby
+            .then(|| StandbyInputs::open(node))
+            .transpose()?;
+        let joiner = if standby.is_some() {
+            Joiner::with_standby()
+        } else {
+            Joiner::new()
+        };
         let writer = RotatingTrace::open(dir, cfg.run.rotation())?;
         let mcap = McapRecorder::open(dir, node, &cfg.record, proc.launch_text(), proc.prefix())?;
         let operator = std::fs::OpenOptions::new()
@@ -258,7 +299,8 @@ impl Recorder {
             torque,
             cmd,
             gates: Default::default(),
-            joiner: Joiner::new(),
+            standby,
+            joiner,
             writer,
             status,
             operator: std::io::BufWriter::new(operator),
@@ -302,6 +344,11 @@ impl Recorder {
         for i in 0..4 {
             n += self.drain(i)?;
         }
+        if self.standby.is_some() {
+            for i in 4..7 {
+                n += self.drain(i)?;
+            }
+        }
         n += self.drain_operator()?;
         n += self.mcap.drain_extra();
         self.mcap.write_batch();
@@ -332,9 +379,10 @@ impl Recorder {
     }
 
     /// Every queued sample of input `i` (0 truth, 1 est, 2 torque, 3
-    /// winch-cmd) that passes its gate goes into the join, every row the
-    /// join completes into the trace. Returns the samples received (0 after
-    /// a receive error, which is counted and logged), or the trace's error.
+    /// winch-cmd; 4–6 the standby's est, torque, winch-cmd) that passes its
+    /// gate goes into the join, every row the join completes into the
+    /// trace. Returns the samples received (0 after a receive error, which
+    /// is counted and logged), or the trace's error.
     fn drain(&mut self, i: usize) -> anyhow::Result<usize> {
         let t0 = monotonic_ns();
         let mut rows_err: Option<anyhow::Error> = None;
@@ -347,6 +395,7 @@ impl Recorder {
             }
         };
         let (gates, joiner, timers) = (&mut self.gates, &mut self.joiner, &mut self.timers);
+        let standby = &mut self.standby;
         let mcap = &mut self.mcap;
         let now = t0;
         // every sample received goes into the recording, as it was
@@ -364,7 +413,7 @@ impl Recorder {
                 mcap.note(s);
                 gates[2].take(s, now, |s| emit(joiner.push(Part::Torque(s))))
             }),
-            _ => self.cmd.drain_each(|s| {
+            3 => self.cmd.drain_each(|s| {
                 mcap.note(s);
                 gates[3].take(s, now, |s| {
                     timers.record(
@@ -374,6 +423,23 @@ impl Recorder {
                     emit(joiner.push(Part::Cmd(s)));
                 })
             }),
+            _ => match standby {
+                None => Ok(0),
+                Some(b) => match i {
+                    4 => b.est.drain_each(|s| {
+                        mcap.note(Any::EstB(s));
+                        b.gates[0].take(s, now, |s| emit(joiner.push(Part::EstB(s))))
+                    }),
+                    5 => b.torque.drain_each(|s| {
+                        mcap.note(Any::TorqueB(s));
+                        b.gates[1].take(s, now, |s| emit(joiner.push(Part::TorqueB(s))))
+                    }),
+                    _ => b.cmd.drain_each(|s| {
+                        mcap.note(Any::CmdB(s));
+                        b.gates[2].take(s, now, |s| emit(joiner.push(Part::CmdB(s))))
+                    }),
+                },
+            },
         };
         if let Some(e) = rows_err {
             return Err(e);
@@ -401,6 +467,7 @@ impl Recorder {
             torque,
             cmd,
             gates,
+            standby,
             mut joiner,
             writer,
             timers,
@@ -416,13 +483,21 @@ impl Recorder {
         drop(status);
         let join = joiner.finish();
         let inputs = Inputs {
-            truth: truth.counters(),
+            truth: Some(truth.counters()),
             est: est.counters(),
             torque: torque.counters(),
             cmd: cmd.counters(),
         };
-        let lost = [inputs.truth, inputs.est, inputs.torque, inputs.cmd]
-            .iter()
+        let standby_inputs = standby.as_ref().map(|b| Inputs {
+            truth: None,
+            est: b.est.counters(),
+            torque: b.torque.counters(),
+            cmd: b.cmd.counters(),
+        });
+        let lost = [Some(&inputs), standby_inputs.as_ref()]
+            .into_iter()
+            .flatten()
+            .flat_map(|i| i.truth.iter().chain([&i.est, &i.torque, &i.cmd]))
             .map(|c| c.lost())
             .sum();
         let counters = RecorderCounters {
@@ -438,6 +513,13 @@ impl Recorder {
                 torque: gates[2].rejected,
                 cmd: gates[3].rejected,
             },
+            standby_rejected: standby.as_ref().map(|b| Rejected {
+                truth: 0,
+                est: b.gates[0].rejected,
+                torque: b.gates[1].rejected,
+                cmd: b.gates[2].rejected,
+            }),
+            standby_inputs,
             operator_answers,
             recording,
             cpu_s: own_cpu_s(),
@@ -456,7 +538,7 @@ impl Recorder {
             lost,
             "trace written"
         );
-        drop((truth, est, torque, cmd));
+        drop((truth, est, torque, cmd, standby));
         Ok(())
     }
 }

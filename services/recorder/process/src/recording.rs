@@ -39,6 +39,10 @@ pub enum Any {
     OpCommand(OpCommand),
     OpStatus(OpStatus),
     Stats(Stats),
+    /// The standby chain's samples (`b/...`).
+    EstB(EstState),
+    TorqueB(TorqueCmd),
+    CmdB(WinchCmd),
 }
 
 macro_rules! any_from {
@@ -63,9 +67,9 @@ impl Any {
             Any::Heading(s) => s.header(),
             Any::Truth(s) => s.header(),
             Any::Sense(s) => s.header(),
-            Any::Est(s) => s.header(),
-            Any::Torque(s) => s.header(),
-            Any::Cmd(s) => s.header(),
+            Any::Est(s) | Any::EstB(s) => s.header(),
+            Any::Torque(s) | Any::TorqueB(s) => s.header(),
+            Any::Cmd(s) | Any::CmdB(s) => s.header(),
             Any::State(s) => s.header(),
             Any::OpCommand(s) => &s.header,
             Any::OpStatus(s) => &s.header,
@@ -319,6 +323,9 @@ impl McapRecorder {
             Any::OpCommand(x) => one(w, x, t),
             Any::OpStatus(x) => one(w, x, t),
             Any::Stats(x) => one(w, x, t),
+            Any::EstB(x) => w.push_standby(x, t, t),
+            Any::TorqueB(x) => w.push_standby(x, t, t),
+            Any::CmdB(x) => w.push_standby(x, t, t),
         }
     }
 

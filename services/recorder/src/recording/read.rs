@@ -218,12 +218,16 @@ pub struct Recording {
     pub op_command: Vec<Rec<OpCommand>>,
     pub op_status: Vec<Rec<OpStatus>>,
     pub stats: Vec<Rec<Stats>>,
+    /// The standby chain's (empty without it).
+    pub est_b: Vec<Rec<EstState>>,
+    pub torque_b: Vec<Rec<TorqueCmd>>,
+    pub cmd_b: Vec<Rec<WinchCmd>>,
     pub logs: Vec<LogLine>,
 }
 
 impl Recording {
     /// Messages per channel (in the order of [`Channel::ALL`]).
-    pub fn counts(&self) -> [usize; 11] {
+    pub fn counts(&self) -> [usize; Channel::COUNT] {
         [
             self.raw.len(),
             self.heading.len(),
@@ -236,6 +240,9 @@ impl Recording {
             self.op_command.len(),
             self.op_status.len(),
             self.stats.len(),
+            self.est_b.len(),
+            self.torque_b.len(),
+            self.cmd_b.len(),
         ]
     }
 
@@ -317,7 +324,7 @@ fn read_into(path: &Path, wanted: &[Channel], rec: &mut Recording) -> Result<(),
     let mut ours = false;
     let mut foreign: Option<String> = None;
     let mut failed: Option<ReadError> = None;
-    let mut index = [0u64; 11];
+    let mut index = [0u64; Channel::COUNT];
     let end = scan(&bytes, |item| {
         if failed.is_some() || foreign.is_some() {
             return;
@@ -366,6 +373,9 @@ fn read_into(path: &Path, wanted: &[Channel], rec: &mut Recording) -> Result<(),
                     Channel::OpCommand => push(&mut rec.op_command, &m),
                     Channel::OpStatus => push(&mut rec.op_status, &m),
                     Channel::Stats => push(&mut rec.stats, &m),
+                    Channel::EstB => push(&mut rec.est_b, &m),
+                    Channel::TorqueB => push(&mut rec.torque_b, &m),
+                    Channel::CmdB => push(&mut rec.cmd_b, &m),
                 };
                 if let Err(source) = r {
                     failed = Some(ReadError::Decode {

@@ -59,11 +59,21 @@ pub enum Channel {
     OpCommand,
     OpStatus,
     Stats,
+    /// The standby chain's `b/est/state`, `b/ctrl/torque`, `b/hw/winch-cmd`
+    /// (the same schemas as the primary's): a run with the standby on has
+    /// both chains' samples, so that its trace follows the chain the
+    /// drives applied.
+    EstB,
+    TorqueB,
+    CmdB,
 }
 
 impl Channel {
-    /// Every channel, in the order of the data path.
-    pub const ALL: [Channel; 11] = [
+    /// How many channels there are.
+    pub const COUNT: usize = 14;
+
+    /// Every channel, in the order of the data path (the standby chain's last).
+    pub const ALL: [Channel; Channel::COUNT] = [
         Channel::Raw,
         Channel::Heading,
         Channel::Truth,
@@ -75,7 +85,31 @@ impl Channel {
         Channel::OpCommand,
         Channel::OpStatus,
         Channel::Stats,
+        Channel::EstB,
+        Channel::TorqueB,
+        Channel::CmdB,
     ];
+
+    /// The standby chain's channel of the same service, if it has one.
+    pub fn standby(self) -> Option<Channel> {
+        match self {
+            Channel::Est => Some(Channel::EstB),
+            Channel::Torque => Some(Channel::TorqueB),
+            Channel::Cmd => Some(Channel::CmdB),
+            _ => None,
+        }
+    }
+
+    /// The primary chain's channel of the same service (itself for all
+    /// but the standby's).
+    pub fn primary(self) -> Channel {
+        match self {
+            Channel::EstB => Channel::Est,
+            Channel::TorqueB => Channel::Torque,
+            Channel::CmdB => Channel::Cmd,
+            c => c,
+        }
+    }
 
     /// The index of the channel in [`Self::ALL`].
     pub fn index(self) -> usize {
@@ -96,6 +130,9 @@ impl Channel {
             Channel::OpCommand => "/op/command",
             Channel::OpStatus => "/op/status",
             Channel::Stats => "/diag/stats",
+            Channel::EstB => "/b/est/state",
+            Channel::TorqueB => "/b/ctrl/torque",
+            Channel::CmdB => "/b/hw/winch-cmd",
         }
     }
 
@@ -111,9 +148,9 @@ impl Channel {
             Channel::Heading => "stillwater_msgs/msg/HeadingSample",
             Channel::Truth => "stillwater_msgs/msg/Truth",
             Channel::Sense => "stillwater_msgs/msg/SenseSample",
-            Channel::Est => "stillwater_msgs/msg/EstState",
-            Channel::Torque => "stillwater_msgs/msg/TorqueCmd",
-            Channel::Cmd => "stillwater_msgs/msg/WinchCmd",
+            Channel::Est | Channel::EstB => "stillwater_msgs/msg/EstState",
+            Channel::Torque | Channel::TorqueB => "stillwater_msgs/msg/TorqueCmd",
+            Channel::Cmd | Channel::CmdB => "stillwater_msgs/msg/WinchCmd",
             Channel::State => "stillwater_msgs/msg/PlantSnapshot",
             Channel::OpCommand => "stillwater_msgs/msg/OpCommand",
             Channel::OpStatus => "stillwater_msgs/msg/OpStatus",
@@ -129,9 +166,9 @@ impl Channel {
             Channel::Heading => size_of::<HeadingSample>(),
             Channel::Truth => size_of::<Truth>(),
             Channel::Sense => size_of::<SenseSample>(),
-            Channel::Est => size_of::<EstState>(),
-            Channel::Torque => size_of::<TorqueCmd>(),
-            Channel::Cmd => size_of::<WinchCmd>(),
+            Channel::Est | Channel::EstB => size_of::<EstState>(),
+            Channel::Torque | Channel::TorqueB => size_of::<TorqueCmd>(),
+            Channel::Cmd | Channel::CmdB => size_of::<WinchCmd>(),
             Channel::State => size_of::<PlantSnapshot>(),
             Channel::OpCommand => size_of::<OpCommand>(),
             Channel::OpStatus => size_of::<OpStatus>(),
@@ -146,9 +183,9 @@ impl Channel {
             Channel::Heading => HEADING_DEF,
             Channel::Truth => TRUTH_DEF,
             Channel::Sense => SENSE_DEF,
-            Channel::Est => EST_DEF,
-            Channel::Torque => TORQUE_DEF,
-            Channel::Cmd => CMD_DEF,
+            Channel::Est | Channel::EstB => EST_DEF,
+            Channel::Torque | Channel::TorqueB => TORQUE_DEF,
+            Channel::Cmd | Channel::CmdB => CMD_DEF,
             Channel::State => STATE_DEF,
             Channel::OpCommand => OP_COMMAND_DEF,
             Channel::OpStatus => OP_STATUS_DEF,
@@ -451,6 +488,8 @@ float64[3] torque_p_nm       # desired cable torque about P, in {P}
 float64[3] theta_rad         # the attitude estimate it was computed at
 float64[3] theta_d_rad       # the reference attitude of this cycle
 float64[3] omega_d_rad_s     # the rate command of this cycle, in {P}
+float64[3] s1                # the law's (attitude) sliding variable after this cycle
+float64[3] s2                # DIGFTSMC's rate sliding variable (rad/s)
 uint32 controller            # 1 DIGFTSMC, 2 GFTSMC, 3 SMC
 uint32 pad
 ";

@@ -146,7 +146,7 @@ pub enum WriteError {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct WriteCounters {
     /// Messages per channel (in the order of [`Channel::ALL`]).
-    pub messages: [u64; 11],
+    pub messages: [u64; Channel::COUNT],
     /// Log messages.
     pub logs: u64,
     /// Files closed by rotation.
@@ -157,11 +157,15 @@ pub struct WriteCounters {
     pub bytes: u64,
 }
 
+/// The slot of `/log` after the sample channels.
+const LOG_SLOT: usize = Channel::COUNT;
+
 struct OpenFile {
     w: mcap::Writer<BufWriter<File>>,
-    ids: [u16; 11],
+    ids: [u16; Channel::COUNT],
     log_id: u16,
-    seq: [u32; 12],
+    /// Per channel, then `/log`'s.
+    seq: [u32; Channel::COUNT + 1],
     /// Log time of the first message of the file and of the open chunk.
     first_ns: Option<u64>,
     chunk_ns: Option<u64>,
@@ -275,7 +279,7 @@ impl RunWriter {
             })
             .map_err(|e| self.mcap_err(e))?;
         }
-        let mut ids = [0u16; 11];
+        let mut ids = [0u16; Channel::COUNT];
         for c in Channel::ALL {
             let schema = w
                 .add_schema(c.schema_name(), SCHEMA_ENCODING, c.schema_text().as_bytes())
@@ -296,7 +300,7 @@ impl RunWriter {
             w,
             ids,
             log_id,
-            seq: [0; 12],
+            seq: [0; Channel::COUNT + 1],
             first_ns: None,
             chunk_ns: None,
             flushed_bytes: 0,
@@ -330,8 +334,33 @@ impl RunWriter {
         log_ns: u64,
         publish_ns: u64,
     ) -> Result<(), WriteError> {
+        self.push_on(T::CHANNEL, sample, log_ns, publish_ns)
+    }
+
+    /// The same for the standby chain's sample of the same service
+    /// ([`Channel::standby`]); a sample of a service the standby chain does
+    /// not publish is not written.
+    pub fn push_standby<T: Recorded>(
+        &mut self,
+        sample: &T,
+        log_ns: u64,
+        publish_ns: u64,
+    ) -> Result<(), WriteError> {
+        match T::CHANNEL.standby() {
+            Some(c) => self.push_on(c, sample, log_ns, publish_ns),
+            None => Ok(()),
+        }
+    }
+
+    fn push_on<T: Recorded>(
+        &mut self,
+        channel: Channel,
+        sample: &T,
+        log_ns: u64,
+        publish_ns: u64,
+    ) -> Result<(), WriteError> {
         encode(sample, &mut self.buf);
-        let c = T::CHANNEL.index();
+        let c = channel.index();
         self.write_raw(c, log_ns, publish_ns)?;
         self.counters.messages[c] += 1;
         Ok(())
@@ -346,7 +375,7 @@ impl RunWriter {
         log_ns: u64,
     ) -> Result<(), WriteError> {
         self.buf = log_json(level, name, message, log_ns);
-        self.write_raw(11, log_ns, log_ns)?;
+        self.write_raw(LOG_SLOT, log_ns, log_ns)?;
         self.counters.logs += 1;
         Ok(())
     }
@@ -357,7 +386,11 @@ impl RunWriter {
         let Some(f) = self.file.as_mut() else {
             return Ok(());
         };
-        let channel_id = if slot == 11 { f.log_id } else { f.ids[slot] };
+        let channel_id = if slot == LOG_SLOT {
+            f.log_id
+        } else {
+            f.ids[slot]
+        };
         f.seq[slot] = f.seq[slot].wrapping_add(1);
         let header = mcap::records::MessageHeader {
             channel_id,

@@ -210,6 +210,18 @@ pub struct Process {
     launch_text: String,
     settings: ProcessSettings,
     epoch: u32,
+    /// When it started (CLOCK_MONOTONIC ns): its counters' `wall_s`.
+    started_ns: u64,
+}
+
+/// The CPU time this process used so far (user + system, s; 0 if the
+/// kernel does not say).
+pub fn own_cpu_s() -> f64 {
+    use nix::sys::resource::{getrusage, UsageWho};
+    getrusage(UsageWho::RUSAGE_SELF).map_or(0.0, |u| {
+        let s = |t: nix::sys::time::TimeVal| t.tv_sec() as f64 + t.tv_usec() as f64 * 1e-6;
+        s(u.user_time()) + s(u.system_time())
+    })
 }
 
 #[derive(Deserialize)]
@@ -269,6 +281,7 @@ impl Process {
             launch_text,
             settings,
             epoch,
+            started_ns: crate::clock::monotonic_ns(),
         })
     }
 
@@ -353,10 +366,17 @@ impl Process {
 
     /// Writes `NAME.counters.json`.
     /// Adds `allocations_after_warmup` and its companions
-    /// ([`crate::alloc_count::annotate`]) to an object.
+    /// ([`crate::alloc_count::annotate`]) to an object, and the CPU time
+    /// the process used, `cpu_s`, over its life, `wall_s` (their ratio is
+    /// its share of one CPU).
     pub fn write_counters<C: Serialize>(&self, counters: &C) -> anyhow::Result<()> {
         let mut value = serde_json::to_value(counters)?;
         crate::alloc_count::annotate(&mut value);
+        if let Some(obj) = value.as_object_mut() {
+            let wall = crate::clock::monotonic_ns().saturating_sub(self.started_ns) as f64 * 1e-9;
+            obj.insert("cpu_s".into(), own_cpu_s().into());
+            obj.insert("wall_s".into(), wall.into());
+        }
         self.write_json("counters.json", &value)
     }
 

@@ -61,6 +61,9 @@ pub struct BenchOpts {
     /// Run the stack a second time without the MCAP recording, and
     /// compare (`recording` in bench.json).
     pub compare_recording: bool,
+    /// Run the stack a second time with the standby chain switched the
+    /// other way, and compare (`standby` in bench.json).
+    pub compare_standby: bool,
 }
 
 fn bins(opts: &BenchOpts) -> anyhow::Result<PathBuf> {
@@ -163,6 +166,17 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
     } else {
         None
     };
+    let standby = if opts.compare_standby {
+        Some(compare_standby(
+            &cfg,
+            &bins,
+            &out,
+            (&stack_dir, &outcome.report),
+            &mut warnings,
+        )?)
+    } else {
+        None
+    };
     let result = BenchResult {
         cycles: opts.cycles,
         placement: opts.placement,
@@ -194,6 +208,7 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
         allocations,
         stages,
         recording,
+        standby,
         warnings,
     };
     std::fs::write(
@@ -256,6 +271,76 @@ fn compare_recording(
         recorder_cpu_off: recorder_cpu_share(&dir),
         mcap_bytes,
         deadline_misses_off: outcome.report.deadline_misses,
+    })
+}
+
+/// The stack once more with `[redundancy] standby` the other way: the
+/// e2e latency, deadline misses and CPU shares with the standby chain and
+/// without.
+fn compare_standby(
+    cfg: &LaunchConfig,
+    bins: &Path,
+    out: &Path,
+    (main_dir, main): (&Path, &report::Report),
+    warnings: &mut Vec<String>,
+) -> anyhow::Result<result::StandbyAb> {
+    let mut other = cfg.clone();
+    other.redundancy.standby = !cfg.redundancy.standby;
+    let dir = out.join(if other.redundancy.standby {
+        "stack-standby"
+    } else {
+        "stack-no-standby"
+    });
+    eprintln!(
+        "bench, then: the stack with the standby {}, {} cycles",
+        if other.redundancy.standby {
+            "on"
+        } else {
+            "off"
+        },
+        other.cycles()
+    );
+    let outcome = supervisor::run(
+        &other,
+        &supervisor::RunOpts {
+            out: dir.clone(),
+            bin_dir: Some(bins.to_path_buf()),
+            plots: false,
+        },
+    )?;
+    let tag = if other.redundancy.standby {
+        "standby run"
+    } else {
+        "no-standby run"
+    };
+    warnings.extend(
+        outcome
+            .report
+            .warnings
+            .iter()
+            .map(|w| format!("{tag}: {w}")),
+    );
+    let (on, on_dir, off, off_dir) = if cfg.redundancy.standby {
+        (main, main_dir, &outcome.report, dir.as_path())
+    } else {
+        (&outcome.report, dir.as_path(), main, main_dir)
+    };
+    let cpu_share_on = result::cpu_shares(on_dir);
+    let standby_cpu_share = cpu_share_on
+        .iter()
+        .filter(|(n, _)| shared_types::topology::process(n).is_some_and(|p| p.is_standby()))
+        .map(|(_, s)| s)
+        .sum();
+    Ok(result::StandbyAb {
+        main_run_standby: cfg.redundancy.standby,
+        e2e_off_us: off.e2e_latency_us,
+        e2e_on_us: on.e2e_latency_us,
+        standby_served: on.redundancy["served_by"][1].as_u64(),
+        deadline_misses_off: off.deadline_misses,
+        deadline_misses_on: on.deadline_misses,
+        cpu_share_off: result::cpu_shares(off_dir),
+        cpu_share_on,
+        standby_cpu_share,
     })
 }
 

@@ -93,6 +93,9 @@ pub struct BenchResult {
     /// `--compare-recording`: the stack with its MCAP recording and without.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recording: Option<RecordingAb>,
+    /// `--compare-standby`: the stack with the standby chain and without.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub standby: Option<StandbyAb>,
     /// What went wrong.
     pub warnings: Vec<String>,
 }
@@ -112,6 +115,40 @@ pub struct RecordingAb {
     pub mcap_bytes: u64,
     /// Deadline misses of the run without it (the main run's are above).
     pub deadline_misses_off: u64,
+}
+
+/// The stack with the standby chain and without, in one sitting: what the
+/// standby costs the primary chain's latency, and the CPU it takes.
+#[derive(Debug, Clone, Serialize)]
+pub struct StandbyAb {
+    /// Whether the main stack run had the standby on (the other run has
+    /// the opposite).
+    pub main_run_standby: bool,
+    /// e2e latency (tick to the applied command) without the standby.
+    pub e2e_off_us: Option<Summary>,
+    /// The same with it on: the primary's command, as long as it serves.
+    pub e2e_on_us: Option<Summary>,
+    /// Cycles the standby's command was applied (the primary's late or missing).
+    pub standby_served: Option<u64>,
+    pub deadline_misses_off: u64,
+    pub deadline_misses_on: u64,
+    /// Each process's CPU time over its wall time (its share of one CPU),
+    /// each way.
+    pub cpu_share_off: BTreeMap<String, f64>,
+    pub cpu_share_on: BTreeMap<String, f64>,
+    /// The standby stages' shares summed: what the standby chain costs.
+    pub standby_cpu_share: f64,
+}
+
+/// Each process's `cpu_s / wall_s` from its counters in `dir`.
+pub fn cpu_shares(dir: &Path) -> BTreeMap<String, f64> {
+    shared_types::topology::names()
+        .filter_map(|n| {
+            let c = read_counters(dir, n)?;
+            let (cpu, wall) = (c.get("cpu_s")?.as_f64()?, c.get("wall_s")?.as_f64()?);
+            (wall > 0.0).then(|| (n.to_string(), cpu / wall))
+        })
+        .collect()
 }
 
 pub fn hist(dir: &Path, name: &str, h: &str) -> Option<Summary> {
@@ -211,12 +248,12 @@ pub fn table(r: &BenchResult) -> String {
         r.raw_chain_deadline_misses
             .map_or("-".into(), |n| n.to_string())
     );
+    let e = |v: Option<Summary>| {
+        v.map_or("-".to_string(), |x| {
+            format!("p50 {:.1} p99 {:.1}", x.p50, x.p99)
+        })
+    };
     if let Some(a) = &r.recording {
-        let e = |v: Option<Summary>| {
-            v.map_or("-".to_string(), |x| {
-                format!("p50 {:.1} p99 {:.1}", x.p50, x.p99)
-            })
-        };
         let pct = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{:.1}%", x * 100.0));
         let _ = writeln!(
             s,
@@ -226,6 +263,22 @@ pub fn table(r: &BenchResult) -> String {
             pct(a.recorder_cpu_on),
             pct(a.recorder_cpu_off),
             a.mcap_bytes as f64 / 1e6
+        );
+    }
+    if let Some(b) = &r.standby {
+        let chain = |m: &BTreeMap<String, f64>| -> f64 { m.values().sum::<f64>() * 100.0 };
+        let _ = writeln!(
+            s,
+            "  standby chain: stack e2e without {} µs, with {} µs (standby served {} cycles); \
+             deadline misses {} / {}; CPU of all processes {:.1}% / {:.1}% of one CPU, the standby's stages {:.1}%",
+            e(b.e2e_off_us),
+            e(b.e2e_on_us),
+            b.standby_served.map_or("-".into(), |n| n.to_string()),
+            b.deadline_misses_off,
+            b.deadline_misses_on,
+            chain(&b.cpu_share_off),
+            chain(&b.cpu_share_on),
+            b.standby_cpu_share * 100.0
         );
     }
     stages_and_memory(r, &mut s);

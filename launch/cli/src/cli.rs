@@ -187,6 +187,12 @@ pub struct BenchArgs {
     /// latency and the recorder's CPU with the main run's.
     #[arg(long)]
     pub compare_recording: bool,
+    /// Then run the stack once more with `[redundancy] standby` the other
+    /// way (into stack-standby/ or stack-no-standby/) and compare the e2e
+    /// latency, the deadline misses and every process's CPU share with
+    /// the standby chain and without.
+    #[arg(long)]
+    pub compare_standby: bool,
 }
 
 #[derive(Debug, Args)]
@@ -419,6 +425,7 @@ pub fn cmd_bench(a: &BenchArgs) -> anyhow::Result<i32> {
         out: a.out.clone(),
         bin_dir: None,
         compare_recording: a.compare_recording,
+        compare_standby: a.compare_standby,
     };
     let r = launch_bench::run(&cfg, &opts)?;
     print!("{}", launch_bench::table(&r));

@@ -29,7 +29,7 @@ use recorder::rotate::{RotatingTrace, Rotation};
 use recorder::trace::TraceRow;
 use runtime::clock::{age_ns, monotonic_ns, sleep_until_ns, Wake};
 use runtime::ipc::{Input, InputCounters, IpcNode};
-use runtime::process::{process_main, Process};
+use runtime::process::{own_cpu_s, process_main, Process};
 use runtime::shutdown::shutdown_requested;
 use runtime::timing::StageTimers;
 use serde::Deserialize;
@@ -247,18 +247,6 @@ impl StandbyInputs {
             gates: Default::default(),
         })
     }
-}
-
-/// The CPU time this process used so far (user + system, s).
-fn own_cpu_s() -> f64 {
-    // SAFETY: getrusage writes the struct it is given and nothing else.
-    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
-    // SAFETY: as above; `u` is a valid rusage.
-    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
-        return 0.0;
-    }
-    let s = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    s(u.ru_utime) + s(u.ru_stime)
 }
 
 impl Recorder {

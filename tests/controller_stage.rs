@@ -12,6 +12,9 @@
 //! - An invalid estimate, a fatally flagged one, or one that is not newer
 //!   than the last, is answered with `FLAG_DEGRADED` and the last good
 //!   torque, and the controller carries on with the next good one.
+//! - The standby chain's controller, tracking the primary's surfaces,
+//!   takes the loop over with the primary's torque; it takes only fresh,
+//!   valid surfaces of its own law (`docs/redundancy.md`).
 
 use controller::{ControllerStage, START_WINDOW_CYCLES};
 use launch_config::LaunchConfig;
@@ -266,4 +269,61 @@ fn a_tracking_standby_controller_takes_over_with_the_running_torque() {
     println!("after the take-over: within {worst:.5}° of the primary's run");
     assert!(worst < 0.005, "{worst}°");
     assert_eq!(with_peer.tracking_cycles().0, 2000, "it stopped tracking");
+}
+
+/// What a tracking controller takes from the other chain: valid surfaces of
+/// the same law within two cycles of its estimate. A non-finite, degraded
+/// or far-off sample is not taken (it tracks at s = 0 instead), and none of
+/// them makes it misbehave.
+#[test]
+fn a_tracking_controller_takes_only_fresh_valid_surfaces() {
+    let cfg = config(&["run.duration_s=1", "sensors.ideal=true"]);
+    let mut run = Chain::new(&cfg).expect("chain");
+    let mut standby = new_controller(&cfg);
+    standby.set_standby(true);
+    let mut last = TorqueCmd::default();
+    for _ in 0..100 {
+        run.cycle_with(|own, est, t| {
+            last = own.step(est, t);
+            last
+        });
+    }
+    let offer = |standby: &mut ControllerStage, run: &mut Chain, peer: TorqueCmd| {
+        let before = standby.tracking_cycles();
+        run.cycle_with(|own, est, t| {
+            standby.observe_peer(&peer);
+            let m = standby.step(est, t);
+            assert_eq!(m.header.flags & FLAG_DEGRADED, 0);
+            assert!(m.torque_p.iter().all(|x| x.is_finite()));
+            own.step(est, t)
+        });
+        let after = standby.tracking_cycles();
+        (after.0 - before.0, after.1 - before.1)
+    };
+    // fresh and valid: its surfaces are taken
+    let mut fresh = last;
+    fresh.header.cycle += 1;
+    assert_eq!(offer(&mut standby, &mut run, fresh), (1, 1));
+    let mut bad = fresh;
+    bad.header.cycle += 1;
+    bad.s2[1] = f64::NAN;
+    let mut degraded = fresh;
+    degraded.header.cycle += 2;
+    degraded.header.flags |= FLAG_DEGRADED;
+    let mut far = fresh;
+    far.header.cycle += 1000;
+    let mut other_law = fresh;
+    other_law.header.cycle += 4;
+    other_law.controller += 1;
+    let mut fresh_again = fresh;
+    fresh_again.header.cycle += 5;
+    // Offered at the estimates of cycles 101–105: the bad and the degraded
+    // one are refused, and the surfaces of cycle 100 serve two cycles more;
+    // the far one is taken but too far from the estimate to track; the
+    // other law's is refused; a fresh one is tracked again.
+    let taken: Vec<(u64, u64)> = [bad, degraded, far, other_law, fresh_again]
+        .into_iter()
+        .map(|p| offer(&mut standby, &mut run, p))
+        .collect();
+    assert_eq!(taken, [(1, 1), (1, 1), (1, 0), (1, 0), (1, 1)], "{taken:?}");
 }

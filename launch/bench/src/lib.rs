@@ -244,21 +244,7 @@ fn compare_recording(
         "bench, then: the stack without the MCAP recording, {} cycles",
         off.cycles()
     );
-    let outcome = supervisor::run(
-        &off,
-        &supervisor::RunOpts {
-            out: dir.clone(),
-            bin_dir: Some(bins.to_path_buf()),
-            plots: false,
-        },
-    )?;
-    warnings.extend(
-        outcome
-            .report
-            .warnings
-            .iter()
-            .map(|w| format!("no-mcap run: {w}")),
-    );
+    let outcome = run_again(&off, bins, &dir, "no-mcap run", warnings)?;
     let mcap_bytes = recorder::recording::write::files(stack_dir)
         .iter()
         .filter_map(|p| std::fs::metadata(p).ok())
@@ -272,6 +258,33 @@ fn compare_recording(
         mcap_bytes,
         deadline_misses_off: outcome.report.deadline_misses,
     })
+}
+
+/// A further stack run of `cfg` into `dir` (no plots), its warnings
+/// added to `warnings` as `tag: ...`.
+fn run_again(
+    cfg: &LaunchConfig,
+    bins: &Path,
+    dir: &Path,
+    tag: &str,
+    warnings: &mut Vec<String>,
+) -> anyhow::Result<supervisor::RunOutcome> {
+    let outcome = supervisor::run(
+        cfg,
+        &supervisor::RunOpts {
+            out: dir.to_path_buf(),
+            bin_dir: Some(bins.to_path_buf()),
+            plots: false,
+        },
+    )?;
+    warnings.extend(
+        outcome
+            .report
+            .warnings
+            .iter()
+            .map(|w| format!("{tag}: {w}")),
+    );
+    Ok(outcome)
 }
 
 /// The stack once more with `[redundancy] standby` the other way: the
@@ -300,26 +313,12 @@ fn compare_standby(
         },
         other.cycles()
     );
-    let outcome = supervisor::run(
-        &other,
-        &supervisor::RunOpts {
-            out: dir.clone(),
-            bin_dir: Some(bins.to_path_buf()),
-            plots: false,
-        },
-    )?;
     let tag = if other.redundancy.standby {
         "standby run"
     } else {
         "no-standby run"
     };
-    warnings.extend(
-        outcome
-            .report
-            .warnings
-            .iter()
-            .map(|w| format!("{tag}: {w}")),
-    );
+    let outcome = run_again(&other, bins, &dir, tag, warnings)?;
     let (on, on_dir, off, off_dir) = if cfg.redundancy.standby {
         (main, main_dir, &outcome.report, dir.as_path())
     } else {

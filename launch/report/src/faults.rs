@@ -44,6 +44,18 @@ pub struct FaultRecord {
     pub recovery_s: Option<f64>,
     /// The restart count of the process after this fault.
     pub restart: u32,
+    /// With the standby chain: the cycle at which the drives failed over
+    /// to the other chain because of this fault, if they did (a fault of
+    /// the chain that was not serving costs no failover).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failover_cycle: Option<u64>,
+    /// The cycles no command served before that failover.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub unserved_before_failover: Option<u64>,
+    /// The cycle from which the primary chain served again after it (a
+    /// handback, or a failover back).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub primary_again_cycle: Option<u64>,
 }
 
 /// How long the error must stay under the bound to count as recovered (s).
@@ -96,6 +108,40 @@ pub fn steady_bound_deg(rows: &[TraceRow], first_fault_s: Option<f64>) -> f64 {
     (3.0 * e[e.len() / 2]).max(0.05)
 }
 
+/// Fills the failover fields of every record from the drives' events
+/// (`redundancy.events` of the hardware's counters: `cycle`, `kind`, `to`,
+/// `unserved_before`): the first failover from the fault's cycle on,
+/// before the next fault's, and the first event after it that gave the
+/// lead back to the primary.
+pub fn attach_failovers(redundancy: &serde_json::Value, faults: &mut [FaultRecord]) {
+    let Some(events) = redundancy.get("events").and_then(|e| e.as_array()) else {
+        return;
+    };
+    let cycle_of = |t: f64| (t * 1000.0).round().max(0.0) as u64;
+    let mut starts: Vec<u64> = faults.iter().map(|f| cycle_of(f.time_s)).collect();
+    starts.sort_unstable();
+    for f in faults.iter_mut() {
+        let c0 = cycle_of(f.time_s);
+        let c1 = starts.iter().copied().find(|&c| c > c0).unwrap_or(u64::MAX);
+        let failover = events.iter().find(|e| {
+            e["kind"] == "failover" && e["cycle"].as_u64().is_some_and(|c| (c0..c1).contains(&c))
+        });
+        let Some(ev) = failover else { continue };
+        let at = ev["cycle"].as_u64().unwrap_or(c0);
+        f.failover_cycle = Some(at);
+        f.unserved_before_failover = ev["unserved_before"].as_u64();
+        f.primary_again_cycle = (ev["to"] == "standby")
+            .then(|| {
+                events
+                    .iter()
+                    .filter(|e| e["to"] == "primary")
+                    .filter_map(|e| e["cycle"].as_u64())
+                    .find(|&c| c > at)
+            })
+            .flatten();
+    }
+}
+
 /// Fills `peak_excursion_deg` and `recovery_s` of every record from the
 /// trace (sorted by time), against [`steady_bound_deg`]; returns the bound.
 pub fn analyse(rows: &[TraceRow], faults: &mut [FaultRecord]) -> f64 {
@@ -140,6 +186,35 @@ pub fn analyse(rows: &[TraceRow], faults: &mut [FaultRecord]) -> f64 {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn each_fault_gets_its_own_failover_and_the_primarys_return() {
+        let red = serde_json::json!({"events": [
+            {"cycle": 1500, "kind": "failover", "from": "primary", "to": "standby", "unserved_before": 1},
+            {"cycle": 1520, "kind": "failover", "from": "standby", "to": "primary", "unserved_before": 0},
+            {"cycle": 3002, "kind": "failover", "from": "primary", "to": "standby", "unserved_before": 2},
+            {"cycle": 3300, "kind": "handback", "from": "standby", "to": "primary", "unserved_before": 0},
+        ]});
+        let fault = |t: f64, p: &str| FaultRecord {
+            time_s: t,
+            process: p.into(),
+            ..FaultRecord::default()
+        };
+        let mut f = vec![fault(3.0, "controller"), fault(5.0, "estimator-b")];
+        attach_failovers(&red, &mut f);
+        // the host's failover at 1.5 s is before either fault
+        assert_eq!(f[0].failover_cycle, Some(3002));
+        assert_eq!(f[0].unserved_before_failover, Some(2));
+        assert_eq!(f[0].primary_again_cycle, Some(3300));
+        // the standby's hang: the drives saw nothing
+        assert_eq!(f[1].failover_cycle, None);
+        assert_eq!(f[1].primary_again_cycle, None);
+        // without the standby there are no events
+        let mut g = vec![fault(3.0, "controller")];
+        attach_failovers(&serde_json::Value::Null, &mut g);
+        assert_eq!(g[0].failover_cycle, None);
+    }
+
     use super::*;
 
     /// A 10 s trace at 1 kHz whose tracking error (on β alone) is `e(t)`.

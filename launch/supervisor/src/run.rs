@@ -357,8 +357,10 @@ fn remove_prefix(prefix: &str, warnings: &mut Vec<String>) {
     }
 }
 
-/// The faults' peak and recovery figures from the trace, into the report.
+/// The faults' failovers (from the drives' events), peak and recovery
+/// figures (from the trace), into the report.
 fn add_fault_figures(report: &mut Report, dir: &Path, mut faults: Vec<FaultRecord>) {
+    launch_report::faults::attach_failovers(&report.redundancy, &mut faults);
     if !faults.is_empty() {
         // the whole run's rows: a fault may lie before the newest file
         if let Ok(l) = launch_report::rows::load(dir, false) {

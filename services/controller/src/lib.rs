@@ -67,8 +67,9 @@ pub struct ControllerStage {
     peer: Option<(u64, [Vector3<f64>; 2])>,
 }
 
-/// The other chain's surfaces are tracked while they are at most this many
-/// cycles older than the estimate being stepped on.
+/// The other chain's surfaces are tracked while their cycle is at most this
+/// many cycles from the estimate being stepped on (the other chain may be
+/// a cycle ahead: the primary runs first).
 pub const PEER_MAX_AGE_CYCLES: u64 = 2;
 
 impl ControllerStage {
@@ -154,12 +155,11 @@ impl ControllerStage {
     /// The other chain's controller published `cmd` (`b/ctrl/torque` for
     /// the primary, `ctrl/torque` for the standby): its surfaces are what
     /// this law starts from while it tracks. A command that is degraded,
-    /// invalid, of another law or older than the last one seen is ignored.
+    /// invalid or of another law is ignored.
     pub fn observe_peer(&mut self, cmd: &TorqueCmd) {
         let ok = cmd.validate(&self.ranges).is_ok()
             && cmd.header.flags & (FLAG_DEGRADED | FLAGS_FATAL) == 0
-            && cmd.controller == controller_id(self.cfg.kind)
-            && self.peer.is_none_or(|(c, _)| cmd.header.cycle > c);
+            && cmd.controller == controller_id(self.cfg.kind);
         if ok {
             self.peer = Some((cmd.header.cycle, [v3(cmd.s1), v3(cmd.s2)]));
         }
@@ -284,7 +284,7 @@ impl ControllerStage {
         // from the other's without a step.
         if self.tracks(est) {
             match self.peer {
-                Some((c, s)) if c + PEER_MAX_AGE_CYCLES >= cycle => {
+                Some((c, s)) if c.abs_diff(cycle) <= PEER_MAX_AGE_CYCLES => {
                     self.law.start_at_surfaces(s);
                     self.tracked_peer_cycles += 1;
                 }

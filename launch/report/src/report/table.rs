@@ -316,15 +316,27 @@ fn fault_rows(s: &mut String, r: &Report) {
     if r.faults.is_empty() {
         return;
     }
+    // With the standby chain: where the drives failed over, and after how
+    // many unserved cycles.
+    let standby = r.redundancy["standby"] == true;
     let _ = writeln!(
         s,
-        "faults (steady bound {} deg):   t [s]  kind    detect  restart  outage [ms]  peak [deg]  recovery [s]",
-        opt(r.fault_steady_bound_deg, 3)
+        "faults (steady bound {} deg):   t [s]  kind    detect  restart  outage [ms]  peak [deg]  recovery [s]{}",
+        opt(r.fault_steady_bound_deg, 3),
+        if standby { "  failover at (unserved)" } else { "" }
     );
     for f in &r.faults {
+        let failover = match (standby, f.failover_cycle) {
+            (false, _) => String::new(),
+            (true, None) => format!("{:>24}", "none"),
+            (true, Some(c)) => format!(
+                "{:>24}",
+                format!("{c} ({})", f.unserved_before_failover.unwrap_or(0))
+            ),
+        };
         let _ = writeln!(
             s,
-            "  {:<14}{:>16.3}  {:<7}{:>7.0}{:>9}{:>13}{:>12}{:>14}",
+            "  {:<14}{:>16.3}  {:<7}{:>7.0}{:>9}{:>13}{:>12}{:>14}{failover}",
             f.process,
             f.time_s,
             f.kind,

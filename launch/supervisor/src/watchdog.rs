@@ -22,13 +22,8 @@ use crate::children::{describe, Stack, Stop};
 use crate::{HW_EXTRA_TIMEOUT, READY_TIMEOUT, WATCH_POLL};
 
 mod lag;
+mod outage;
 mod plan;
-
-/// A pause between two winch commands this long is an outage.
-const OUTAGE_GAP_NS: u64 = 10_000_000;
-/// A fault after which the commands flowed this long without such a gap
-/// caused no outage.
-const NO_OUTAGE_AFTER_NS: u64 = 2_000_000_000;
 /// A (re)started process that has published no heartbeat at all this long
 /// after its `.ready` counts as hung (sim-hardware publishes none while it
 /// waits for the chain to connect).
@@ -134,13 +129,6 @@ struct Hang {
     by: &'static str,
 }
 
-/// A fault whose outage (gap in the winch commands) is still open.
-#[derive(Debug, Clone, Copy)]
-struct OpenOutage {
-    fault: usize,
-    t_ns: u64,
-}
-
 /// How the supervision loop ended.
 pub enum Ended {
     /// sim-hardware finished the scenario.
@@ -163,8 +151,7 @@ pub struct Supervisor<'c> {
     /// The faults seen so far.
     pub faults: Vec<FaultRecord>,
     fault_t_ns: Vec<u64>,
-    outages: Vec<OpenOutage>,
-    last_cmd_stamp: Option<u64>,
+    outages: outage::Outages,
     snapshot: Option<PlantSnapshot>,
     /// The controller's last `op/status` (its present epoch): what a
     /// restarted controller resumes.
@@ -231,8 +218,7 @@ impl<'c> Supervisor<'c> {
             conts: Vec::new(),
             faults: Vec::new(),
             fault_t_ns: Vec::new(),
-            outages: Vec::new(),
-            last_cmd_stamp: None,
+            outages: outage::Outages::default(),
             snapshot: None,
             pointing: None,
             intervals: None,
@@ -331,25 +317,8 @@ impl<'c> Supervisor<'c> {
             });
         }
         heads.sort_by_key(|h| h.stamp_ns);
-        for st in heads.iter().map(|h| h.stamp_ns) {
-            let prev = self.last_cmd_stamp;
-            self.last_cmd_stamp = Some(prev.map_or(st, |p| p.max(st)));
-            let faults = &mut self.faults;
-            self.outages.retain(|o| {
-                if st <= o.t_ns {
-                    return true;
-                }
-                let gap = prev.is_some_and(|p| st.saturating_sub(p) >= OUTAGE_GAP_NS);
-                if gap {
-                    faults[o.fault].outage_ms = Some(ms(st - o.t_ns));
-                    false
-                } else if st - o.t_ns >= NO_OUTAGE_AFTER_NS {
-                    faults[o.fault].outage_ms = Some(0.0);
-                    false
-                } else {
-                    true
-                }
-            });
+        for h in &heads {
+            self.outages.command(h.stamp_ns, &mut self.faults);
         }
     }
 
@@ -403,10 +372,7 @@ impl<'c> Supervisor<'c> {
         self.faults.push(rec);
         self.fault_t_ns.push(t_fault);
         let fault = self.faults.len() - 1;
-        self.outages.push(OpenOutage {
-            fault,
-            t_ns: t_fault,
-        });
+        self.outages.open(fault, t_fault);
         if budget_spent {
             let msg = format!(
                 "{name} failed again ({kind}, {}) after {} restart(s) within {} s: its restart \

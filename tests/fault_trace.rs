@@ -6,6 +6,7 @@
 use std::path::Path;
 
 use recorder::trace::{read_trace, TraceRow};
+use shared_types::FLAG_BRAKED;
 
 use crate::json;
 use crate::steady::{
@@ -253,4 +254,67 @@ pub fn against_the_scenario(rows: &[TraceRow], t0: f64, stalls: &[Stall]) -> f64
         }
     }
     worst
+}
+
+/// After a brake the platform is back under 0.05° within this long (s).
+pub const SETTLE_S: f64 = 0.3;
+
+/// The judgement of `stall @4s for 30ms` in the run in `out`: the drives
+/// brake within 0.2 s of 4 s and leave the brake within 80 ms; after the
+/// release the error stays within 0.2° for [`SETTLE_S`] and its p99 is
+/// under 0.05° from then on, the host's own stalls left out.
+pub fn check_stall(out: &Path) {
+    let rows = read_trace(&out.join("trace.csv")).expect("trace.csv");
+    assert_tensions_within_range(&rows);
+    let braked = |r: &TraceRow| r.flags & FLAG_BRAKED != 0;
+    let onset = rows
+        .windows(2)
+        .position(|w| w[0].t_s >= 3.99 && braked(&w[1]) && !braked(&w[0]))
+        .map(|i| i + 1)
+        .expect("the stall brakes the drives");
+    assert!(
+        (4.0..4.2).contains(&rows[onset].t_s),
+        "the brake at {} s, not after the stall at 4 s",
+        rows[onset].t_s
+    );
+    let release = onset
+        + rows[onset..]
+            .iter()
+            .position(|r| !braked(r))
+            .expect("the drives leave the brake");
+    let braked_ms = (rows[release].t_s - rows[onset].t_s) * 1000.0;
+    assert!(
+        braked_ms <= 80.0,
+        "braked for {braked_ms:.0} ms (the stall lasts 30 ms, the release takes 13 ms)"
+    );
+    let t_rel = rows[release].t_s;
+    // A stall of the host after the release (not the planned one) swings
+    // the platform on its own: its transient is left out, and printed.
+    let host = stalls(&rows, t_rel, f64::INFINITY).unwrap_or_else(|e| panic!("{e}"));
+    let peak = judged(&rows, t_rel, t_rel + SETTLE_S, &host)
+        .into_iter()
+        .map(err_deg)
+        .fold(0.0, f64::max);
+    let settled: Vec<f64> = judged(&rows, t_rel + SETTLE_S, f64::INFINITY, &host)
+        .into_iter()
+        .map(err_deg)
+        .collect();
+    let late = quantile(&settled, 0.99);
+    println!(
+        "stall: braked {braked_ms:.0} ms from {:.3} s; peak {peak:.3}° in the {SETTLE_S} s after \
+         the release; then p99 {late:.4}° ({} rows, {} stalls of the host left out)",
+        rows[onset].t_s,
+        settled.len(),
+        host.len()
+    );
+    assert!(peak <= 0.2, "{peak:.3}° after the release (bound 0.2°)");
+    assert!(
+        settled.len() >= 1000,
+        "only {} rows to judge",
+        settled.len()
+    );
+    assert!(
+        late <= 0.05,
+        "p99 {late:.4}° from 0.3 s after the release (bound 0.05°)"
+    );
 }

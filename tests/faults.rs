@@ -18,7 +18,7 @@ use runtime::ipc::IpcNode;
 use shared_types::services::HW_TRUTH;
 use shared_types::{Truth, FLAG_BRAKED};
 use stillwater_tests::fault_trace;
-use stillwater_tests::steady::{self, assert_tensions_within_range};
+use stillwater_tests::steady::assert_tensions_within_range;
 use stillwater_tests::{
     bin, describe, fresh_dir, json, run_ideal as run, run_prefix, run_with_timeout, shm_left,
     spawn_run, wait_for,
@@ -503,60 +503,5 @@ fn a_stall_of_the_whole_chain_brakes_briefly_and_costs_little() {
     for p in STAGES.iter().chain(&["recorder"]) {
         assert_eq!(r["restarts"][p], 0, "restarts.{p}: {}", r["restarts"]);
     }
-    let rows = read_trace(&out.join("trace.csv")).expect("trace.csv");
-    assert_tensions_within_range(&rows);
-    let braked = |r: &recorder::trace::TraceRow| r.flags & FLAG_BRAKED != 0;
-    let onset = rows
-        .windows(2)
-        .position(|w| w[0].t_s >= 3.99 && braked(&w[1]) && !braked(&w[0]))
-        .map(|i| i + 1)
-        .expect("the stall brakes the drives");
-    assert!(
-        (4.0..4.2).contains(&rows[onset].t_s),
-        "the brake at {} s, not after the stall at 4 s",
-        rows[onset].t_s
-    );
-    let release = onset
-        + rows[onset..]
-            .iter()
-            .position(|r| !braked(r))
-            .expect("the drives leave the brake");
-    let braked_ms = (rows[release].t_s - rows[onset].t_s) * 1000.0;
-    assert!(
-        braked_ms <= 80.0,
-        "braked for {braked_ms:.0} ms (the stall lasts 30 ms, the release takes 13 ms)"
-    );
-    let t_rel = rows[release].t_s;
-    // A stall of the host after the release (not the planned one) swings
-    // the platform on its own: its transient is left out, and printed.
-    let host = steady::stalls(&rows, t_rel, f64::INFINITY).unwrap_or_else(|e| panic!("{e}"));
-    let peak = steady::judged(&rows, t_rel, t_rel + SETTLE_S, &host)
-        .into_iter()
-        .map(steady::err_deg)
-        .fold(0.0, f64::max);
-    let settled: Vec<f64> = steady::judged(&rows, t_rel + SETTLE_S, f64::INFINITY, &host)
-        .into_iter()
-        .map(steady::err_deg)
-        .collect();
-    let late = steady::quantile(&settled, 0.99);
-    println!(
-        "stall: braked {braked_ms:.0} ms from {:.3} s; peak {peak:.3}° in the {SETTLE_S} s after \
-         the release; then p99 {late:.4}° ({} rows, {} stalls of the host left out)",
-        rows[onset].t_s,
-        settled.len(),
-        host.len()
-    );
-    assert!(peak <= 0.2, "{peak:.3}° after the release (bound 0.2°)");
-    assert!(
-        settled.len() >= 1000,
-        "only {} rows to judge",
-        settled.len()
-    );
-    assert!(
-        late <= 0.05,
-        "p99 {late:.4}° from 0.3 s after the release (bound 0.05°)"
-    );
+    fault_trace::check_stall(&out);
 }
-
-/// After a brake the platform is back under 0.05° within this long (s).
-const SETTLE_S: f64 = 0.3;

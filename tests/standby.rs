@@ -126,3 +126,24 @@ fn the_same_stage_killed_in_both_chains_brakes_and_both_restart() {
     assert_eq!(hw["redundancy"]["lead"], "primary", "{}", hw["redundancy"]);
     fault_trace::check(&out, 9.0);
 }
+
+/// A stall of the whole chain (`stall @4s for 30ms`: every stage of both
+/// chains and sim-hardware stopped at once) is what no standby covers: the
+/// drives brake as without it, and after the release the platform is back
+/// as fast (`fault_trace::check_stall`). Nothing is taken for hung.
+#[test]
+fn a_stall_of_both_chains_brakes_briefly_and_costs_little() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (out, o) = run_ideal("standby-stall", 8, &["stall @4s for 30ms"], &[STANDBY]);
+    assert!(o.status.success(), "{}", describe(&o));
+    let r = json(&out.join("report.json"));
+    assert_eq!(
+        r["faults"].as_array().map(Vec::len),
+        Some(0),
+        "{}",
+        r["faults"]
+    );
+    only_restarted(&r, &[]);
+    assert_eq!(r["redundancy"]["standby"], true);
+    fault_trace::check_stall(&out);
+}

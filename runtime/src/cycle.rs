@@ -102,7 +102,7 @@ pub enum CycleError {
 /// can arrive in one wake-up (e.g. a tick and an input).
 ///
 /// With exactly one input (every stage of the control path) the loop waits
-/// on that input's listener directly (`Listener::timed_wait`, bounded by
+/// on that input's listener directly (`ppoll` on its socket, bounded by
 /// the next deadline or tick): the same wake reasons and deadline
 /// semantics, and no allocation per wake. With several inputs (the
 /// recorder) it uses an iceoryx2 WaitSet; set-up allocates, and so does
@@ -202,8 +202,8 @@ where
 /// forever on iceoryx2's socket-based listener (`SO_RCVTIMEO` 0).
 const MIN_WAIT_NS: u64 = 20_000;
 
-/// [`run_loop`] for one input without a WaitSet: `timed_wait` on the
-/// input's listener until its next silence deadline or the next
+/// [`run_loop`] for one input without a WaitSet: `ppoll` on the input's
+/// listener until its next silence deadline or the next
 /// housekeeping tick, whichever is first. A notification wakes
 /// [`WakeReason::Input`] (its events are consumed by the wait itself) and
 /// restarts the input's deadline; a silent input wakes
@@ -219,7 +219,7 @@ where
     F: FnMut(WakeReason) -> Control,
 {
     use crate::clock::monotonic_ns;
-    use iceoryx2::port::listener::ListenerWaitError;
+    use crate::ipc::Waited;
 
     let listener = listener_of(input)?;
     let deadline_ns = (settings.deadline.as_nanos() as u64).max(MIN_WAIT_NS);
@@ -253,26 +253,31 @@ where
             }
         }
         let wake_at = next_tick.map_or(next_deadline, |t| t.min(next_deadline));
-        let wait = wake_at.saturating_sub(monotonic_ns()).max(MIN_WAIT_NS);
-        match listener.timed_wait(|_| {}, Duration::from_nanos(wait)) {
-            Ok(0) => {}
-            Ok(_) => {
+        // `ppoll` on the listener's socket, then one non-blocking drain of
+        // its events: 2–3 system calls a wake. `Listener::timed_wait` takes
+        // 9 (SO_RCVTIMEO, the blocking receive, then a non-blocking drain
+        // that switches the socket's flags back and forth) and rounds its
+        // timeout up to whole jiffies.
+        match crate::ipc::wait_any_until(&[Some(listener)], wake_at) {
+            Waited::Deadline => {}
+            Waited::Notified => {
+                input.consume_wake_events().map_err(CycleError::Ipc)?;
                 next_deadline = monotonic_ns() + deadline_ns;
                 if on_wake(WakeReason::Input(0)) == Control::Stop {
                     return Ok(LoopExit::Stopped);
                 }
             }
-            Err(ListenerWaitError::InterruptSignal) => {
+            Waited::Interrupted => {
                 // SIGCONT after SIGSTOP interrupts the wait too: only a
                 // termination signal ends the loop.
                 if crate::shutdown::interrupted_by_termination() {
                     return Ok(LoopExit::Shutdown);
                 }
             }
-            Err(e) => {
+            Waited::Failed(errno) => {
                 return Err(CycleError::Ipc(IpcError::Listen {
                     service: input.wake_service(),
-                    reason: format!("{e:?}"),
+                    reason: format!("ppoll failed: errno {errno}"),
                 }))
             }
         }

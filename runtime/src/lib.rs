@@ -7,8 +7,8 @@
 //!   stack pre-faulting) with a report of what actually took effect;
 //! - [`ipc`]: an iceoryx2 node with a per-run prefix, and typed
 //!   [`ipc::Output`] / [`ipc::Input`] ports (publish-subscribe plus event);
-//! - [`cycle`]: the WaitSet loop that wakes on inputs, flags silent inputs
-//!   and ticks housekeeping;
+//! - [`cycle`]: the loop that wakes on a stage's input, flags a silent
+//!   input and ticks housekeeping;
 //! - [`timing`]: HdrHistogram stage timers and their `.hgrm` / JSON output;
 //! - [`stats`]: the 10 Hz `diag/stats` publisher;
 //! - [`shutdown`]: SIGINT / SIGTERM handling;
@@ -32,9 +32,9 @@
 
 #![warn(missing_docs)]
 // `unsafe` is allowed in exactly two functions of `rt` (mlockall, a
-// multi-CPU sched_setaffinity), in `ipc::Input::wait_until` (ppoll on the
-// listener's socket) and in `alloc_count`'s `GlobalAlloc` impl (forwarding
-// to the system allocator), each with its SAFETY argument.
+// multi-CPU sched_setaffinity), in `ipc::alarm` (the per-thread POSIX timer
+// and its signal handler) and in `alloc_count`'s `GlobalAlloc` impl
+// (forwarding to the system allocator), each with its SAFETY argument.
 #![deny(unsafe_code)]
 
 pub mod alloc_count;

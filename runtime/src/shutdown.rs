@@ -1,11 +1,10 @@
 //! Clean shutdown on SIGINT / SIGTERM.
 //!
 //! iceoryx2 installs (on first use of its `SignalHandler`) a handler that
-//! records the last signal received; its WaitSet returns on SIGINT/SIGTERM.
-//! Its `SignalHandler::termination_requested()` *consumes* the recorded
+//! records the last signal received. Its `SignalHandler::termination_requested()` *consumes* the recorded
 //! signal, so two readers would race: this module latches the request in a
-//! process-wide flag so that every part of the process (the WaitSet loop, a
-//! clock-driven loop, a helper thread) sees it, and sees it for good.
+//! process-wide flag so that every part of the process (a stage's loop, the
+//! clock's loop, a helper thread) sees it, and sees it for good.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -47,10 +46,10 @@ pub fn request_shutdown() {
     SHUTDOWN.store(true, Ordering::SeqCst);
 }
 
-/// Called by the WaitSet loop when iceoryx2 reported an interrupted wait:
+/// Called by a loop whose wait was interrupted by a signal:
 /// returns true if the interruption was a termination request (and latches
 /// it), false for any other signal (SIGCONT after SIGSTOP interrupts
-/// `epoll_wait` too, and must not end the process).
+/// the wait too, and must not end the process).
 pub(crate) fn interrupted_by_termination() -> bool {
     match SignalHandler::last_signal() {
         Some(NonFatalFetchableSignal::Interrupt) | Some(NonFatalFetchableSignal::Terminate) => {
@@ -59,14 +58,4 @@ pub(crate) fn interrupted_by_termination() -> bool {
         }
         _ => SHUTDOWN.load(Ordering::Relaxed),
     }
-}
-
-/// The latch alone, without looking at (and consuming) iceoryx2's signal record.
-pub(crate) fn shutdown_requested_no_consume() -> bool {
-    SHUTDOWN.load(Ordering::Relaxed)
-}
-
-/// Latches a termination request that the WaitSet itself detected.
-pub(crate) fn latch() {
-    SHUTDOWN.store(true, Ordering::SeqCst);
 }

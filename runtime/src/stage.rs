@@ -147,10 +147,10 @@ where
     );
 
     let settings = LoopSettings::new(Duration::from_nanos(SILENCE_PERIODS * PERIOD_NS));
-    let exit = run_loop(&[&input], settings, |reason| {
+    let exit = run_loop(&input, settings, |reason| {
         let c = stage_loop.on_wake(reason);
         match reason {
-            WakeReason::Input(_) if stage_loop.stepped => {
+            WakeReason::Input if stage_loop.stepped => {
                 side.after_cycle(stage_loop.stage, monotonic_ns());
             }
             WakeReason::Tick => side.on_tick(stage_loop.stage, monotonic_ns()),
@@ -279,8 +279,8 @@ where
     /// [`run_loop`]'s callback: one wake, whatever its reason.
     fn on_wake(&mut self, reason: WakeReason) -> Control {
         match reason {
-            WakeReason::Input(_) => self.on_input(),
-            WakeReason::Deadline(_) => self.on_silence(),
+            WakeReason::Input => self.on_input(),
+            WakeReason::Deadline => self.on_silence(),
             WakeReason::Tick => self.on_tick(),
         }
         Control::Continue

@@ -10,8 +10,8 @@ use runtime::clock::monotonic_ns;
 use runtime::cycle::{run_loop, Control, LoopExit, LoopSettings, WakeReason};
 use runtime::ipc::IpcNode;
 use runtime::timing::StageTimers;
-use shared_types::services::{HW_RAW, SENSE_SAMPLE};
-use shared_types::{HasHeader, RawHw, SenseSample};
+use shared_types::services::{B_HW_WINCH_CMD, HW_RAW, HW_WINCH_CMD};
+use shared_types::{HasHeader, RawHw, WinchCmd};
 
 /// Publishes `n` RawHw samples at `period` on `prefix`, after `start_delay`.
 fn spawn_publisher(
@@ -66,11 +66,11 @@ fn five_hundred_samples_at_1khz_through_run_loop() {
             let thread0 = thread_cpu_ns();
             let t0 = std::time::Instant::now();
             let exit = run_loop(
-                &[&input],
+                &input,
                 LoopSettings::new(Duration::from_millis(20)),
                 |why| {
                     match why {
-                        WakeReason::Input(0) => {
+                        WakeReason::Input => {
                             let now = monotonic_ns();
                             match input.drain_latest() {
                                 Ok(Some(s)) => {
@@ -86,9 +86,8 @@ fn five_hundred_samples_at_1khz_through_run_loop() {
                                 Err(e) => panic!("drain: {e}"),
                             }
                         }
-                        WakeReason::Deadline(_) => deadlines += 1,
+                        WakeReason::Deadline => deadlines += 1,
                         WakeReason::Tick => ticks += 1,
-                        WakeReason::Input(_) => unreachable!(),
                     }
                     if last_cycle == Some(499) || t0.elapsed() > Duration::from_secs(10) {
                         Control::Stop
@@ -199,63 +198,97 @@ fn slow_consumer_counts_losses() {
 }
 
 #[test]
-fn two_inputs_do_not_spin() {
-    // Two listeners in one WaitSet (iceoryx2 #1680): only one is fed; the
-    // loop must sleep between its samples.
+fn silent_input_wakes_at_every_deadline_without_spinning() {
+    // No publisher at all: the loop lives on its alarm alone (the
+    // listener's `sem_wait` is bounded by a per-thread POSIX timer).
     let prefix = unique_prefix();
     let p = prefix.clone();
-    let (wakes, cpu_s, elapsed) = with_timeout(Duration::from_secs(20), move || {
-        let node = IpcNode::new("test_two", Some(&p)).expect("node");
-        let raw = node.input::<RawHw>(HW_RAW).expect("raw");
-        let sense = node.input::<SenseSample>(SENSE_SAMPLE).expect("sense");
-        let mut sense_out = node.output::<SenseSample>(SENSE_SAMPLE).expect("sense out");
-        sense_out
-            .publish_stamped(SenseSample::default(), monotonic_ns())
-            .expect("pub");
-        let publisher = spawn_publisher(p.clone(), 1000, Duration::from_millis(1), Duration::ZERO);
-        let mut wakes = 0u64;
-        let mut done = false;
-        let cpu0 = cpu_ticks();
+    let (wakes, deadlines, ticks, elapsed) = with_timeout(Duration::from_secs(20), move || {
+        let node = IpcNode::new("test_silent", Some(&p)).expect("node");
+        let input = node.input::<RawHw>(HW_RAW).expect("raw");
+        let (mut wakes, mut deadlines, mut ticks) = (0u64, 0u32, 0u32);
         let t0 = std::time::Instant::now();
-        run_loop(
-            &[&raw, &sense],
-            LoopSettings::new(Duration::from_millis(50)),
-            |why| {
-                wakes += 1;
-                match why {
-                    WakeReason::Input(0) => {
-                        if let Ok(Some(s)) = raw.drain_latest() {
-                            done = s.header.cycle == 999;
-                        }
-                    }
-                    WakeReason::Input(1) => {
-                        let _ = sense.drain_latest();
-                    }
-                    _ => {}
-                }
-                if done || t0.elapsed() > Duration::from_secs(10) {
-                    Control::Stop
-                } else {
-                    Control::Continue
-                }
-            },
-        )
+        let settings = LoopSettings {
+            deadline: Duration::from_millis(5),
+            housekeeping: Some(Duration::from_millis(20)),
+        };
+        run_loop(&input, settings, |why| {
+            wakes += 1;
+            match why {
+                WakeReason::Deadline => deadlines += 1,
+                WakeReason::Tick => ticks += 1,
+                WakeReason::Input => panic!("woken for an input nobody publishes"),
+            }
+            if t0.elapsed() >= Duration::from_millis(300) {
+                Control::Stop
+            } else {
+                Control::Continue
+            }
+        })
         .expect("run_loop");
-        let elapsed = t0.elapsed();
-        let cpu1 = cpu_ticks();
-        publisher.join().expect("publisher");
-        (
-            wakes,
-            ((cpu1.0 + cpu1.1) - (cpu0.0 + cpu0.1)) as f64 / 100.0,
-            elapsed,
-        )
+        (wakes, deadlines, ticks, t0.elapsed())
     });
     println!(
-        "two inputs: {wakes} callbacks in {elapsed:?}, process CPU {cpu_s:.2} s ({:.0} % of one core, incl. the publisher)",
-        100.0 * cpu_s / elapsed.as_secs_f64()
+        "silent input: {deadlines} deadlines, {ticks} ticks, {wakes} callbacks in {elapsed:?}"
     );
-    // A spinning WaitSet would call back millions of times.
-    assert!(wakes < 20_000, "{wakes} callbacks: the WaitSet is spinning");
+    // 300 ms at a 5 ms deadline is 60 deadlines: a loop that missed its
+    // alarm would see none, a spinning one thousands.
+    assert!((40..=61).contains(&deadlines), "{deadlines} deadlines");
+    assert!((10..=16).contains(&ticks), "{ticks} ticks");
+    assert!(wakes <= 80, "{wakes} callbacks");
+    runtime::ipc::remove_run_leftovers(&prefix).expect("cleanup");
+    assert!(
+        leftovers(&prefix).is_empty(),
+        "left behind: {:?}",
+        leftovers(&prefix)
+    );
+}
+
+#[test]
+fn standby_commands_wake_the_primary_command_listener() {
+    // The drives wait on one listener for both chains: a publish on
+    // `b/hw/winch-cmd` must wake a waiter on `hw/winch-cmd` long before
+    // its deadline, and the sample itself stays on its own service.
+    let prefix = unique_prefix();
+    let p = prefix.clone();
+    let (waited, got, waited_for) = with_timeout(Duration::from_secs(20), move || {
+        let node = IpcNode::new("test_drives", Some(&p)).expect("node");
+        let cmd = node.input::<WinchCmd>(HW_WINCH_CMD).expect("cmd");
+        let cmd_b = node
+            .input_polled::<WinchCmd>(B_HW_WINCH_CMD, 4)
+            .expect("cmd b");
+        let q = p.clone();
+        let sender = std::thread::spawn(move || {
+            let node = IpcNode::new("test_alloc_b", Some(&q)).expect("node b");
+            let mut out = node.output::<WinchCmd>(B_HW_WINCH_CMD).expect("out b");
+            std::thread::sleep(Duration::from_millis(50));
+            out.publish_stamped(WinchCmd::default(), monotonic_ns())
+                .expect("publish");
+            std::thread::sleep(Duration::from_millis(100));
+        });
+        let t0 = std::time::Instant::now();
+        let deadline = monotonic_ns() + 5_000_000_000;
+        let mut waited = runtime::ipc::Waited::Interrupted;
+        while waited == runtime::ipc::Waited::Interrupted {
+            waited = cmd.wait_until(deadline);
+        }
+        let waited_for = t0.elapsed();
+        let got = cmd_b.drain_latest().expect("drain").is_some();
+        let own = cmd.drain_latest().expect("drain own").is_some();
+        assert!(!own, "the standby's sample landed on hw/winch-cmd");
+        sender.join().expect("sender");
+        (waited, got, waited_for)
+    });
+    assert_eq!(
+        waited,
+        runtime::ipc::Waited::Notified,
+        "after {waited_for:?}"
+    );
+    assert!(got, "the standby's command is not on b/hw/winch-cmd");
+    assert!(
+        waited_for < Duration::from_secs(4),
+        "woken only by the deadline"
+    );
     runtime::ipc::remove_run_leftovers(&prefix).expect("cleanup");
     assert!(
         leftovers(&prefix).is_empty(),

@@ -41,7 +41,7 @@ fn sigterm_ends_the_loop() {
             deadline: Duration::from_millis(30),
             housekeeping: Some(Duration::from_millis(10)),
         };
-        let exit = run_loop(&[&input], settings, |why| {
+        let exit = run_loop(&input, settings, |why| {
             if why == WakeReason::Tick {
                 ticks += 1;
             }

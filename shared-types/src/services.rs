@@ -79,6 +79,29 @@ pub fn max_publishers(service: &str) -> usize {
         _ => MAX_PUBLISHERS,
     }
 }
+/// The event service a publish on `service` notifies, and that a waiting
+/// subscriber of `service` listens on: the service's own, except that the
+/// standby chain's commands wake the drives through `hw/winch-cmd`'s
+/// event. The drives wait for both chains' commands on one listener (a
+/// listener of the stack's shared-memory semaphore event has no file
+/// descriptor to wait on two at once).
+pub fn wake_service(service: &'static str) -> &'static str {
+    match service {
+        B_HW_WINCH_CMD => HW_WINCH_CMD,
+        s => s,
+    }
+}
+
+/// The maximum notifiers of the event service `event` (a
+/// [`wake_service`]): its publishers' limit, twice that for `hw/winch-cmd`,
+/// which both chains' allocators notify.
+pub fn max_notifiers(event: &str) -> usize {
+    match event {
+        HW_WINCH_CMD => 2 * MAX_PUBLISHERS,
+        s => max_publishers(s),
+    }
+}
+
 /// Maximum publishers of `op/command`: operators' consoles and `stillwater
 /// cmd` invocations at once.
 pub const OP_COMMAND_MAX_PUBLISHERS: usize = 8;

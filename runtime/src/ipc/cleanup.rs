@@ -3,7 +3,9 @@
 //! leaves behind ([`remove_run_leftovers`]).
 
 use iceoryx2::node::{Node, NodeState};
-use iceoryx2::prelude::{ipc, CallbackProgression};
+use iceoryx2::prelude::CallbackProgression;
+
+use super::Transport;
 
 use super::{config_with_prefix, IpcError};
 
@@ -29,7 +31,7 @@ pub fn remove_run_leftovers(prefix: &str) -> Result<Leftovers, IpcError> {
     let config = config_with_prefix(prefix)?;
     let mut alive = 0usize;
     let mut dead = Vec::new();
-    Node::<ipc::Service>::list(&config, |state| {
+    Node::<Transport>::list(&config, |state| {
         match state {
             NodeState::Alive(_) | NodeState::Inaccessible(_) | NodeState::Undefined(_) => {
                 alive += 1
@@ -90,7 +92,7 @@ pub fn remove_dead_nodes(prefix: &str, only: Option<&str>) -> Result<usize, IpcE
     let config = config_with_prefix(prefix)?;
     let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         let mut dead = Vec::new();
-        Node::<ipc::Service>::list(&config, |state| {
+        Node::<Transport>::list(&config, |state| {
             if let NodeState::Dead(view) = state {
                 let name_matches = match only {
                     None => true,

@@ -8,12 +8,12 @@ use std::fmt::Debug;
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::{ipc, PortFactory, ZeroCopySend};
+use iceoryx2::prelude::{PortFactory, ZeroCopySend};
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use shared_types::HasHeader;
 
-use super::{InputCounters, IpcError};
+use super::{alarm, InputCounters, IpcError, Transport};
 
 /// How [`Input::wait_until`] returned.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -24,7 +24,8 @@ pub enum Waited {
     Deadline,
     /// A signal interrupted the wait: check for shutdown, then wait again.
     Interrupted,
-    /// `ppoll` failed with this errno (do not retry in a loop).
+    /// The wait failed (do not retry in a loop): the errno of the alarm's
+    /// `timer_settime`, or -1 when the listener's `sem_wait` failed.
     Failed(i32),
 }
 
@@ -37,26 +38,26 @@ pub enum Served {
     Deadline,
     /// Shutdown was requested.
     Shutdown,
-    /// `ppoll` failed with this errno; the call slept to the deadline
-    /// instead of spinning on it.
+    /// The wait failed ([`Waited::Failed`]'s code); the call slept to the
+    /// deadline instead of spinning on it.
     WaitFailed(i32),
 }
 
 /// The receiving side of a service: subscriber plus listener.
 ///
 /// All methods take `&self` (the counters are in `Cell`s) so that an `Input`
-/// can be attached to a WaitSet and drained from its callback at once.
+/// can be waited on and drained from the loop's callback at once.
 pub struct Input<T>
 where
     T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
 {
     service: &'static str,
-    subscriber: Subscriber<ipc::Service, T, ()>,
+    subscriber: Subscriber<Transport, T, ()>,
     /// None for a polled input
     /// ([`IpcNode::input_polled`](super::IpcNode::input_polled)).
-    listener: Option<Listener<ipc::Service>>,
-    pubsub: PubSubFactory<ipc::Service, T, ()>,
-    event: EventFactory<ipc::Service>,
+    listener: Option<Listener<Transport>>,
+    pubsub: PubSubFactory<Transport, T, ()>,
+    event: EventFactory<Transport>,
     max_per_drain: usize,
     last: Cell<Option<(u32, u64)>>,
     counters: Cell<InputCounters>,
@@ -83,10 +84,10 @@ where
     /// ([`super::IpcNode::input_with_buffer`], [`super::IpcNode::input_polled`]).
     pub(super) fn new(
         service: &'static str,
-        subscriber: Subscriber<ipc::Service, T, ()>,
-        listener: Option<Listener<ipc::Service>>,
-        pubsub: PubSubFactory<ipc::Service, T, ()>,
-        event: EventFactory<ipc::Service>,
+        subscriber: Subscriber<Transport, T, ()>,
+        listener: Option<Listener<Transport>>,
+        pubsub: PubSubFactory<Transport, T, ()>,
+        event: EventFactory<Transport>,
         buffer: usize,
     ) -> Self {
         Input {
@@ -205,9 +206,11 @@ where
     }
 
     /// Consumes the listener's pending events without receiving samples.
-    /// A WaitSet wakes again at once for a listener whose events are left
-    /// unconsumed (a busy loop), so [`crate::cycle::run_loop`] calls this on
-    /// every wake of this input before calling back.
+    /// Notifications that came after the wake (while the stage worked)
+    /// would wake the next wait at once with no new sample, so
+    /// [`crate::cycle::run_loop`] calls this on every wake of this input
+    /// before calling back (a `sem_trywait`: no system call when none is
+    /// pending).
     pub fn consume_events(&self) -> Result<(), IpcError> {
         let Some(listener) = &self.listener else {
             return Ok(());
@@ -231,9 +234,9 @@ where
         self.service
     }
 
-    /// The listener, to attach to a WaitSet of one's own (None for a polled
+    /// The listener, to wait on with [`wait_on_until`] (None for a polled
     /// input).
-    pub fn listener(&self) -> Option<&Listener<ipc::Service>> {
+    pub fn listener(&self) -> Option<&Listener<Transport>> {
         self.listener.as_ref()
     }
 
@@ -243,14 +246,14 @@ where
     /// requested; waits with [`Self::wait_until`] in between. The clock's
     /// wait for its command: never busy, never late by a jiffy.
     pub fn serve_until(&self, deadline_ns: u64, drain: impl FnMut() -> bool) -> Served {
-        serve_any_until(&[self.listener.as_ref()], deadline_ns, drain)
+        serve_on_until(self.listener.as_ref(), deadline_ns, drain)
     }
 
     /// Blocks until a notification is pending on this input or
     /// CLOCK_MONOTONIC reaches `deadline_ns`, whichever is first
-    /// ([`wait_any_until`] on this one input). Consumes nothing: drain next.
+    /// ([`wait_on_until`] on this input's listener). Drain next.
     pub fn wait_until(&self, deadline_ns: u64) -> Waited {
-        wait_any_until(&[self.listener.as_ref()], deadline_ns)
+        wait_on_until(self.listener.as_ref(), deadline_ns)
     }
 
     /// The publishers connected to this service now, read from the
@@ -265,84 +268,77 @@ where
     }
 }
 
-/// Calls `drain` at once and after every notification on any of
-/// `listeners` until it returns true (it drains the inputs and says whether
-/// it got what it waits for), CLOCK_MONOTONIC reaches `deadline_ns`, or
-/// shutdown is requested; waits with [`wait_any_until`] in between. The
-/// clock's wait for its commands: never busy, never late by a jiffy.
-pub fn serve_any_until(
-    listeners: &[Option<&Listener<ipc::Service>>],
+/// Calls `drain` at once and after every notification on `listener` until
+/// it returns true (it drains the inputs that notify this listener and says
+/// whether it got what it waits for), CLOCK_MONOTONIC reaches
+/// `deadline_ns`, or shutdown is requested; waits with [`wait_on_until`] in
+/// between, and disarms the thread's alarm when done early. The clock's
+/// wait for its commands: never busy, never late by a jiffy.
+pub fn serve_on_until(
+    listener: Option<&Listener<Transport>>,
     deadline_ns: u64,
     mut drain: impl FnMut() -> bool,
 ) -> Served {
     loop {
         if drain() {
+            // The alarm would otherwise interrupt whatever the thread does
+            // at `deadline_ns` (the clock's own sleep to the next tick).
+            let _ = alarm::disarm();
             return Served::Done;
         }
         if crate::shutdown::shutdown_requested() {
             return Served::Shutdown;
         }
-        match wait_any_until(listeners, deadline_ns) {
+        match wait_on_until(listener, deadline_ns) {
             Waited::Notified | Waited::Interrupted => {}
             Waited::Deadline => return Served::Deadline,
-            Waited::Failed(errno) => {
+            Waited::Failed(code) => {
                 crate::clock::sleep_until_ns(deadline_ns);
-                return Served::WaitFailed(errno);
+                return Served::WaitFailed(code);
             }
         }
     }
 }
 
-/// Blocks until a notification is pending on any of `listeners` (at most
-/// four; `None`s are skipped) or CLOCK_MONOTONIC reaches `deadline_ns`,
-/// whichever is first, to the resolution of a high-resolution timer.
-/// Consumes nothing: drain next.
+/// Blocks until `listener` is notified or CLOCK_MONOTONIC reaches
+/// `deadline_ns`, whichever is first, to the resolution of a
+/// high-resolution timer; `None` (a polled input) sleeps to the deadline.
+/// The listener's pending events are consumed by the wait (the samples are
+/// not: drain next).
 ///
-/// iceoryx2 0.10's own timed waits are coarse: `Listener::timed_wait`
-/// sets `SO_RCVTIMEO`, which the kernel rounds up to whole jiffies (4 ms
-/// at HZ 250), and the WaitSet rounds up to whole milliseconds. The
-/// clock of the stack cannot wait like that for a command that may not
-/// come, so this waits with `ppoll(2)` on the listeners' sockets.
-#[allow(unsafe_code)]
-pub fn wait_any_until(listeners: &[Option<&Listener<ipc::Service>>], deadline_ns: u64) -> Waited {
-    use iceoryx2_bb_posix::file_descriptor::FileDescriptorBased;
+/// A [`Transport`] listener waits in `sem_wait`, bounded by this thread's
+/// [`alarm`] (armed at the deadline or up to [`alarm::REARM_SLACK_NS`]
+/// before it: an early alarm returns [`Waited::Interrupted`] and the caller
+/// waits again). A signal (SIGTERM, SIGCONT after a SIGSTOP) returns
+/// [`Waited::Interrupted`] too.
+pub fn wait_on_until(listener: Option<&Listener<Transport>>, deadline_ns: u64) -> Waited {
+    use iceoryx2::port::listener::ListenerWaitError;
     let now = crate::clock::monotonic_ns();
     if now >= deadline_ns {
         return Waited::Deadline;
     }
-    let mut pfds = [libc::pollfd {
-        fd: -1,
-        events: libc::POLLIN,
-        revents: 0,
-    }; 4];
-    let mut n = 0usize;
-    for l in listeners.iter().flatten().take(pfds.len()) {
-        // SAFETY: the descriptor is the listener's own and lives as long as
-        // the listener; it is only polled, never closed or read here.
-        pfds[n].fd = unsafe { l.file_descriptor().native_handle() };
-        n += 1;
-    }
-    if n == 0 {
+    let Some(listener) = listener else {
         // Nothing can notify a polled input: just the deadline.
         return match crate::clock::sleep_until_ns(deadline_ns) {
             crate::clock::Wake::Interrupted => Waited::Interrupted,
             _ => Waited::Deadline,
         };
-    }
-    let left = deadline_ns - now;
-    let ts = libc::timespec {
-        tv_sec: (left / 1_000_000_000) as libc::time_t,
-        tv_nsec: (left % 1_000_000_000) as libc::c_long,
     };
-    // SAFETY: `n` valid pollfds, a valid timespec, no signal mask change.
-    let r = unsafe { libc::ppoll(pfds.as_mut_ptr(), n as libc::nfds_t, &ts, std::ptr::null()) };
-    match r {
-        n if n > 0 => Waited::Notified,
-        0 => Waited::Deadline,
-        _ => match std::io::Error::last_os_error().raw_os_error() {
-            Some(libc::EINTR) => Waited::Interrupted,
-            e => Waited::Failed(e.unwrap_or(0)),
-        },
+    if let Err(errno) = alarm::arm_by(deadline_ns, now) {
+        return Waited::Failed(errno);
+    }
+    match listener.blocking_wait(|_| {}) {
+        Ok(_) => Waited::Notified,
+        Err(ListenerWaitError::InterruptSignal) => {
+            if crate::clock::monotonic_ns() >= deadline_ns {
+                // The alarm fired: stop its repeats until the next wait.
+                let _ = alarm::disarm();
+                Waited::Deadline
+            } else {
+                Waited::Interrupted
+            }
+        }
+        Err(_) => Waited::Failed(-1),
     }
 }
 
@@ -351,7 +347,7 @@ pub fn wait_any_until(listeners: &[Option<&Listener<ipc::Service>>], deadline_ns
 pub trait Wakeable {
     /// The listener to attach (None: a polled input, which cannot be
     /// waited on).
-    fn wake_listener(&self) -> Option<&Listener<ipc::Service>>;
+    fn wake_listener(&self) -> Option<&Listener<Transport>>;
     /// Consume the pending events of that listener.
     fn consume_wake_events(&self) -> Result<(), IpcError>;
     /// The service name, for messages.
@@ -362,7 +358,7 @@ impl<T> Wakeable for Input<T>
 where
     T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
 {
-    fn wake_listener(&self) -> Option<&Listener<ipc::Service>> {
+    fn wake_listener(&self) -> Option<&Listener<Transport>> {
         self.listener.as_ref()
     }
     fn consume_wake_events(&self) -> Result<(), IpcError> {

@@ -1,14 +1,17 @@
 //! iceoryx2 plumbing: a node with a per-run prefix, and typed ports.
 //!
-//! - [`IpcNode`]: an `ipc::Service` node whose every shared-memory file and
-//!   socket is named with a per-run prefix (from `STILLWATER_IOX_PREFIX` or an
+//! - [`IpcNode`]: a [`Transport`] node (iceoryx2's `ipc::Service` with a
+//!   shared-memory semaphore as its event) whose every shared-memory file is
+//!   named with a per-run prefix (from `STILLWATER_IOX_PREFIX` or an
 //!   explicit argument), so runs and tests never see each other.
-//! - [`Output<T>`]: publisher + notifier on the service of the same name.
+//! - [`Output<T>`]: publisher on the service, notifier on its event
+//!   service (`shared_types::services::wake_service`: the service of the
+//!   same name, but for the standby's commands).
 //! - [`Input<T>`]: subscriber + listener (none for a polled input:
 //!   [`IpcNode::input_polled`]); [`Input::drain_valid`] returns the newest
 //!   sample a check accepts and counts what the consumer did not act on;
 //!   [`Input::wait_until`] waits for a notification to an absolute deadline
-//!   with a high-resolution timer.
+//!   (`sem_wait` bounded by the thread's [`alarm`]).
 //!
 //! Every service is created with the constants of
 //! [`shared_types::services`]: history 0, safe overflow, the publisher and
@@ -17,7 +20,7 @@
 //! each [`Input`] then asks for its own buffer depth (the control path uses
 //! [`CONTROL_SUBSCRIBER_BUFFER`]).
 //!
-//! The ports of an `ipc::Service` node are single-threaded (`!Send`): create
+//! The ports of an `Transport` node are single-threaded (`!Send`): create
 //! them in the thread that uses them.
 //!
 //! The node, the prefix and the service settings are here; the ports, their
@@ -28,28 +31,31 @@ use std::fmt::Debug;
 
 use iceoryx2::node::{Node, NodeBuilder};
 use iceoryx2::prelude::{
-    ipc, set_log_level_from_env_or, Config, FileName, LogLevel, NodeName, SemanticString,
-    ServiceName, ZeroCopySend,
+    set_log_level_from_env_or, Config, FileName, LogLevel, NodeName, SemanticString, ServiceName,
+    ZeroCopySend,
 };
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use shared_types::services::{
-    max_publishers, CONTROL_SUBSCRIBER_BUFFER, HISTORY_SIZE, MAX_LOANS, MAX_SUBSCRIBERS,
-    RECORDER_SUBSCRIBER_BUFFER,
+    max_notifiers, max_publishers, wake_service, CONTROL_SUBSCRIBER_BUFFER, HISTORY_SIZE,
+    MAX_LOANS, MAX_SUBSCRIBERS, RECORDER_SUBSCRIBER_BUFFER,
 };
 use shared_types::HasHeader;
 
+pub mod alarm;
 mod cleanup;
 mod counters;
 mod error;
 mod input;
 mod output;
+mod transport;
 
 pub use cleanup::{remove_dead_nodes, remove_run_leftovers, Leftovers};
 pub use counters::InputCounters;
 pub use error::IpcError;
-pub use input::{serve_any_until, wait_any_until, Input, Served, Waited, Wakeable};
+pub use input::{serve_on_until, wait_on_until, Input, Served, Waited, Wakeable};
 pub use output::Output;
+pub use transport::Transport;
 
 /// The environment variable holding the per-run iceoryx2 prefix.
 pub const PREFIX_ENV: &str = "STILLWATER_IOX_PREFIX";
@@ -114,7 +120,7 @@ pub fn new_epoch() -> u32 {
 
 /// An iceoryx2 node of this process.
 pub struct IpcNode {
-    node: Node<ipc::Service>,
+    node: Node<Transport>,
     prefix: String,
 }
 
@@ -147,7 +153,7 @@ impl IpcNode {
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&config)
-            .create::<ipc::Service>()
+            .create::<Transport>()
             .map_err(|e| IpcError::Node {
                 node: name.to_string(),
                 reason: format!("{e:?}"),
@@ -156,7 +162,7 @@ impl IpcNode {
     }
 
     /// The iceoryx2 node, for anything the wrappers do not cover.
-    pub fn node(&self) -> &Node<ipc::Service> {
+    pub fn node(&self) -> &Node<Transport> {
         &self.node
     }
 
@@ -170,13 +176,13 @@ impl IpcNode {
     where
         T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
     {
-        let (name, pubsub) = self.pubsub_service::<T>(service)?;
+        let pubsub = self.pubsub_service::<T>(service)?;
         let publisher = pubsub
             .publisher_builder()
             .max_loaned_samples(MAX_LOANS)
             .create()
             .map_err(|e| port_err("publisher", service, e))?;
-        let event = self.event_service(service, &name)?;
+        let event = self.event_service(wake_service(service))?;
         let notifier = event
             .notifier_builder()
             .create()
@@ -210,7 +216,7 @@ impl IpcNode {
     /// Creates an [`Input`] without a listener, for a consumer that drains
     /// on its own schedule (the recorder, the supervisor): publishers then
     /// never spend a notification on it, which on the control path is one
-    /// `sendto(2)` per listener and sample. `buffer` as for
+    /// `sem_post` per listener and sample. `buffer` as for
     /// [`Self::input_with_buffer`]. It cannot be waited on.
     pub fn input_polled<T>(
         &self,
@@ -232,14 +238,14 @@ impl IpcNode {
     where
         T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
     {
-        let (name, pubsub) = self.pubsub_service::<T>(service)?;
+        let pubsub = self.pubsub_service::<T>(service)?;
         let buffer = buffer.clamp(1, RECORDER_SUBSCRIBER_BUFFER);
         let subscriber = pubsub
             .subscriber_builder()
             .buffer_size(buffer)
             .create()
             .map_err(|e| port_err("subscriber", service, e))?;
-        let event = self.event_service(service, &name)?;
+        let event = self.event_service(wake_service(service))?;
         let listener = if listen {
             let l = event
                 .listener_builder()
@@ -259,7 +265,7 @@ impl IpcNode {
     fn pubsub_service<T>(
         &self,
         service: &'static str,
-    ) -> Result<(ServiceName, PubSubFactory<ipc::Service, T, ()>), IpcError>
+    ) -> Result<PubSubFactory<Transport, T, ()>, IpcError>
     where
         T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
     {
@@ -275,21 +281,19 @@ impl IpcNode {
             .max_subscribers(MAX_SUBSCRIBERS)
             .open_or_create()
             .map_err(|e| service_err(service, e))?;
-        Ok((name, pubsub))
+        Ok(pubsub)
     }
 
-    fn event_service(
-        &self,
-        service: &'static str,
-        name: &ServiceName,
-    ) -> Result<EventFactory<ipc::Service>, IpcError> {
+    /// The event service `event` (a [`wake_service`]).
+    fn event_service(&self, event: &'static str) -> Result<EventFactory<Transport>, IpcError> {
+        let name = service_name(event)?;
         self.node
-            .service_builder(name)
+            .service_builder(&name)
             .event()
-            .max_notifiers(max_publishers(service))
+            .max_notifiers(max_notifiers(event))
             .max_listeners(MAX_SUBSCRIBERS)
             .open_or_create()
-            .map_err(|e| service_err(service, e))
+            .map_err(|e| service_err(event, e))
     }
 }
 

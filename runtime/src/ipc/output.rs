@@ -5,12 +5,12 @@ use std::fmt::Debug;
 
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
-use iceoryx2::prelude::{ipc, PortFactory, ZeroCopySend};
+use iceoryx2::prelude::{PortFactory, ZeroCopySend};
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use shared_types::HasHeader;
 
-use super::{new_epoch, IpcError};
+use super::{new_epoch, IpcError, Transport};
 
 /// The sending side of a service: publisher plus notifier.
 pub struct Output<T>
@@ -18,10 +18,10 @@ where
     T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
 {
     service: &'static str,
-    publisher: Publisher<ipc::Service, T, ()>,
-    notifier: Notifier<ipc::Service>,
-    pubsub: PubSubFactory<ipc::Service, T, ()>,
-    event: EventFactory<ipc::Service>,
+    publisher: Publisher<Transport, T, ()>,
+    notifier: Notifier<Transport>,
+    pubsub: PubSubFactory<Transport, T, ()>,
+    event: EventFactory<Transport>,
     epoch: u32,
     next_seq: u64,
     sent: u64,
@@ -50,10 +50,10 @@ where
     /// fresh epoch and nothing sent yet ([`super::IpcNode::output`]).
     pub(super) fn new(
         service: &'static str,
-        publisher: Publisher<ipc::Service, T, ()>,
-        notifier: Notifier<ipc::Service>,
-        pubsub: PubSubFactory<ipc::Service, T, ()>,
-        event: EventFactory<ipc::Service>,
+        publisher: Publisher<Transport, T, ()>,
+        notifier: Notifier<Transport>,
+        pubsub: PubSubFactory<Transport, T, ()>,
+        event: EventFactory<Transport>,
     ) -> Self {
         Output {
             service,
@@ -72,7 +72,7 @@ where
     /// listeners. Never blocks (safe overflow), never allocates.
     ///
     /// On [`IpcError::Notify`] the sample *was* delivered; subscribers
-    /// waiting in a WaitSet wake at the next notification or deadline.
+    /// waiting on it wake at the next notification or deadline.
     pub fn publish(&mut self, value: T) -> Result<(), IpcError> {
         let service = self.service;
         // iceoryx2 0.10 allocates one small `Rc` per loan: counted apart.

@@ -17,8 +17,9 @@
 //!    instant, where the hardware has one, goes out after the command (off
 //!    the control path);
 //! 3. wait on the `hw/winch-cmd` listener until the command of cycle `k`
-//!    arrives or `t_{k+1}` passes (`ppoll` on its socket with a
-//!    high-resolution timeout: no busy-waiting, no jiffy rounding); every
+//!    arrives or `t_{k+1}` passes (`sem_wait` on its listener, bounded by
+//!    the thread's alarm at `t_{k+1}`: no busy-waiting, no jiffy
+//!    rounding; the standby's commands notify the same listener); every
 //!    queued command is offered to the drives ([`Hardware::write`]), which
 //!    refuse the broken and foreign ones (counted per reason). A command
 //!    arriving at `t_a` is applied at scenario time `k·1 ms + (t_a − t_k)`;
@@ -49,7 +50,7 @@ use shared_types::{
 };
 
 use crate::clock::{age_ns, monotonic_ns, sleep_until_ns, Wake};
-use crate::ipc::{serve_any_until, Input, InputCounters, IpcError, IpcNode, Output, Served};
+use crate::ipc::{serve_on_until, Input, InputCounters, IpcError, IpcNode, Output, Served};
 use crate::process::{
     ExitError, Process, RateLimited, RejectCounts, EXIT_NOT_CONNECTED, EXIT_USAGE,
 };
@@ -164,7 +165,12 @@ impl HwPorts {
     pub fn all(node: &IpcNode, proc: &Process, standby: bool) -> Result<Self, IpcError> {
         let mut p = Self::control(node, proc.epoch())?;
         if standby {
-            p.cmd_b = Some(node.input::<WinchCmd>(B_HW_WINCH_CMD)?);
+            // Polled: the standby's allocator notifies `hw/winch-cmd`'s
+            // event, so `cmd`'s listener wakes the drives for both chains.
+            p.cmd_b = Some(node.input_polled::<WinchCmd>(
+                B_HW_WINCH_CMD,
+                shared_types::services::CONTROL_SUBSCRIBER_BUFFER,
+            )?);
         }
         let mut truth = node.output::<Truth>(HW_TRUTH)?;
         truth.set_epoch(proc.epoch());
@@ -198,15 +204,16 @@ pub fn wait_connected(ports: &HwPorts) -> Result<bool, ExitError> {
         let subscribers = ports.raw.number_of_subscribers();
         let listeners = ports.raw.number_of_listeners();
         let publishers = ports.cmd.number_of_publishers();
+        // Both chains' allocators notify `hw/winch-cmd`'s event.
         let notifiers = ports.cmd.number_of_notifiers();
         let standby_ready = ports
             .cmd_b
             .as_ref()
-            .is_none_or(|b| b.number_of_publishers() > 0 && b.number_of_notifiers() > 0);
+            .is_none_or(|b| b.number_of_publishers() > 0);
         if subscribers >= chains
             && listeners >= chains
             && publishers > 0
-            && notifiers > 0
+            && notifiers >= chains
             && standby_ready
         {
             return Ok(true);
@@ -402,15 +409,13 @@ impl<H: Hardware> TickLoop<'_, H> {
     /// cycle is done.
     fn serve_phase(&mut self, k: u64, t_k: u64, until: u64, past_failover: bool) -> Served {
         let (mut d, ports, io_warn) = self.drives(k, t_k);
-        let listeners = [
-            ports.cmd.listener(),
-            ports.cmd_b.as_ref().and_then(Input::listener),
-        ];
+        // One listener for both chains (`shared_types::services::wake_service`).
+        let listener = ports.cmd.listener();
         let inputs = [
             (Chain::Primary, Some(&ports.cmd)),
             (Chain::Standby, ports.cmd_b.as_ref()),
         ];
-        let end = serve_any_until(&listeners, until, || {
+        let end = serve_on_until(listener, until, || {
             // Every queued command in order, the primary's first: each is
             // checked against its chain's stream (broken and foreign ones
             // refused), and the vote says which one serves the cycle.

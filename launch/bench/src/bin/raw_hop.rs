@@ -333,8 +333,8 @@ where
     ready(a)?;
     let (mut cycles, mut errors) = (0u64, 0u64);
     let settings = LoopSettings::new(Duration::from_nanos(5 * PERIOD_NS));
-    let exit = run_loop(&[&input], settings, |why| {
-        if let WakeReason::Input(_) = why {
+    let exit = run_loop(&input, settings, |why| {
+        if let WakeReason::Input = why {
             match input.drain_latest() {
                 Ok(Some(s)) => {
                     let now = monotonic_ns();

@@ -20,8 +20,7 @@ use crate::ipc::{IpcError, Transport, Wakeable};
 /// Why the loop woke up.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum WakeReason {
-    /// The input was notified (its listener events are already consumed;
-    /// call its `drain_latest`).
+    /// The input was notified (call its `drain_latest`).
     Input,
     /// The input has been silent for the loop's deadline (repeats every
     /// deadline while it stays silent).
@@ -140,7 +139,8 @@ where
         match crate::ipc::wait_on_until(Some(listener), wake_at) {
             Waited::Deadline => {}
             Waited::Notified => {
-                input.consume_wake_events().map_err(CycleError::Ipc)?;
+                // The wait consumed the events; the input's drain consumes
+                // those of samples that come meanwhile.
                 next_deadline = monotonic_ns() + deadline_ns;
                 if on_wake(WakeReason::Input) == Control::Stop {
                     return Ok(LoopExit::Stopped);

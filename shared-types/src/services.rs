@@ -102,6 +102,12 @@ pub fn max_notifiers(event: &str) -> usize {
     }
 }
 
+/// The largest event id of every event service. The stack notifies with
+/// the default id (0) only; a listener's wake drains one counter per id up
+/// to this (iceoryx2's default of 255 made every drain 256 atomic swaps,
+/// about 2 µs of a stage's cycle, twice per wake).
+pub const EVENT_ID_MAX: usize = 0;
+
 /// Maximum publishers of `op/command`: operators' consoles and `stillwater
 /// cmd` invocations at once.
 pub const OP_COMMAND_MAX_PUBLISHERS: usize = 8;

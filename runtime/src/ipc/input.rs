@@ -206,11 +206,10 @@ where
     }
 
     /// Consumes the listener's pending events without receiving samples.
-    /// Notifications that came after the wake (while the stage worked)
-    /// would wake the next wait at once with no new sample, so
-    /// [`crate::cycle::run_loop`] calls this on every wake of this input
-    /// before calling back (a `sem_trywait`: no system call when none is
-    /// pending).
+    /// Every drain calls this first: notifications of the samples it takes
+    /// would otherwise wake the next wait at once with nothing new (a
+    /// `sem_trywait` and one counter per event id: no system call when
+    /// none is pending).
     pub fn consume_events(&self) -> Result<(), IpcError> {
         let Some(listener) = &self.listener else {
             return Ok(());
@@ -345,11 +344,9 @@ pub fn wait_on_until(listener: Option<&Listener<Transport>>, deadline_ns: u64) -
 /// Anything [`crate::cycle::run_loop`] can wait on: an [`Input`] of any
 /// payload type.
 pub trait Wakeable {
-    /// The listener to attach (None: a polled input, which cannot be
+    /// The listener to wait on (None: a polled input, which cannot be
     /// waited on).
     fn wake_listener(&self) -> Option<&Listener<Transport>>;
-    /// Consume the pending events of that listener.
-    fn consume_wake_events(&self) -> Result<(), IpcError>;
     /// The service name, for messages.
     fn wake_service(&self) -> &'static str;
 }
@@ -360,9 +357,6 @@ where
 {
     fn wake_listener(&self) -> Option<&Listener<Transport>> {
         self.listener.as_ref()
-    }
-    fn consume_wake_events(&self) -> Result<(), IpcError> {
-        self.consume_events()
     }
     fn wake_service(&self) -> &'static str {
         self.service

@@ -37,7 +37,7 @@ use iceoryx2::prelude::{
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use shared_types::services::{
-    max_notifiers, max_publishers, wake_service, CONTROL_SUBSCRIBER_BUFFER, HISTORY_SIZE,
+    max_notifiers, max_publishers, wake_service, EVENT_ID_MAX, CONTROL_SUBSCRIBER_BUFFER, HISTORY_SIZE,
     MAX_LOANS, MAX_SUBSCRIBERS, RECORDER_SUBSCRIBER_BUFFER,
 };
 use shared_types::HasHeader;
@@ -290,6 +290,7 @@ impl IpcNode {
         self.node
             .service_builder(&name)
             .event()
+            .event_id_max_value(EVENT_ID_MAX)
             .max_notifiers(max_notifiers(event))
             .max_listeners(MAX_SUBSCRIBERS)
             .open_or_create()

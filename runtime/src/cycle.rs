@@ -89,7 +89,8 @@ pub enum CycleError {
 /// [`WakeReason::Input`] (its events are consumed by the wait) and restarts
 /// the input's deadline; a silent input wakes [`WakeReason::Deadline`] once
 /// per `settings.deadline`; ticks keep their own schedule (a late tick is
-/// not repeated).
+/// not repeated) but run no sooner than [`TICK_AFTER_INPUT_NS`] after the
+/// last sample, when the chain downstream is idle.
 pub fn run_loop<F>(
     input: &dyn Wakeable,
     settings: LoopSettings,
@@ -109,13 +110,16 @@ where
     let start = monotonic_ns();
     let mut next_deadline = start + deadline_ns;
     let mut next_tick = tick_ns.map(|p| start + p);
+    // When the last sample was taken: the tick waits for the chain
+    // downstream to be done with it.
+    let mut last_input = 0u64;
     loop {
         if crate::shutdown::shutdown_requested() {
             return Ok(LoopExit::Shutdown);
         }
         let now = monotonic_ns();
         if let (Some(t), Some(p)) = (next_tick, tick_ns) {
-            if now >= t {
+            if now >= t.max(last_input + TICK_AFTER_INPUT_NS) {
                 let mut n = t + p;
                 if n <= now {
                     n = now + p;
@@ -132,7 +136,9 @@ where
                 return Ok(LoopExit::Stopped);
             }
         }
-        let wake_at = next_tick.map_or(next_deadline, |t| t.min(next_deadline));
+        let wake_at = next_tick.map_or(next_deadline, |t| {
+            t.max(last_input + TICK_AFTER_INPUT_NS).min(next_deadline)
+        });
         // `sem_wait` on the listener's semaphore, bounded by the thread's
         // alarm; the wait consumes the events. With a sample every cycle
         // the alarm is re-armed one cycle in four and never fires.
@@ -141,7 +147,8 @@ where
             Waited::Notified => {
                 // The wait consumed the events; the input's drain consumes
                 // those of samples that come meanwhile.
-                next_deadline = monotonic_ns() + deadline_ns;
+                last_input = monotonic_ns();
+                next_deadline = last_input + deadline_ns;
                 if on_wake(WakeReason::Input) == Control::Stop {
                     return Ok(LoopExit::Stopped);
                 }
@@ -167,6 +174,15 @@ where
 /// The shortest wait: a deadline or a tick closer than this is taken as
 /// due.
 const MIN_WAIT_NS: u64 = 20_000;
+
+/// A due tick runs no sooner than this after the last sample was taken.
+/// The stages of a chain share a CPU under falling priorities: the next
+/// stage runs only when this one blocks, so work done right after a
+/// cycle delays the whole chain downstream. The tick's work (the 10 Hz
+/// stats: percentiles of every histogram, tens of µs) waits until the chain
+/// is done with the cycle (about 0.1 ms of the 1 ms period), and its alarm
+/// wakes the stage then.
+pub const TICK_AFTER_INPUT_NS: u64 = 300_000;
 
 /// The listener to wait on; a polled input has none.
 fn listener_of(input: &dyn Wakeable) -> Result<&Listener<Transport>, CycleError> {

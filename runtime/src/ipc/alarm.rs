@@ -60,22 +60,39 @@ fn install_handler() {
     });
 }
 
+/// This thread's timer: created on first use, deleted when the thread
+/// ends (a timer left behind would signal whatever thread later gets the
+/// same thread id).
 struct Timer {
-    id: libc::timer_t,
+    id: Cell<Option<libc::timer_t>>,
     /// CLOCK_MONOTONIC ns of the armed expiry, 0 when disarmed.
     armed_at: Cell<u64>,
 }
 
-thread_local! {
-    static TIMER: Cell<Option<&'static Timer>> = const { Cell::new(None) };
+impl Drop for Timer {
+    #[allow(unsafe_code)]
+    fn drop(&mut self) {
+        if let Some(id) = self.id.get() {
+            // SAFETY: the timer this thread created and nothing else uses.
+            unsafe { libc::timer_delete(id) };
+        }
+    }
 }
 
-/// This thread's timer, created on first use (and kept for the thread's
-/// life: one per waiting thread).
+thread_local! {
+    static TIMER: Timer = const {
+        Timer {
+            id: Cell::new(None),
+            armed_at: Cell::new(0),
+        }
+    };
+}
+
+/// The id of this thread's timer, created on first use.
 #[allow(unsafe_code)]
-fn timer() -> Result<&'static Timer, i32> {
-    if let Some(t) = TIMER.with(Cell::get) {
-        return Ok(t);
+fn timer_id(t: &Timer) -> Result<libc::timer_t, i32> {
+    if let Some(id) = t.id.get() {
+        return Ok(id);
     }
     install_handler();
     // SAFETY: a zeroed sigevent with the fields Linux reads for
@@ -91,12 +108,8 @@ fn timer() -> Result<&'static Timer, i32> {
         }
         id
     };
-    let t: &'static Timer = Box::leak(Box::new(Timer {
-        id,
-        armed_at: Cell::new(0),
-    }));
-    TIMER.with(|c| c.set(Some(t)));
-    Ok(t)
+    t.id.set(Some(id));
+    Ok(id)
 }
 
 fn errno() -> i32 {
@@ -112,12 +125,13 @@ fn timespec(ns: u64) -> libc::timespec {
 
 #[allow(unsafe_code)]
 fn set(t: &Timer, at_ns: u64) -> Result<(), i32> {
+    let id = timer_id(t)?;
     let spec = libc::itimerspec {
         it_interval: timespec(if at_ns == 0 { 0 } else { BACKSTOP_NS }),
         it_value: timespec(at_ns),
     };
     // SAFETY: the thread's own live timer and a valid itimerspec.
-    let r = unsafe { libc::timer_settime(t.id, libc::TIMER_ABSTIME, &spec, std::ptr::null_mut()) };
+    let r = unsafe { libc::timer_settime(id, libc::TIMER_ABSTIME, &spec, std::ptr::null_mut()) };
     if r != 0 {
         return Err(errno());
     }
@@ -131,23 +145,25 @@ fn set(t: &Timer, at_ns: u64) -> Result<(), i32> {
 /// the caller waits again after. Errors are errnos of `timer_create` /
 /// `timer_settime`.
 pub fn arm_by(deadline_ns: u64, now_ns: u64) -> Result<(), i32> {
-    let t = timer()?;
-    let armed = t.armed_at.get();
-    let keep = armed != 0 && armed <= deadline_ns && armed >= now_ns.saturating_add(REARM_SLACK_NS);
-    if keep || armed == deadline_ns && deadline_ns > now_ns {
-        return Ok(());
-    }
-    set(t, deadline_ns.max(1))
+    TIMER.with(|t| {
+        let armed = t.armed_at.get();
+        let early_enough =
+            armed != 0 && armed <= deadline_ns && armed >= now_ns.saturating_add(REARM_SLACK_NS);
+        let exact = armed == deadline_ns && deadline_ns > now_ns;
+        if early_enough || exact {
+            return Ok(());
+        }
+        set(t, deadline_ns.max(1))
+    })
 }
 
 /// Stops this thread's alarm (nothing to do if it has none or it is not
 /// armed).
 pub fn disarm() -> Result<(), i32> {
-    let Some(t) = TIMER.with(Cell::get) else {
-        return Ok(());
-    };
-    if t.armed_at.get() == 0 {
-        return Ok(());
-    }
-    set(t, 0)
+    TIMER.with(|t| {
+        if t.armed_at.get() == 0 {
+            return Ok(());
+        }
+        set(t, 0)
+    })
 }

@@ -37,8 +37,8 @@ use iceoryx2::prelude::{
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use shared_types::services::{
-    max_notifiers, max_publishers, wake_service, EVENT_ID_MAX, CONTROL_SUBSCRIBER_BUFFER, HISTORY_SIZE,
-    MAX_LOANS, MAX_SUBSCRIBERS, RECORDER_SUBSCRIBER_BUFFER,
+    max_notifiers, max_publishers, wake_service, CONTROL_SUBSCRIBER_BUFFER, EVENT_ID_MAX,
+    HISTORY_SIZE, MAX_LOANS, MAX_SUBSCRIBERS, RECORDER_SUBSCRIBER_BUFFER,
 };
 use shared_types::HasHeader;
 

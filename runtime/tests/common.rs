@@ -46,6 +46,14 @@ pub fn leftovers(prefix: &str) -> Vec<String> {
 }
 
 /// Runs `f` in a thread and fails the test if it does not finish in `limit`.
+/// Removes everything the run of `prefix` left and asserts that nothing
+/// remains in /dev/shm or iceoryx2's root.
+pub fn clean_up(prefix: &str) {
+    runtime::ipc::remove_run_leftovers(prefix).expect("cleanup");
+    let left = leftovers(prefix);
+    assert!(left.is_empty(), "left behind: {left:?}");
+}
+
 pub fn with_timeout<T: Send + 'static>(
     limit: Duration,
     f: impl FnOnce() -> T + Send + 'static,

@@ -5,7 +5,7 @@ mod common;
 
 use std::time::Duration;
 
-use common::{cpu_ticks, leftovers, thread_cpu_ns, unique_prefix, with_timeout};
+use common::{cpu_ticks, thread_cpu_ns, unique_prefix, with_timeout};
 use runtime::clock::monotonic_ns;
 use runtime::cycle::{run_loop, Control, LoopExit, LoopSettings, WakeReason};
 use runtime::ipc::IpcNode;
@@ -140,12 +140,7 @@ fn five_hundred_samples_at_1khz_through_run_loop() {
     assert!(ticks >= 1, "housekeeping tick never fired");
     // The publisher starts 100 ms after the loop with a 20 ms deadline.
     assert!(deadlines >= 1, "a silent input was never flagged");
-    runtime::ipc::remove_run_leftovers(&prefix).expect("cleanup");
-    assert!(
-        leftovers(&prefix).is_empty(),
-        "left behind: {:?}",
-        leftovers(&prefix)
-    );
+    common::clean_up(&prefix);
 }
 
 #[test]
@@ -189,12 +184,7 @@ fn slow_consumer_counts_losses() {
     assert_eq!(got + counters.lost(), 200, "{counters:?}");
     assert!(counters.overwritten > 0, "{counters:?}");
     assert!(counters.skipped > 0, "{counters:?}");
-    runtime::ipc::remove_run_leftovers(&prefix).expect("cleanup");
-    assert!(
-        leftovers(&prefix).is_empty(),
-        "left behind: {:?}",
-        leftovers(&prefix)
-    );
+    common::clean_up(&prefix);
 }
 
 #[test]
@@ -236,12 +226,7 @@ fn silent_input_wakes_at_every_deadline_without_spinning() {
     assert!((40..=61).contains(&deadlines), "{deadlines} deadlines");
     assert!((10..=16).contains(&ticks), "{ticks} ticks");
     assert!(wakes <= 80, "{wakes} callbacks");
-    runtime::ipc::remove_run_leftovers(&prefix).expect("cleanup");
-    assert!(
-        leftovers(&prefix).is_empty(),
-        "left behind: {:?}",
-        leftovers(&prefix)
-    );
+    common::clean_up(&prefix);
 }
 
 #[test]
@@ -289,10 +274,5 @@ fn standby_commands_wake_the_primary_command_listener() {
         waited_for < Duration::from_secs(4),
         "woken only by the deadline"
     );
-    runtime::ipc::remove_run_leftovers(&prefix).expect("cleanup");
-    assert!(
-        leftovers(&prefix).is_empty(),
-        "left behind: {:?}",
-        leftovers(&prefix)
-    );
+    common::clean_up(&prefix);
 }

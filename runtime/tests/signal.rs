@@ -5,7 +5,7 @@ mod common;
 
 use std::time::Duration;
 
-use common::{leftovers, unique_prefix, with_timeout};
+use common::{unique_prefix, with_timeout};
 use runtime::cycle::{run_loop, Control, LoopExit, LoopSettings, WakeReason};
 use runtime::ipc::IpcNode;
 use runtime::shutdown::shutdown_requested;
@@ -62,10 +62,5 @@ fn sigterm_ends_the_loop() {
     assert!(ticks > 10);
     assert!(shutdown_requested());
     assert!(shutdown_requested(), "the request must stay latched");
-    runtime::ipc::remove_run_leftovers(&prefix).expect("cleanup");
-    assert!(
-        leftovers(&prefix).is_empty(),
-        "left behind: {:?}",
-        leftovers(&prefix)
-    );
+    common::clean_up(&prefix);
 }

@@ -4,7 +4,7 @@ mod common;
 
 use std::time::Duration;
 
-use common::{leftovers, unique_prefix, with_timeout};
+use common::{unique_prefix, with_timeout};
 use runtime::clock::monotonic_ns;
 use runtime::ipc::IpcNode;
 use runtime::stats::{Counters, StatsPublisher};
@@ -67,12 +67,7 @@ fn stats_sample_reaches_a_subscriber() {
         "{}",
         s.compute_max_ns
     );
-    runtime::ipc::remove_run_leftovers(&prefix).expect("cleanup");
-    assert!(
-        leftovers(&prefix).is_empty(),
-        "left behind: {:?}",
-        leftovers(&prefix)
-    );
+    common::clean_up(&prefix);
 }
 
 #[test]

@@ -103,6 +103,7 @@ where
     use crate::ipc::Waited;
 
     let listener = listener_of(input)?;
+    let _disarm = crate::ipc::alarm::DisarmOnDrop;
     let deadline_ns = (settings.deadline.as_nanos() as u64).max(MIN_WAIT_NS);
     let tick_ns = settings
         .housekeeping

@@ -167,3 +167,15 @@ pub fn disarm() -> Result<(), i32> {
         set(t, 0)
     })
 }
+
+/// Disarms this thread's alarm when dropped: a loop that ends keeps no
+/// alarm that would interrupt the system calls of whatever comes after it
+/// (writing the histograms, say).
+#[derive(Debug, Default)]
+pub struct DisarmOnDrop;
+
+impl Drop for DisarmOnDrop {
+    fn drop(&mut self) {
+        let _ = disarm();
+    }
+}

@@ -286,6 +286,7 @@ pub fn serve_on_until(
             return Served::Done;
         }
         if crate::shutdown::shutdown_requested() {
+            let _ = alarm::disarm();
             return Served::Shutdown;
         }
         match wait_on_until(listener, deadline_ns) {

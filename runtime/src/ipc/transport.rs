@@ -14,7 +14,7 @@
 //!
 //! The price: a semaphore has no file descriptor, so a listener of this
 //! service can neither be polled nor attached to a WaitSet. Ports are
-//! waited on one at a time with [`crate::ipc::wait_until`], which bounds
+//! waited on one at a time with [`crate::ipc::wait_on_until`], which bounds
 //! `sem_wait` with a per-thread POSIX timer ([`crate::ipc::alarm`]); a port
 //! that must wake for two services (the drives, for both chains'
 //! commands) is notified through one event (see

@@ -122,7 +122,7 @@ fn events_in_order<S: serde::Serializer>(r: &EventRing, s: S) -> Result<S::Ok, S
 pub enum Offer {
     /// Apply it: it serves the cycle ([`Vote::served`] next).
     Apply,
-    /// Keep it ([`Vote::hold`]); [`Vote::due`] says when to apply it.
+    /// Keep it ([`Vote::hold`]); [`Vote::take_due`] says when to apply it.
     Hold,
     /// The cycle is served already: compare it ([`Vote::compare`]).
     Compare,

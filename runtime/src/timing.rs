@@ -8,7 +8,11 @@
 //! `.hgrm` percentile table in microseconds, and one JSON summary.
 //!
 //! Histograms cover 1 ns .. 10 s with 3 significant digits, allocated at
-//! set-up; recording saturates at the range and never allocates.
+//! set-up; recording saturates at the range and never allocates. A record
+//! on the cycle's path only notes the value; the histograms take the noted
+//! values in the process's housekeeping ([`StageTimers::flush`]), where
+//! their cache misses cost the chain nothing, and before every figure is
+//! read.
 //!
 //! Beside the cumulative histograms, input age and compute time are also
 //! recorded into a second, *interval* histogram each: the stats publisher
@@ -191,16 +195,70 @@ fn quantile_ns(h: &Histogram<u64>, q: f64) -> u64 {
     }
 }
 
+/// Values a [`StageTimers`] keeps before it records them: a few periods of
+/// a stage's records (4 a cycle), more than one 10 Hz stats tick's.
+pub const PENDING: usize = 1024;
+
+/// The bits of a pending entry that hold the value (the rest: the
+/// histogram's index). [`HIGHEST_NS`] needs 34.
+const VALUE_BITS: u32 = 48;
+
+/// The histograms and the values not yet recorded in them.
+#[derive(Debug, Clone)]
+struct Recorded {
+    hists: Vec<(&'static str, Histogram<u64>)>,
+    interval: Interval,
+    /// `id << VALUE_BITS | ns`, in the order recorded.
+    pending: Box<[u64]>,
+    pending_len: usize,
+}
+
+impl Recorded {
+    /// Records `ns` (clamped) in histogram `id` now, and in its interval
+    /// histogram if it has one.
+    fn record_now(&mut self, id: HistId, ns: u64) {
+        let ns = ns.clamp(LOWEST_NS, HIGHEST_NS);
+        if let Some((_, h)) = self.hists.get_mut(id.0) {
+            h.saturating_record(ns);
+        }
+        if let Some(h) = self.interval.hist_mut(id) {
+            h.saturating_record(ns);
+        }
+    }
+
+    /// Records every pending value, in order.
+    fn flush(&mut self) {
+        let n = std::mem::take(&mut self.pending_len);
+        for i in 0..n {
+            let e = self.pending[i];
+            let id = HistId((e >> VALUE_BITS) as usize);
+            self.record_now(id, e & ((1 << VALUE_BITS) - 1));
+        }
+    }
+
+    fn histogram(&self, id: HistId) -> Option<&Histogram<u64>> {
+        self.hists.get(id.0).map(|(_, h)| h)
+    }
+}
+
 /// A set of named histograms, four standard ones first, and the interval
 /// histograms of input age and compute time.
+///
+/// [`Self::record`] only notes the value (one store); the histograms take
+/// it at the next [`Self::flush`], or when a reader needs them: every
+/// figure, [`Self::close_interval`] and [`Self::write_histograms`] flush
+/// first. A histogram's record touches its own cache lines in 200 kB of
+/// counts, which a stage's caches have lost by its next cycle: between
+/// its publish and its wait for the next input that cost is on the chain's
+/// latency, in the 10 Hz housekeeping it is not.
 #[derive(Debug, Clone)]
 pub struct StageTimers {
-    hists: Vec<(&'static str, Histogram<u64>)>,
     last_arrival_ns: Option<u64>,
     /// Interior: recording reaches it through `&mut self` (`get_mut`, no
-    /// run-time check); the stats publisher, which is handed the timers
-    /// shared, closes it through `&self` (`try_borrow_mut`).
-    interval: RefCell<Interval>,
+    /// run-time check); the readers, which the stats publisher is handed
+    /// shared, flush through `&self` (`try_borrow_mut`, never contended:
+    /// the borrows are local to this type's methods).
+    inner: RefCell<Recorded>,
 }
 
 impl StageTimers {
@@ -217,9 +275,13 @@ impl StageTimers {
     /// "period").
     pub fn new() -> Result<Self, TimingError> {
         let mut t = StageTimers {
-            hists: Vec::with_capacity(8),
             last_arrival_ns: None,
-            interval: RefCell::new(Interval::new()?),
+            inner: RefCell::new(Recorded {
+                hists: Vec::with_capacity(8),
+                interval: Interval::new()?,
+                pending: vec![0; PENDING].into_boxed_slice(),
+                pending_len: 0,
+            }),
         };
         for name in ["input_age", "compute", "output_age", "period"] {
             t.add(name)?;
@@ -229,46 +291,61 @@ impl StageTimers {
 
     /// Adds a histogram `name` (e.g. "tick_jitter", "e2e_latency"); set-up only.
     pub fn add(&mut self, name: &'static str) -> Result<HistId, TimingError> {
-        if self.hists.iter().any(|(n, _)| *n == name) {
+        let r = self.inner.get_mut();
+        if r.hists.iter().any(|(n, _)| *n == name) {
             return Err(TimingError::Duplicate(name));
         }
         let h = new_histogram(name)?;
-        self.hists.push((name, h));
-        Ok(HistId(self.hists.len() - 1))
+        r.hists.push((name, h));
+        Ok(HistId(r.hists.len() - 1))
     }
 
     /// Records `ns` in histogram `id`, clamped to the range (input age and
-    /// compute time also in their interval histogram). Never allocates.
+    /// compute time also in their interval histogram): noted now, in the
+    /// histograms at the next flush (at once when [`PENDING`] values wait).
+    /// Never allocates.
     #[inline]
     pub fn record(&mut self, id: HistId, ns: u64) {
-        let ns = ns.clamp(LOWEST_NS, HIGHEST_NS);
-        if let Some((_, h)) = self.hists.get_mut(id.0) {
-            h.saturating_record(ns);
+        let r = self.inner.get_mut();
+        if r.pending_len == r.pending.len() {
+            r.flush();
         }
-        if let Some(h) = self.interval.get_mut().hist_mut(id) {
-            h.saturating_record(ns);
-        }
+        let ns = ns.min(HIGHEST_NS);
+        r.pending[r.pending_len] = (id.0 as u64) << VALUE_BITS | ns;
+        r.pending_len += 1;
+    }
+
+    /// Records the pending values in the histograms: for the 10 Hz
+    /// housekeeping, off the chain's latency. Never allocates.
+    pub fn flush(&mut self) {
+        self.inner.get_mut().flush();
+    }
+
+    /// Values noted and not yet in the histograms.
+    pub fn pending(&self) -> usize {
+        self.inner.try_borrow().map_or(0, |r| r.pending_len)
     }
 
     /// Closes the present interval of input age and compute time if it has
     /// lasted about [`INTERVAL_NS`] at `now_ns` (at least `INTERVAL_NS -
     /// INTERVAL_SLACK_NS`): its percentiles become
-    /// [`Self::last_interval`] and its histograms are reset. The first call
-    /// opens the first interval. Returns whether it closed one. Scans and
-    /// clears two histograms (tens of µs): for the 10 Hz stats tick, not
-    /// for every cycle. Never allocates.
+    /// [`Self::last_interval`] and its histograms are reset. The pending
+    /// values go in first (they were recorded before `now_ns`). The first
+    /// call opens the first interval. Returns whether it closed one. Scans
+    /// and clears two histograms (tens of µs): for the 10 Hz stats tick,
+    /// not for every cycle. Never allocates.
     pub fn close_interval(&self, now_ns: u64) -> bool {
-        // Never contended: the borrows are local to this type's methods.
-        self.interval
-            .try_borrow_mut()
-            .is_ok_and(|mut iv| iv.close(now_ns))
+        self.inner.try_borrow_mut().is_ok_and(|mut r| {
+            r.flush();
+            r.interval.close(now_ns)
+        })
     }
 
     /// The figures of the last completed interval ([`Self::close_interval`]).
     pub fn last_interval(&self) -> IntervalFigures {
-        self.interval
+        self.inner
             .try_borrow()
-            .map(|iv| iv.last)
+            .map(|r| r.interval.last)
             .unwrap_or_default()
     }
 
@@ -284,54 +361,54 @@ impl StageTimers {
         self.last_arrival_ns = Some(now_ns);
     }
 
-    /// The histogram `id`, if it exists.
-    pub fn histogram(&self, id: HistId) -> Option<&Histogram<u64>> {
-        self.hists.get(id.0).map(|(_, h)| h)
-    }
-
-    /// The histogram named `name`, if it exists.
-    pub fn by_name(&self, name: &str) -> Option<&Histogram<u64>> {
-        self.hists.iter().find(|(n, _)| *n == name).map(|(_, h)| h)
+    /// `f` of histogram `id` (flushed), or `default` if it does not exist.
+    fn with_histogram<R>(&self, id: HistId, default: R, f: impl FnOnce(&Histogram<u64>) -> R) -> R {
+        match self.inner.try_borrow_mut() {
+            Ok(mut r) => {
+                r.flush();
+                r.histogram(id).map_or(default, f)
+            }
+            Err(_) => default,
+        }
     }
 
     /// Percentile `q` (0..=1) of histogram `id` in ns (0 if empty). Scans
     /// the histogram: for housekeeping, not for every cycle.
     pub fn value_at_quantile_ns(&self, id: HistId, q: f64) -> u64 {
-        self.histogram(id)
-            .map(|h| {
-                if h.is_empty() {
-                    0
-                } else {
-                    h.value_at_quantile(q)
-                }
-            })
-            .unwrap_or(0)
+        self.with_histogram(id, 0, |h| quantile_ns(h, q))
     }
 
     /// Maximum of histogram `id` in ns (0 if empty).
     pub fn max_ns(&self, id: HistId) -> u64 {
-        self.histogram(id)
-            .map(|h| if h.is_empty() { 0 } else { h.max() })
-            .unwrap_or(0)
+        self.with_histogram(id, 0, |h| if h.is_empty() { 0 } else { h.max() })
     }
 
     /// The µs summary of histogram `id`.
     pub fn summary(&self, id: HistId) -> Summary {
-        self.histogram(id).map(summarize).unwrap_or_default()
+        self.with_histogram(id, Summary::default(), summarize)
     }
 
     /// Names and summaries of all histograms.
     pub fn summaries(&self) -> Vec<(&'static str, Summary)> {
-        self.hists.iter().map(|(n, h)| (*n, summarize(h))).collect()
+        match self.inner.try_borrow_mut() {
+            Ok(mut r) => {
+                r.flush();
+                r.hists.iter().map(|(n, h)| (*n, summarize(h))).collect()
+            }
+            Err(_) => Vec::new(),
+        }
     }
 
-    /// Clears every histogram, the interval ones too (keeps their memory).
+    /// Clears every histogram, the interval ones too, and the pending
+    /// values (keeps their memory).
     pub fn reset(&mut self) {
-        for (_, h) in &mut self.hists {
+        let r = self.inner.get_mut();
+        for (_, h) in &mut r.hists {
             h.reset();
         }
+        r.pending_len = 0;
+        r.interval.reset();
         self.last_arrival_ns = None;
-        self.interval.get_mut().reset();
     }
 
     /// Writes `DIR/PROCESS.HIST.hgrm` for every histogram (HdrHistogram
@@ -347,9 +424,11 @@ impl StageTimers {
             path: dir.to_path_buf(),
             source,
         })?;
-        let mut written = Vec::with_capacity(self.hists.len() + 1);
+        let mut r = self.inner.borrow_mut();
+        r.flush();
+        let mut written = Vec::with_capacity(r.hists.len() + 1);
         let mut summary = serde_json::Map::new();
-        for (name, h) in &self.hists {
+        for (name, h) in &r.hists {
             let path = dir.join(format!("{process_name}.{name}.hgrm"));
             std::fs::write(&path, percentile_text(h)).map_err(|source| TimingError::Io {
                 path: path.clone(),
@@ -466,6 +545,41 @@ mod tests {
         assert_eq!(t.summary(StageTimers::PERIOD).count, 1);
         assert_eq!(t.summary(StageTimers::INPUT_AGE), Summary::default());
         assert_eq!(t.summary(jitter).count, 1000);
+    }
+
+    #[test]
+    fn noted_values_reach_the_histograms_at_a_flush_or_a_read() {
+        let mut t = StageTimers::new().expect("timers");
+        let extra = t.add("extra").expect("add");
+        t.record(StageTimers::COMPUTE, 3_000);
+        t.record(extra, u64::MAX);
+        assert_eq!(t.pending(), 2);
+        t.flush();
+        assert_eq!(t.pending(), 0);
+        assert_eq!(t.summary(StageTimers::COMPUTE).count, 1);
+        assert!((t.summary(extra).max - 10_000_000.0).abs() < 1e4); // clamped
+                                                                    // A read flushes first.
+        t.record(StageTimers::COMPUTE, 4_000);
+        let top = t.value_at_quantile_ns(StageTimers::COMPUTE, 1.0);
+        assert!((3_996..=4_004).contains(&top), "{top}"); // 3 significant digits
+        assert_eq!(t.pending(), 0);
+        // A full note flushes itself: nothing is lost, every value keeps
+        // its histogram.
+        let n = 3 * PENDING as u64 + 7;
+        for i in 1..=n {
+            t.record(StageTimers::OUTPUT_AGE, i);
+            t.record(extra, 1);
+        }
+        assert!(t.pending() <= PENDING);
+        assert_eq!(t.summary(StageTimers::OUTPUT_AGE).count, n);
+        let max = t.summary(StageTimers::OUTPUT_AGE).max;
+        assert!((max - n as f64 / 1e3).abs() < 1e-2, "{max}");
+        assert_eq!(t.summary(extra).count, n + 1);
+        assert_eq!(t.summary(StageTimers::COMPUTE).count, 2);
+        // reset() drops what is noted too.
+        t.record(StageTimers::COMPUTE, 1);
+        t.reset();
+        assert_eq!(t.summary(StageTimers::COMPUTE).count, 0);
     }
 
     #[test]

@@ -11,7 +11,7 @@ use runtime::cycle::{run_loop, Control, LoopExit, LoopSettings, WakeReason};
 use runtime::ipc::IpcNode;
 use runtime::timing::StageTimers;
 use shared_types::services::{B_HW_WINCH_CMD, HW_RAW, HW_WINCH_CMD};
-use shared_types::{HasHeader, RawHw, WinchCmd};
+use shared_types::{HasHeader, RawHw, WinchCmd, FLAG_STANDBY_SERVES};
 
 /// Publishes `n` RawHw samples at `period` on `prefix`, after `start_delay`.
 fn spawn_publisher(
@@ -230,40 +230,68 @@ fn silent_input_wakes_at_every_deadline_without_spinning() {
 }
 
 #[test]
-fn standby_commands_wake_the_primary_command_listener() {
-    // The drives wait on one listener for both chains: a publish on
-    // `b/hw/winch-cmd` must wake a waiter on `hw/winch-cmd` long before
-    // its deadline, and the sample itself stays on its own service.
+fn standby_commands_wake_the_primary_command_listener_while_the_standby_serves() {
+    // The drives wait on one listener for both chains: a standby command
+    // that carries FLAG_STANDBY_SERVES must wake a waiter on
+    // `hw/winch-cmd` long before its deadline, one without it must not
+    // (it waits in its port), and the samples stay on their own service.
     let prefix = unique_prefix();
     let p = prefix.clone();
-    let (waited, got, waited_for) = with_timeout(Duration::from_secs(20), move || {
-        let node = IpcNode::new("test_drives", Some(&p)).expect("node");
-        let cmd = node.input::<WinchCmd>(HW_WINCH_CMD).expect("cmd");
-        let cmd_b = node
-            .input_polled::<WinchCmd>(B_HW_WINCH_CMD, 4)
-            .expect("cmd b");
-        let q = p.clone();
-        let sender = std::thread::spawn(move || {
-            let node = IpcNode::new("test_alloc_b", Some(&q)).expect("node b");
-            let mut out = node.output::<WinchCmd>(B_HW_WINCH_CMD).expect("out b");
-            std::thread::sleep(Duration::from_millis(50));
-            out.publish_stamped(WinchCmd::default(), monotonic_ns())
-                .expect("publish");
-            std::thread::sleep(Duration::from_millis(100));
+    let (quiet, got_quiet, waited, got, waited_for) =
+        with_timeout(Duration::from_secs(20), move || {
+            let node = IpcNode::new("test_drives", Some(&p)).expect("node");
+            let cmd = node.input::<WinchCmd>(HW_WINCH_CMD).expect("cmd");
+            let cmd_b = node
+                .input_polled::<WinchCmd>(B_HW_WINCH_CMD, 4)
+                .expect("cmd b");
+            let q = p.clone();
+            let t0 = std::time::Instant::now();
+            let sender = std::thread::spawn(move || {
+                let node = IpcNode::new("test_alloc_b", Some(&q)).expect("node b");
+                let mut out = node.output::<WinchCmd>(B_HW_WINCH_CMD).expect("out b");
+                std::thread::sleep(Duration::from_millis(50));
+                out.publish_stamped(WinchCmd::default(), monotonic_ns())
+                    .expect("publish");
+                std::thread::sleep(Duration::from_millis(350));
+                let mut serving = WinchCmd::default();
+                serving.header.flags = FLAG_STANDBY_SERVES;
+                out.publish_stamped(serving, monotonic_ns())
+                    .expect("publish");
+                std::thread::sleep(Duration::from_millis(100));
+                out.unnotified()
+            });
+            let wait = |deadline: u64| {
+                let mut w = runtime::ipc::Waited::Interrupted;
+                while w == runtime::ipc::Waited::Interrupted {
+                    w = cmd.wait_until(deadline);
+                }
+                w
+            };
+            // Until 300 ms: the command without the flag comes, silently.
+            let quiet = wait(monotonic_ns() + 300_000_000);
+            let got_quiet = cmd_b.drain_latest().expect("drain").is_some();
+            let deadline = monotonic_ns() + 5_000_000_000;
+            let waited = wait(deadline);
+            let waited_for = t0.elapsed();
+            let got = cmd_b
+                .drain_latest()
+                .expect("drain")
+                .is_some_and(|c| c.header.flags & FLAG_STANDBY_SERVES != 0);
+            let own = cmd.drain_latest().expect("drain own").is_some();
+            assert!(!own, "the standby's sample landed on hw/winch-cmd");
+            let unnotified = sender.join().expect("sender");
+            assert_eq!(unnotified, 1, "samples published without a notification");
+            (quiet, got_quiet, waited, got, waited_for)
         });
-        let t0 = std::time::Instant::now();
-        let deadline = monotonic_ns() + 5_000_000_000;
-        let mut waited = runtime::ipc::Waited::Interrupted;
-        while waited == runtime::ipc::Waited::Interrupted {
-            waited = cmd.wait_until(deadline);
-        }
-        let waited_for = t0.elapsed();
-        let got = cmd_b.drain_latest().expect("drain").is_some();
-        let own = cmd.drain_latest().expect("drain own").is_some();
-        assert!(!own, "the standby's sample landed on hw/winch-cmd");
-        sender.join().expect("sender");
-        (waited, got, waited_for)
-    });
+    assert_eq!(
+        quiet,
+        runtime::ipc::Waited::Deadline,
+        "a standby command without FLAG_STANDBY_SERVES woke the drives"
+    );
+    assert!(
+        got_quiet,
+        "the quiet standby command is not on b/hw/winch-cmd"
+    );
     assert_eq!(
         waited,
         runtime::ipc::Waited::Notified,

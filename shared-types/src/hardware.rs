@@ -76,7 +76,9 @@ pub trait Hardware {
 
     /// The ground truth of the last [`Self::read`] under its header, where
     /// the hardware knows it (a simulation, a motion-capture rig); `None`
-    /// on a platform that only has its sensors.
+    /// on a platform that only has its sensors. The tick loop asks for it
+    /// once the cycle's command is in (after [`Self::apply`] and
+    /// [`Self::hold_until`]): it is still the truth of the read's instant.
     fn truth(&mut self, header: Header) -> Option<Truth>;
 
     /// A heading sample, when the platform has a heading source and it has

@@ -92,6 +92,21 @@ pub fn wake_service(service: &'static str) -> &'static str {
     }
 }
 
+/// The header flags a sample on `service` must carry for its publish to
+/// notify the [`wake_service`]'s listeners; `None`: every publish notifies.
+/// The standby chain's commands wake the drives only while the standby
+/// serves (`FLAG_STANDBY_SERVES`: the drives took its command in the cycle
+/// before). While the primary leads, the drives hold a standby command
+/// until the primary's comes or until the failover time, and find it then
+/// by draining both chains: its wake would only interrupt the primary's
+/// cycle at the drives' top priority.
+pub fn wake_only_flagged(service: &str) -> Option<crate::Flags> {
+    match service {
+        B_HW_WINCH_CMD => Some(crate::FLAG_STANDBY_SERVES),
+        _ => None,
+    }
+}
+
 /// The maximum notifiers of the event service `event` (a
 /// [`wake_service`]): its publishers' limit, twice that for `hw/winch-cmd`,
 /// which both chains' allocators notify.

@@ -1,6 +1,6 @@
 //! [`Input`]: the receiving side of a service, subscriber plus listener;
 //! its drains with their counting, and its waits to an absolute deadline
-//! ([`Input::wait_until`], [`Input::serve_until`]); [`Wakeable`], what
+//! ([`Input::wait_until`], [`serve_on_until`]); [`Wakeable`], what
 //! [`crate::cycle::run_loop`] waits on.
 
 use std::cell::Cell;
@@ -29,7 +29,7 @@ pub enum Waited {
     Failed(i32),
 }
 
-/// How [`Input::serve_until`] ended.
+/// How [`serve_on_until`] ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Served {
     /// The drain reported that it got what it waited for.
@@ -237,15 +237,6 @@ where
     /// input).
     pub fn listener(&self) -> Option<&Listener<Transport>> {
         self.listener.as_ref()
-    }
-
-    /// Calls `drain` at once and after every notification until it returns
-    /// true (it drains this input and says whether it got what it waits
-    /// for), CLOCK_MONOTONIC reaches `deadline_ns`, or shutdown is
-    /// requested; waits with [`Self::wait_until`] in between. The clock's
-    /// wait for its command: never busy, never late by a jiffy.
-    pub fn serve_until(&self, deadline_ns: u64, drain: impl FnMut() -> bool) -> Served {
-        serve_on_until(self.listener.as_ref(), deadline_ns, drain)
     }
 
     /// Blocks until a notification is pending on this input or

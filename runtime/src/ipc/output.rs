@@ -8,7 +8,8 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::{PortFactory, ZeroCopySend};
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
-use shared_types::HasHeader;
+use shared_types::services::wake_only_flagged;
+use shared_types::{Flags, HasHeader};
 
 use super::{new_epoch, IpcError, Transport};
 
@@ -26,6 +27,10 @@ where
     next_seq: u64,
     sent: u64,
     notify_failures: u64,
+    /// A publish notifies only samples with one of these header flags
+    /// ([`wake_only_flagged`]); `None`: every publish notifies.
+    wake_only: Option<Flags>,
+    unnotified: u64,
 }
 
 impl<T> Debug for Output<T>
@@ -38,6 +43,7 @@ where
             .field("epoch", &self.epoch)
             .field("sent", &self.sent)
             .field("notify_failures", &self.notify_failures)
+            .field("unnotified", &self.unnotified)
             .finish()
     }
 }
@@ -65,11 +71,15 @@ where
             next_seq: 0,
             sent: 0,
             notify_failures: 0,
+            wake_only: wake_only_flagged(service),
+            unnotified: 0,
         }
     }
 
     /// Publishes `value` as it is (loan, write, send), then notifies the
-    /// listeners. Never blocks (safe overflow), never allocates.
+    /// listeners, unless the service wakes them only for flagged samples
+    /// ([`wake_only_flagged`]) and `value` carries none of those flags.
+    /// Never blocks (safe overflow), never allocates.
     ///
     /// On [`IpcError::Notify`] the sample *was* delivered; subscribers
     /// waiting on it wake at the next notification or deadline.
@@ -84,6 +94,13 @@ where
             .map_err(|source| IpcError::Send { service, source })?;
         self.sent += 1;
         self.next_seq = value.header().seq.wrapping_add(1).max(self.next_seq);
+        if self
+            .wake_only
+            .is_some_and(|flags| value.header().flags & flags == 0)
+        {
+            self.unnotified += 1;
+            return Ok(());
+        }
         match self.notifier.notify() {
             Ok(_) => Ok(()),
             Err(source) => {
@@ -134,6 +151,11 @@ where
     /// Samples sent so far.
     pub fn sent(&self) -> u64 {
         self.sent
+    }
+
+    /// Samples sent without a notification so far ([`wake_only_flagged`]).
+    pub fn unnotified(&self) -> u64 {
+        self.unnotified
     }
 
     /// Notifications that failed so far (their samples were sent).

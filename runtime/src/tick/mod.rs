@@ -19,7 +19,8 @@
 //! 3. wait on the `hw/winch-cmd` listener until the command of cycle `k`
 //!    arrives or `t_{k+1}` passes (`sem_wait` on its listener, bounded by
 //!    the thread's alarm at `t_{k+1}`: no busy-waiting, no jiffy
-//!    rounding; the standby's commands notify the same listener); every
+//!    rounding; the standby's commands notify the same listener while the
+//!    standby serves, `shared_types::services::wake_only_flagged`); every
 //!    queued command is offered to the drives ([`Hardware::write`]), which
 //!    refuse the broken and foreign ones (counted per reason). A command
 //!    arriving at `t_a` is applied at scenario time `k·1 ms + (t_a − t_k)`;
@@ -33,30 +34,27 @@
 //! [`run_hardware`] is the whole life of a hardware process around that
 //! loop; a hardware main builds its [`Hardware`] and calls it.
 
+mod drives;
+mod ports;
 pub mod vote;
+
+pub use ports::{wait_connected, HwPorts};
 
 use std::path::Path;
 use std::time::Duration;
 
 use serde::Serialize;
-use shared_types::hardware::{Arrival, Hardware, Refusal, Tick};
-use shared_types::services::{
-    B_HW_WINCH_CMD, HW_HEADING, HW_RAW, HW_STATE, HW_TRUTH, HW_WINCH_CMD,
-};
+use shared_types::hardware::{Hardware, Tick};
 use shared_types::topology::{Chain, RedundancyConfig};
-use shared_types::{
-    HeadingSample, PlantSnapshot, RawHw, Truth, WinchCmd, FLAG_BRAKED, FLAG_LAST_CYCLE,
-    FLAG_STANDBY_SERVES, PERIOD_NS,
-};
+use shared_types::{PlantSnapshot, FLAG_BRAKED, FLAG_LAST_CYCLE, FLAG_STANDBY_SERVES, PERIOD_NS};
 
 use crate::clock::{age_ns, monotonic_ns, sleep_until_ns, Wake};
-use crate::ipc::{serve_on_until, Input, InputCounters, IpcError, IpcNode, Output, Served};
-use crate::process::{
-    ExitError, Process, RateLimited, RejectCounts, EXIT_NOT_CONNECTED, EXIT_USAGE,
-};
+use crate::ipc::{serve_on_until, Input, InputCounters, IpcError, Served};
+use crate::process::{ExitError, Process, RateLimited, RejectCounts, EXIT_USAGE};
 use crate::shutdown::shutdown_requested;
-use crate::stats::{Counters, StatsPublisher};
+use crate::stats::Counters;
 use crate::timing::{HistId, StageTimers};
+use drives::Drives;
 
 /// How long to wait for the chain to connect before giving up.
 pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(5);
@@ -123,123 +121,6 @@ pub struct TickCounters {
     pub input_standby: Option<InputCounters>,
     /// What the drives did with the two chains.
     pub redundancy: Option<vote::RedundancyCounters>,
-}
-
-/// The ports of the hardware process. The raw chain's clock has the two
-/// control-path ports alone.
-pub struct HwPorts {
-    /// `hw/raw`.
-    pub raw: Output<RawHw>,
-    /// `hw/winch-cmd`.
-    pub cmd: Input<WinchCmd>,
-    /// `b/hw/winch-cmd`, the standby chain's commands (with the standby).
-    pub cmd_b: Option<Input<WinchCmd>>,
-    /// `hw/truth`, for hardware that knows its ground truth.
-    pub truth: Option<Output<Truth>>,
-    /// `hw/heading`, for hardware with a heading source.
-    pub heading: Option<Output<HeadingSample>>,
-    /// `hw/state`, the snapshot a restart resumes from.
-    pub state: Option<Output<PlantSnapshot>>,
-    /// `diag/stats`.
-    pub stats: Option<StatsPublisher>,
-}
-
-impl HwPorts {
-    /// The two control-path ports on `node`, publishing with `epoch`.
-    pub fn control(node: &IpcNode, epoch: u32) -> Result<Self, IpcError> {
-        let mut raw = node.output::<RawHw>(HW_RAW)?;
-        raw.set_epoch(epoch);
-        Ok(HwPorts {
-            raw,
-            cmd: node.input::<WinchCmd>(HW_WINCH_CMD)?,
-            cmd_b: None,
-            truth: None,
-            heading: None,
-            state: None,
-            stats: None,
-        })
-    }
-
-    /// Every port of the hardware process `proc`; the standby's command
-    /// port when `standby`.
-    pub fn all(node: &IpcNode, proc: &Process, standby: bool) -> Result<Self, IpcError> {
-        let mut p = Self::control(node, proc.epoch())?;
-        if standby {
-            // Polled: the standby's allocator notifies `hw/winch-cmd`'s
-            // event, so `cmd`'s listener wakes the drives for both chains.
-            p.cmd_b = Some(node.input_polled::<WinchCmd>(
-                B_HW_WINCH_CMD,
-                shared_types::services::CONTROL_SUBSCRIBER_BUFFER,
-            )?);
-        }
-        let mut truth = node.output::<Truth>(HW_TRUTH)?;
-        truth.set_epoch(proc.epoch());
-        let mut state = node.output::<PlantSnapshot>(HW_STATE)?;
-        state.set_epoch(proc.epoch());
-        let mut heading = node.output::<HeadingSample>(HW_HEADING)?;
-        heading.set_epoch(proc.epoch());
-        p.truth = Some(truth);
-        p.heading = Some(heading);
-        p.state = Some(state);
-        p.stats = Some(StatsPublisher::new(node, proc.spec())?);
-        Ok(p)
-    }
-
-    /// Notifications that failed, on every output.
-    pub fn notify_failures(&self) -> u64 {
-        self.raw.notify_failures()
-            + self.truth.as_ref().map_or(0, Output::notify_failures)
-            + self.heading.as_ref().map_or(0, Output::notify_failures)
-            + self.state.as_ref().map_or(0, Output::notify_failures)
-    }
-}
-
-/// Waits until the sensor subscribes to `hw/raw` and the allocator
-/// publishes on `hw/winch-cmd` (with the standby: both sensors and both
-/// allocators). `Ok(false)`: shutdown was requested first.
-pub fn wait_connected(ports: &HwPorts) -> Result<bool, ExitError> {
-    let start = monotonic_ns();
-    let chains = if ports.cmd_b.is_some() { 2 } else { 1 };
-    loop {
-        let subscribers = ports.raw.number_of_subscribers();
-        let listeners = ports.raw.number_of_listeners();
-        let publishers = ports.cmd.number_of_publishers();
-        // Both chains' allocators notify `hw/winch-cmd`'s event.
-        let notifiers = ports.cmd.number_of_notifiers();
-        let standby_ready = ports
-            .cmd_b
-            .as_ref()
-            .is_none_or(|b| b.number_of_publishers() > 0);
-        if subscribers >= chains
-            && listeners >= chains
-            && publishers > 0
-            && notifiers >= chains
-            && standby_ready
-        {
-            return Ok(true);
-        }
-        if shutdown_requested() {
-            tracing::warn!("shutdown requested before the chain connected");
-            return Ok(false);
-        }
-        if age_ns(monotonic_ns(), start) > CONNECT_TIMEOUT.as_nanos() as u64 {
-            return Err(ExitError::new(
-                EXIT_NOT_CONNECTED,
-                anyhow::anyhow!(
-                    "the chain did not connect within {CONNECT_TIMEOUT:?}: {HW_RAW} has \
-                     {subscribers} subscriber(s) and {listeners} listener(s) (needs {chains} \
-                     each), {HW_WINCH_CMD} has {publishers} publisher(s) and {notifiers} \
-                     notifier(s) (needs 1 each){}",
-                    if standby_ready {
-                        String::new()
-                    } else {
-                        format!(", {B_HW_WINCH_CMD} has no publisher or no notifier yet")
-                    }
-                ),
-            ));
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
 }
 
 /// The two histograms of the clock beside the standard four.
@@ -330,11 +211,9 @@ impl<H: Hardware> TickLoop<'_, H> {
         let result = self.ports.raw.publish_stamped(raw, stamp);
         self.published(result, stamp);
         let published = monotonic_ns();
-        // The truth of the same instant (a simulated plant moves only when
-        // a command is taken), published after the command: the recorder is
-        // not on the control path, and the sensor runs as soon as this
-        // blocks.
-        let truth = self.hw.truth(raw.header);
+        // The heading source's sample of the same instant; published, with
+        // the truth, after the command: the recorder is not on the control
+        // path, and the sensor runs as soon as this blocks.
         let heading = self.hw.heading();
         self.timers
             .record(StageTimers::OUTPUT_AGE, age_ns(stamp, now));
@@ -356,6 +235,9 @@ impl<H: Hardware> TickLoop<'_, H> {
             self.c.deadline_misses += 1;
         }
 
+        // The truth of the read, asked for only now: a simulation computes
+        // it (a few µs) off the chain's path ([`Hardware::truth`]).
+        let truth = self.hw.truth(raw.header);
         if let (Some(t), Some(out)) = (truth, self.ports.truth.as_mut()) {
             let result = out.publish_stamped(t, published);
             self.published(result, published);
@@ -443,8 +325,10 @@ impl<H: Hardware> TickLoop<'_, H> {
         end
     }
 
-    /// The snapshot for a restart, and the stats when due.
+    /// The snapshot for a restart, the cycle's timing into the histograms
+    /// (noted on the way, [`StageTimers::record`]), and the stats when due.
     fn housekeeping(&mut self, k: u64) {
+        self.timers.flush();
         if let Some(out) = self.ports.state.as_mut() {
             let snap = self.hw.snapshot(k, monotonic_ns());
             let result = out.publish_stamped(snap, snap.header.stamp_ns);
@@ -482,106 +366,6 @@ impl<H: Hardware> TickLoop<'_, H> {
                     tracing::warn!(count = n, "publish failed: {e}");
                 }
             }
-        }
-    }
-}
-
-/// The drives while they serve cycle `k` (ticked at `t_k`): the hardware,
-/// the accounting and the vote.
-struct Drives<'a, H: Hardware> {
-    hw: &'a mut H,
-    timers: &'a mut StageTimers,
-    c: &'a mut TickCounters,
-    hists: ClockHists,
-    deadline_ns: u64,
-    vote: &'a mut vote::Vote,
-    k: u64,
-    t_k: u64,
-}
-
-impl<H: Hardware> Drives<'_, H> {
-    /// The arrival of a command of `chain` now, at its scenario time kept
-    /// inside cycle `k`.
-    fn now(&self, chain: Chain) -> Arrival {
-        let t_a = monotonic_ns();
-        let offset = age_ns(t_a, self.t_k).min(PERIOD_NS - 1);
-        Arrival {
-            t_ns: self.k * PERIOD_NS + offset,
-            now_ns: t_a,
-            chain,
-        }
-    }
-
-    /// A command of `chain` that arrived during cycle `k`: checked, then
-    /// applied, held or compared as the vote says. Returns false for one
-    /// refused as broken or foreign (not the chain's own stream).
-    fn take(&mut self, chain: Chain, cmd: WinchCmd, past_failover: bool) -> bool {
-        let at = self.now(chain);
-        self.c.commands_received += 1;
-        let age = age_ns(at.now_ns, cmd.header.origin_ns);
-        match self.hw.check(&cmd, at) {
-            Ok(()) => {}
-            Err(r) => {
-                self.c.rejected += 1;
-                match r {
-                    Refusal::Payload(why) | Refusal::Header(why) => {
-                        self.c.rejected_by_reason.count(&why);
-                        return false;
-                    }
-                    Refusal::Flagged => {
-                        // The chain answered: degraded.
-                        self.c.rejected_fatal_flag += 1;
-                        self.timers.record(StageTimers::INPUT_AGE, age);
-                        if cmd.header.cycle == self.k {
-                            self.vote.degraded(chain);
-                        }
-                        return true;
-                    }
-                }
-            }
-        }
-        self.timers.record(StageTimers::INPUT_AGE, age);
-        if cmd.header.cycle == self.k {
-            match self.vote.offer(chain, past_failover) {
-                vote::Offer::Apply => self.serve(chain, &cmd, at),
-                vote::Offer::Hold => self.vote.hold(chain, cmd),
-                vote::Offer::Compare => self.vote.compare(chain, &cmd),
-            }
-        } else {
-            if cmd.header.cycle < self.k {
-                self.c.late_commands += 1;
-            }
-            // A late command of the leader is the freshest the drives have
-            // while this cycle has none; any other is compared with what
-            // served its cycle.
-            if chain == self.vote.lead() && !self.vote.is_served() {
-                self.hw.apply(&cmd, at);
-                self.c.commands_applied += 1;
-            } else {
-                self.vote.compare(chain, &cmd);
-            }
-        }
-        true
-    }
-
-    /// Applies `cmd` of `chain`: it serves cycle `k`; its end-to-end
-    /// latency is recorded and a deadline miss counted.
-    fn serve(&mut self, chain: Chain, cmd: &WinchCmd, at: Arrival) {
-        self.hw.apply(cmd, at);
-        self.c.commands_applied += 1;
-        self.vote.served(chain, cmd);
-        let age = age_ns(at.now_ns, cmd.header.origin_ns);
-        self.timers.record(self.hists.e2e, age);
-        if age > self.deadline_ns {
-            self.c.deadline_misses += 1;
-        }
-    }
-
-    /// Applies the held command when it is due.
-    fn apply_due(&mut self, past_failover: bool) {
-        if let Some((chain, cmd)) = self.vote.take_due(past_failover) {
-            let at = self.now(chain);
-            self.serve(chain, &cmd, at);
         }
     }
 }

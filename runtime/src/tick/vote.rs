@@ -22,7 +22,11 @@
 //!
 //! The standby runs below every primary stage on the chain's CPU, so its
 //! command comes after the primary's: it can come first only when the
-//! primary chain stopped answering (a dead, hung or degraded stage).
+//! primary chain stopped answering (a dead, hung or degraded stage). Its
+//! commands wake the drives only while it serves
+//! (`shared_types::services::wake_only_flagged`): while the primary
+//! leads, a standby command waits in its port until the drives drain it
+//! with the primary's, or at the failover time.
 
 use serde::Serialize;
 use shared_types::topology::{Chain, RedundancyConfig};

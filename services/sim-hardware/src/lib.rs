@@ -82,6 +82,16 @@ pub struct SimHardware {
     last_header: Header,
     /// Sensors that stop, stick or jump.
     faults: faults::SensorFaults,
+    /// The truth of the instant of the last [`Hardware::read`], taken just
+    /// before the plant moved or took a command after it; `None` while it
+    /// has not (no read yet, or nothing changed since: the truth is the
+    /// plant's present one). The tick loop asks for the truth after the
+    /// cycle's command is in, so that computing it (the waves' hundred
+    /// components, the carrier's motion, the cables' tensions: a few µs)
+    /// is not on the chain's path between the sample and the sensor.
+    ///
+    /// [`Hardware::read`]: shared_types::hardware::Hardware::read
+    truth_at_read: Option<Truth>,
 }
 
 impl SimHardware {
@@ -108,6 +118,7 @@ impl SimHardware {
             counters: HardwareCounters::default(),
             last_header: Header::default(),
             faults,
+            truth_at_read: None,
         })
     }
 
@@ -230,6 +241,28 @@ impl SimHardware {
     pub fn heading_sample(&mut self) -> Option<HeadingSample> {
         let h = self.imus.heading(&self.plant, self.last_header);
         self.faults.heading(self.last_header.cycle, h)
+    }
+
+    /// The truth of the last read under `header`, however far the plant
+    /// moved since (`truth_at_read`).
+    pub fn truth_of_read(&mut self, header: Header) -> Truth {
+        match self.truth_at_read {
+            None => self.truth(header),
+            Some(t) => Truth { header, ..t },
+        }
+    }
+
+    /// Keeps the truth of the last read before the plant moves or takes a
+    /// command (once per read).
+    pub(crate) fn keep_truth_of_read(&mut self) {
+        if self.truth_at_read.is_none() {
+            self.truth_at_read = Some(self.truth(self.last_header));
+        }
+    }
+
+    /// A read happened: its truth is the plant's present one.
+    pub(crate) fn truth_is_present(&mut self) {
+        self.truth_at_read = None;
     }
 
     /// The truth of the present instant under `header`.

@@ -5,7 +5,9 @@
 //! The simulation's time is the scenario time of the seam: a read at the
 //! tick of cycle `k` first integrates the plant to `k · PERIOD_NS`, a write
 //! integrates it to the command's arrival, `hold_until` integrates on with
-//! the drives holding their set-points.
+//! the drives holding their set-points. The truth of a read stays that of
+//! its instant however far the plant moved since (it is taken before the
+//! plant first changes).
 
 use shared_types::hardware::{Arrival, Hardware, Refusal, ResumeError, Tick};
 use shared_types::{Header, HeadingSample, PlantSnapshot, RawHw, Truth, WinchCmd, PERIOD_NS};
@@ -15,11 +17,13 @@ use crate::{PlantState, SimHardware};
 impl Hardware for SimHardware {
     fn read(&mut self, tick: Tick) -> RawHw {
         self.advance_to(tick.cycle * PERIOD_NS);
-        self.sample_raw(tick.now_ns)
+        let raw = self.sample_raw(tick.now_ns);
+        self.truth_is_present();
+        raw
     }
 
     fn truth(&mut self, header: Header) -> Option<Truth> {
-        Some(SimHardware::truth(self, header))
+        Some(self.truth_of_read(header))
     }
 
     fn heading(&mut self) -> Option<HeadingSample> {
@@ -31,20 +35,24 @@ impl Hardware for SimHardware {
     }
 
     fn apply(&mut self, cmd: &WinchCmd, at: Arrival) {
+        self.keep_truth_of_read();
         self.advance_to(at.t_ns);
         self.apply_checked(cmd);
     }
 
     fn write(&mut self, cmd: &WinchCmd, at: Arrival) -> Result<(), Refusal> {
+        self.keep_truth_of_read();
         self.advance_to(at.t_ns);
         self.apply_from(cmd, at.now_ns, at.chain)
     }
 
     fn hold_until(&mut self, t_ns: u64) {
+        self.keep_truth_of_read();
         self.advance_to(t_ns);
     }
 
     fn enter_safe_state(&mut self) -> bool {
+        self.keep_truth_of_read();
         self.brake_now()
     }
 
@@ -56,6 +64,7 @@ impl Hardware for SimHardware {
         if !s.is_finite() {
             return Err(ResumeError::NotFinite);
         }
+        self.truth_is_present();
         self.restore(&PlantState {
             t_ns: s.t_ns,
             theta: s.theta,

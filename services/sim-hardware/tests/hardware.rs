@@ -229,3 +229,39 @@ fn snapshot_resumes_the_plant_exactly() {
     let d: Vector3<f64> = a.plant().theta() - b.plant().theta();
     assert!(d.norm() < 1e-15, "{d:?}");
 }
+
+#[test]
+fn the_truth_of_a_read_is_of_its_instant_however_late_it_is_asked_for() {
+    use shared_types::hardware::{Arrival, Hardware, Tick};
+    use shared_types::topology::Chain;
+    // Two plants, the same seed: one asked for the truth right after each
+    // read, the other only after the command and the hold, as the tick
+    // loop asks.
+    let mut early = SimHardware::new(&setup(false), 1).unwrap();
+    let mut late = SimHardware::new(&setup(false), 1).unwrap();
+    for k in 0..300u64 {
+        let tick = Tick {
+            cycle: k,
+            now_ns: k * PERIOD_NS,
+        };
+        let (raw_e, raw_l) = (early.read(tick), late.read(tick));
+        assert_eq!(raw_e, raw_l);
+        let truth_e = Hardware::truth(&mut early, raw_e.header).unwrap();
+        let at = Arrival {
+            t_ns: k * PERIOD_NS + 150_000,
+            now_ns: k * PERIOD_NS + 150_000,
+            chain: Chain::Primary,
+        };
+        // Every fourth cycle without a command: the hold alone moves the plant.
+        for hw in [&mut early, &mut late] {
+            if k % 4 != 3 {
+                hw.write(&pretension_cmd(k, k), at).expect("applied");
+            }
+            hw.hold_until((k + 1) * PERIOD_NS);
+        }
+        let truth_l = Hardware::truth(&mut late, raw_l.header).unwrap();
+        assert_eq!(truth_e, truth_l, "cycle {k}");
+        // The plant did move: the truth of now is another.
+        assert_ne!(late.truth(raw_l.header).theta, truth_l.theta, "cycle {k}");
+    }
+}

@@ -334,6 +334,11 @@ where
     let (mut cycles, mut errors) = (0u64, 0u64);
     let settings = LoopSettings::new(Duration::from_nanos(5 * PERIOD_NS));
     let exit = run_loop(&input, settings, |why| {
+        if let WakeReason::Tick = why {
+            // The chain is idle: the noted values into the histograms, as
+            // a stage's 10 Hz tick does.
+            timers.flush();
+        }
         if let WakeReason::Input = why {
             match input.drain_latest() {
                 Ok(Some(s)) => {
@@ -372,6 +377,13 @@ fn futex_slots(a: &Args) -> anyhow::Result<futex::Mapped> {
     futex::Mapped::open(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))
 }
 
+/// Values a chain floor's relay notes before it flushes them into its
+/// histograms in an idle moment: about 10 Hz, as a stage's housekeeping.
+const FLUSH_AFTER: usize = 300;
+/// How long a floor's relay waits for its next input before it flushes:
+/// as long as a stage's tick waits after its last sample.
+const FLUSH_IDLE_NS: u64 = runtime::cycle::TICK_AFTER_INPUT_NS;
+
 /// A stage of the chain floor: slot `i` in, slot `i + 1` out.
 fn futex_relay(a: &Args, name: &str, i: usize) -> anyhow::Result<()> {
     let m = futex_slots(a)?;
@@ -382,7 +394,29 @@ fn futex_relay(a: &Args, name: &str, i: usize) -> anyhow::Result<()> {
     ready(a)?;
     let mut last = input.word.load(Ordering::Acquire);
     let mut cycles = 0u64;
-    while let Some(w) = futex::receive(input, last, 100_000_000, shutdown_requested) {
+    loop {
+        // With a tick's worth of values noted, wait once for at most
+        // `FLUSH_IDLE_NS` and put them into the histograms if the chain
+        // stays idle that long (a stage's 10 Hz tick waits the same).
+        let flush_due = timers.pending() >= FLUSH_AFTER;
+        let mut waited = false;
+        let poll = if flush_due {
+            FLUSH_IDLE_NS
+        } else {
+            100_000_000
+        };
+        let got = futex::receive(input, last, poll, || {
+            let idle = flush_due && waited;
+            waited = true;
+            idle || shutdown_requested()
+        });
+        let Some(w) = got else {
+            if shutdown_requested() {
+                break;
+            }
+            timers.flush();
+            continue;
+        };
         last = w;
         let now = monotonic_ns();
         let origin = input.origin_ns.load(Ordering::Relaxed);
@@ -438,6 +472,8 @@ fn futex_clock(a: &Args, name: &str) -> anyhow::Result<()> {
             misses += 1;
             missing += 1;
         }
+        // The cycle is over: the noted values into the histograms.
+        timers.flush();
         k += 1;
     }
     finish(

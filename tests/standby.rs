@@ -102,6 +102,13 @@ fn a_stage_of_each_chain_killed_or_hung_costs_no_brake() {
     );
     // No brake from either fault.
     assert_eq!(hw["braked_cycles"], 0, "{hw}");
+    // The standby runs below the primary: the drives find its command with
+    // the next cycle's and compare it then. That is no late command of the
+    // chain that serves.
+    let cycles = hw["cycles"].as_u64().unwrap();
+    let late = |k: &str| hw[k].as_u64().unwrap();
+    assert!(late("late_commands_other_chain") > cycles / 2, "{hw}");
+    assert!(late("late_commands") < cycles / 10, "{hw}");
     fault_trace::check(&out, 9.0);
 }
 

@@ -73,7 +73,11 @@ impl<H: Hardware> Drives<'_, H> {
             }
         } else {
             if cmd.header.cycle < self.k {
-                self.c.late_commands += 1;
+                if chain == self.vote.lead() {
+                    self.c.late_commands += 1;
+                } else {
+                    self.c.late_commands_other_chain += 1;
+                }
             }
             // A late command of the leader is the freshest the drives have
             // while this cycle has none; any other is compared with what

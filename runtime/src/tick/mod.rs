@@ -77,8 +77,13 @@ pub struct TickCounters {
     pub deadline_misses: u64,
     /// Cycles that got no command at all by the next tick.
     pub missing_commands: u64,
-    /// Commands of an earlier cycle that arrived (after their own cycle ended).
+    /// Commands of the leading chain (the one that serves) of an earlier
+    /// cycle that arrived after their own cycle ended.
     pub late_commands: u64,
+    /// The same of the other chain: with the standby below the primary on
+    /// one CPU, nearly every standby command (the drives find it with the
+    /// next cycle's, and compare it with what served its own).
+    pub late_commands_other_chain: u64,
     /// Ticks that woke at or after the next tick's deadline.
     pub overruns: u64,
     /// Commands received.

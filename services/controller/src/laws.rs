@@ -78,6 +78,31 @@ pub fn dsig(x: &Vector3<f64>, a: f64, floor: f64) -> Vector3<f64> {
     x.map(|v| a * v.abs().max(floor).powf(a - 1.0))
 }
 
+/// sig^a(x) and its derivative factor a |x|^(a−1) together ([`sig`],
+/// [`dsig`]), from one `powf` per component: a |x|^(a−1) = a |x|^a / |x|
+/// where |x| ≥ `floor`. `powf` is the laws' costliest call (its code and
+/// tables are cold at every cycle of the running stack).
+pub fn sig_dsig(x: &Vector3<f64>, a: f64, floor: f64) -> (Vector3<f64>, Vector3<f64>) {
+    let mut s = Vector3::zeros();
+    let mut d = Vector3::zeros();
+    for i in 0..3 {
+        let m = x[i].abs();
+        if m >= floor {
+            let p = m.powf(a);
+            s[i] = p.copysign(x[i]);
+            d[i] = a * p / m;
+        } else {
+            s[i] = if m == 0.0 {
+                0.0
+            } else {
+                m.powf(a).copysign(x[i])
+            };
+            d[i] = a * floor.powf(a - 1.0);
+        }
+    }
+    (s, d)
+}
+
 /// The switching function: sat(s/φ) with a boundary layer, or sign(s).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Switch {
@@ -164,7 +189,9 @@ impl ControlLaw for Digftsmc {
         let e = (r.theta_d - p.theta) * DEG;
         let thd_d = r.theta_d_dot * DEG;
         let thdd_d = r.theta_d_ddot * DEG;
-        let reach1 = sig(&e, g.a1) * g.k1 + sig(&e, g.a2) * g.k2;
+        let (sig1, dsig1) = sig_dsig(&e, g.a1, FLOOR);
+        let (sig2, dsig2) = sig_dsig(&e, g.a2, FLOOR);
+        let reach1 = sig1 * g.k1 + sig2 * g.k2;
         if let Some([s1, _]) = self.start_at {
             self.int1 = s1 - e;
         }
@@ -176,9 +203,7 @@ impl ControlLaw for Digftsmc {
         let theta_dot = jp(&p.theta) * p.omega_p;
         let e_dot = thd_d - theta_dot * DEG;
         let s1_dot = e_dot + reach1;
-        let v_dot = thdd_d
-            + (dsig(&e, g.a1, FLOOR) * g.k1 + dsig(&e, g.a2, FLOOR) * g.k2).component_mul(&e_dot)
-            + s1_dot * g.h1;
+        let v_dot = thdd_d + (dsig1 * g.k1 + dsig2 * g.k2).component_mul(&e_dot) + s1_dot * g.h1;
         let omega_d_dot = (jp_inv_dot(&p.theta, &theta_dot) * v + ji * v_dot) / DEG;
         // rate loop, SI
         let we = omega_d - p.omega_p;
@@ -270,9 +295,10 @@ impl ControlLaw for Gftsmc {
             e,
             e_dot,
         } = errors(p, r);
-        self.s = (omega_d - p.omega_p) + sig(&e, g.a5) * g.k5 + sig(&e, g.a6) * g.k6; // Eq. 55
-        let inner = e_dot
-            .component_mul(&(dsig(&e, g.a5, FLOOR) * g.k5 + dsig(&e, g.a6, FLOOR) * g.k6))
+        let (sig5, dsig5) = sig_dsig(&e, g.a5, FLOOR);
+        let (sig6, dsig6) = sig_dsig(&e, g.a6, FLOOR);
+        self.s = (omega_d - p.omega_p) + sig5 * g.k5 + sig6 * g.k6; // Eq. 55
+        let inner = e_dot.component_mul(&(dsig5 * g.k5 + dsig6 * g.k6))
             + omega_d_dot
             + self.s * g.h5
             + self.sw.apply(&self.s) * g.h6;
@@ -339,5 +365,33 @@ mod tests {
         assert!((d.x - 0.5 * 1e-6f64.powf(-0.5)).abs() < 1e-6);
         assert_eq!(d.y, 0.5);
         assert_eq!(d.z, 0.25);
+    }
+
+    #[test]
+    fn sig_dsig_is_sig_and_dsig() {
+        for a in [0.3, 0.5, 0.7, 1.0, 1.5] {
+            for x in [-3.0, -0.2, -1e-7, 0.0, 1e-9, 2e-6, 0.01, 0.8, 45.0] {
+                let v = Vector3::new(x, -x, 0.5 * x);
+                let (s, d) = sig_dsig(&v, a, FLOOR);
+                let (s0, d0) = (sig(&v, a), dsig(&v, a, FLOOR));
+                for i in 0..3 {
+                    let close = |p: f64, q: f64| (p - q).abs() <= 1e-12 * q.abs().max(1e-300);
+                    assert!(
+                        close(s[i], s0[i]),
+                        "sig a {a} x {}: {} {}",
+                        v[i],
+                        s[i],
+                        s0[i]
+                    );
+                    assert!(
+                        close(d[i], d0[i]),
+                        "dsig a {a} x {}: {} {}",
+                        v[i],
+                        d[i],
+                        d0[i]
+                    );
+                }
+            }
+        }
     }
 }

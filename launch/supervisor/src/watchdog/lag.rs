@@ -172,8 +172,8 @@ fn activity(pid: u32) -> Option<Activity> {
     })
 }
 
-/// The detector's ports and sightings.
-pub struct LagWatch {
+/// The detector's subscriptions to the chain's services.
+struct LagPorts {
     raw: Input<RawHw>,
     sense: Input<SenseSample>,
     est: Input<EstState>,
@@ -182,6 +182,14 @@ pub struct LagWatch {
     sense_b: Input<SenseSample>,
     est_b: Input<EstState>,
     torque_b: Input<TorqueCmd>,
+}
+
+/// The detector's ports and sightings.
+pub struct LagWatch {
+    /// None when the detector is off: a subscriber costs every publish on
+    /// the control path a little (each loan reclaims from every
+    /// subscriber's connection, each send pushes to each).
+    ports: Option<LagPorts>,
     /// One per service of the chain (the winch command's come from the
     /// supervisor's own port, [`LagWatch::observe_cmd`]).
     services: Vec<Sightings>,
@@ -193,14 +201,21 @@ pub struct LagWatch {
 impl LagWatch {
     /// Subscribes `node` to the chain's services; `lag_cycles` 0: off.
     pub fn new(node: &IpcNode, lag_cycles: u32, lag_ms: u64) -> Result<Self, IpcError> {
+        let ports = if lag_cycles == 0 {
+            None
+        } else {
+            Some(LagPorts {
+                raw: node.input_polled(HW_RAW, 16)?,
+                sense: node.input_polled(SENSE_SAMPLE, 16)?,
+                est: node.input_polled(EST_STATE, 16)?,
+                torque: node.input_polled(CTRL_TORQUE, 16)?,
+                sense_b: node.input_polled(B_SENSE_SAMPLE, 16)?,
+                est_b: node.input_polled(B_EST_STATE, 16)?,
+                torque_b: node.input_polled(B_CTRL_TORQUE, 16)?,
+            })
+        };
         Ok(LagWatch {
-            raw: node.input_polled(HW_RAW, 16)?,
-            sense: node.input_polled(SENSE_SAMPLE, 16)?,
-            est: node.input_polled(EST_STATE, 16)?,
-            torque: node.input_polled(CTRL_TORQUE, 16)?,
-            sense_b: node.input_polled(B_SENSE_SAMPLE, 16)?,
-            est_b: node.input_polled(B_EST_STATE, 16)?,
-            torque_b: node.input_polled(B_CTRL_TORQUE, 16)?,
+            ports,
             services: [
                 HW_RAW,
                 SENSE_SAMPLE,
@@ -235,6 +250,9 @@ impl LagWatch {
 
     /// Takes what the chain's services hold.
     pub fn drain(&mut self) {
+        let Some(p) = &self.ports else {
+            return;
+        };
         let now = monotonic_ns();
         let services = &mut self.services;
         macro_rules! take {
@@ -247,13 +265,13 @@ impl LagWatch {
                 });
             };
         }
-        take!(self.raw, HW_RAW);
-        take!(self.sense, SENSE_SAMPLE);
-        take!(self.est, EST_STATE);
-        take!(self.torque, CTRL_TORQUE);
-        take!(self.sense_b, B_SENSE_SAMPLE);
-        take!(self.est_b, B_EST_STATE);
-        take!(self.torque_b, B_CTRL_TORQUE);
+        take!(p.raw, HW_RAW);
+        take!(p.sense, SENSE_SAMPLE);
+        take!(p.est, EST_STATE);
+        take!(p.torque, CTRL_TORQUE);
+        take!(p.sense_b, B_SENSE_SAMPLE);
+        take!(p.est_b, B_EST_STATE);
+        take!(p.torque_b, B_CTRL_TORQUE);
     }
 
     /// The stage of `stack` (among those `watched`) that is hung now, if

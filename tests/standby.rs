@@ -90,14 +90,18 @@ fn a_stage_of_each_chain_killed_or_hung_costs_no_brake() {
     assert!(first["unserved_before"].as_u64().unwrap() <= 2, "{first}");
     assert!(red["served_by"][1].as_u64().unwrap() > 0, "{red}");
     assert_eq!(red["lead"], "primary", "{red}");
-    // The standby's hang cost nothing the drives saw: no failover after
-    // the primary led again.
+    // The standby's hang cost nothing the drives saw: after the primary
+    // led again, no cycle went without a command. (On its own CPU the
+    // standby may still take over a cycle the host held the primary back
+    // past `failover_us`, and hand back: a command came in time.)
     let back = events
         .iter()
         .position(|e| e["to"] == "primary")
         .expect("the primary leads again");
     assert!(
-        events[back..].iter().all(|e| e["to"] == "primary"),
+        events[back..]
+            .iter()
+            .all(|e| e["unserved_before"].as_u64() == Some(0)),
         "{events:?}"
     );
     // No brake from either fault.

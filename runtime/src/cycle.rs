@@ -14,6 +14,7 @@
 use std::time::Duration;
 
 use iceoryx2::port::listener::Listener;
+use shared_types::PERIOD_NS;
 
 use crate::ipc::{IpcError, Transport, Wakeable};
 
@@ -55,6 +56,13 @@ pub struct LoopSettings {
     pub deadline: Duration,
     /// Interval of [`WakeReason::Tick`]; `None` for no housekeeping ticks.
     pub housekeeping: Option<Duration>,
+    /// `Some(phase)`: the input is polled (it has no listener), once a
+    /// period at `phase` after the `origin_ns` of its newest sample plus
+    /// one period ([`PERIOD_NS`]), every [`POLL_RETRY_NS`] while the next
+    /// sample is not there yet, and every period once the input has been
+    /// silent for [`POLL_SLOW_AFTER_NS`]. `None`: the input's listener
+    /// wakes the loop.
+    pub poll_phase: Option<Duration>,
 }
 
 impl LoopSettings {
@@ -63,9 +71,16 @@ impl LoopSettings {
         LoopSettings {
             deadline,
             housekeeping: Some(Duration::from_millis(100)),
+            poll_phase: None,
         }
     }
 }
+
+/// A phase-polled input whose next sample is not there yet is polled again
+/// this much later.
+pub const POLL_RETRY_NS: u64 = 100_000;
+/// A phase-polled input silent this long is polled once a period.
+pub const POLL_SLOW_AFTER_NS: u64 = 3 * PERIOD_NS;
 
 /// Errors of the loop.
 #[derive(Debug, thiserror::Error)]
@@ -102,7 +117,11 @@ where
     use crate::clock::monotonic_ns;
     use crate::ipc::Waited;
 
-    let listener = listener_of(input)?;
+    let poll_phase_ns = settings.poll_phase.map(|p| p.as_nanos() as u64);
+    let listener = match poll_phase_ns {
+        Some(_) => None,
+        None => Some(listener_of(input)?),
+    };
     let _disarm = crate::ipc::alarm::DisarmOnDrop;
     let deadline_ns = (settings.deadline.as_nanos() as u64).max(MIN_WAIT_NS);
     let tick_ns = settings
@@ -114,11 +133,33 @@ where
     // When the last sample was taken: the tick waits for the chain
     // downstream to be done with it.
     let mut last_input = 0u64;
+    // A polled input: when to look next, and the newest sample seen.
+    let mut next_poll = start;
+    let mut seen_origin = input.newest_origin_ns();
     loop {
         if crate::shutdown::shutdown_requested() {
             return Ok(LoopExit::Shutdown);
         }
-        let now = monotonic_ns();
+        let mut now = monotonic_ns();
+        if let Some(phase) = poll_phase_ns {
+            if now >= next_poll {
+                if on_wake(WakeReason::Input) == Control::Stop {
+                    return Ok(LoopExit::Stopped);
+                }
+                now = monotonic_ns();
+                let origin = input.newest_origin_ns();
+                if origin > seen_origin {
+                    seen_origin = origin;
+                    last_input = now;
+                    next_deadline = now + deadline_ns;
+                    next_poll = (origin + PERIOD_NS + phase).max(now + MIN_WAIT_NS);
+                } else if now.saturating_sub(last_input) < POLL_SLOW_AFTER_NS {
+                    next_poll = now + POLL_RETRY_NS;
+                } else {
+                    next_poll = now + PERIOD_NS;
+                }
+            }
+        }
         if let (Some(t), Some(p)) = (next_tick, tick_ns) {
             if now >= t.max(last_input + TICK_AFTER_INPUT_NS) {
                 let mut n = t + p;
@@ -137,13 +178,17 @@ where
                 return Ok(LoopExit::Stopped);
             }
         }
-        let wake_at = next_tick.map_or(next_deadline, |t| {
+        let mut wake_at = next_tick.map_or(next_deadline, |t| {
             t.max(last_input + TICK_AFTER_INPUT_NS).min(next_deadline)
         });
+        if poll_phase_ns.is_some() {
+            wake_at = wake_at.min(next_poll);
+        }
         // `sem_wait` on the listener's semaphore, bounded by the thread's
         // alarm; the wait consumes the events. With a sample every cycle
         // the alarm is re-armed one cycle in four and never fires.
-        match crate::ipc::wait_on_until(Some(listener), wake_at) {
+        // A polled input sleeps to its next poll (no listener).
+        match crate::ipc::wait_on_until(listener, wake_at) {
             Waited::Deadline => {}
             Waited::Notified => {
                 // The wait consumed the events; the input's drain consumes

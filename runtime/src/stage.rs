@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use iceoryx2::prelude::ZeroCopySend;
 use serde::Serialize;
+use shared_types::services::CONTROL_SUBSCRIBER_BUFFER;
 use shared_types::{HasHeader, Ranges, SeqTracker, Validate, FLAG_LAST_CYCLE, PERIOD_NS};
 
 use crate::clock::{age_ns, monotonic_ns};
@@ -134,7 +135,14 @@ where
     // chain's CPU a restarting stage would hold off the running chain
     // (the standby's) for as long.
     let node = proc.node()?;
-    let input = node.input::<In>(input_service)?;
+    // A stage that polls its input at a phase after each tick has no
+    // listener on it (the standby's sensor: the hardware's publish then
+    // wakes the primary sensor alone).
+    let poll_phase = proc.spec().input_poll_phase();
+    let input = match poll_phase {
+        Some(_) => node.input_polled::<In>(input_service, CONTROL_SUBSCRIBER_BUFFER)?,
+        None => node.input::<In>(input_service)?,
+    };
     let mut side = sidecar(&node)?;
     let mut stage_loop = StageLoop::new(proc, &node, &input, output_service, stage, step)?;
     proc.apply_rt()?;
@@ -146,7 +154,10 @@ where
         "ready"
     );
 
-    let settings = LoopSettings::new(Duration::from_nanos(SILENCE_PERIODS * PERIOD_NS));
+    let settings = LoopSettings {
+        poll_phase,
+        ..LoopSettings::new(Duration::from_nanos(SILENCE_PERIODS * PERIOD_NS))
+    };
     let exit = run_loop(&input, settings, |reason| {
         let c = stage_loop.on_wake(reason);
         match reason {

@@ -188,6 +188,72 @@ fn slow_consumer_counts_losses() {
 }
 
 #[test]
+fn a_phase_polled_input_takes_every_sample_without_a_listener_and_without_spinning() {
+    // The standby's sensor: no listener on `hw/raw`, a poll at a phase
+    // after each tick of the newest sample. A publisher at 1 kHz whose
+    // samples carry their tick as `origin_ns`, as the hardware's do.
+    const N: u64 = 200;
+    let prefix = unique_prefix();
+    let p = prefix.clone();
+    let (received, overwritten, polls, listeners) =
+        with_timeout(Duration::from_secs(20), move || {
+            let node = IpcNode::new("test_polled", Some(&p)).expect("node");
+            let input = node.input_polled::<RawHw>(HW_RAW, 4).expect("raw");
+            let q = p.clone();
+            let publisher = std::thread::spawn(move || {
+                let node = IpcNode::new("test_hw", Some(&q)).expect("node hw");
+                let mut out = node.output::<RawHw>(HW_RAW).expect("out");
+                let listeners = out.number_of_listeners();
+                let start = monotonic_ns() + 20_000_000;
+                for k in 0..N {
+                    let t_k = start + k * 1_000_000;
+                    runtime::clock::sleep_until_ns(t_k);
+                    let mut raw = RawHw::default();
+                    raw.header.cycle = k;
+                    raw.header.seq = k;
+                    raw.header.origin_ns = t_k;
+                    out.publish_stamped(raw, monotonic_ns()).expect("publish");
+                }
+                std::thread::sleep(Duration::from_millis(20));
+                listeners
+            });
+            let mut polls = 0u64;
+            let settings = LoopSettings {
+                poll_phase: Some(Duration::from_micros(200)),
+                ..LoopSettings::new(Duration::from_millis(5))
+            };
+            let t0 = std::time::Instant::now();
+            run_loop(&input, settings, |why| {
+                if why == WakeReason::Input {
+                    polls += 1;
+                    let _ = input.drain_latest().expect("drain");
+                }
+                if publisher.is_finished() || t0.elapsed() > Duration::from_secs(10) {
+                    Control::Stop
+                } else {
+                    Control::Continue
+                }
+            })
+            .expect("run_loop");
+            let listeners = publisher.join().expect("publisher");
+            let c = input.counters();
+            (c.received, c.overwritten, polls, listeners)
+        });
+    println!("phase-polled: {received} received, {overwritten} overwritten, {polls} polls");
+    assert_eq!(listeners, 0, "a polled input has no listener");
+    assert_eq!(
+        received + overwritten,
+        N,
+        "every sample taken or counted lost"
+    );
+    assert!(received >= N - 10, "{received} of {N}");
+    // One poll a sample, a retry when the next is late, one a period
+    // before the first: a spinning loop would poll thousands of times.
+    assert!(polls <= 4 * N, "{polls} polls for {N} samples");
+    common::clean_up(&prefix);
+}
+
+#[test]
 fn silent_input_wakes_at_every_deadline_without_spinning() {
     // No publisher at all: the loop lives on its alarm alone (the
     // listener's `sem_wait` is bounded by a per-thread POSIX timer).
@@ -201,6 +267,7 @@ fn silent_input_wakes_at_every_deadline_without_spinning() {
         let settings = LoopSettings {
             deadline: Duration::from_millis(5),
             housekeeping: Some(Duration::from_millis(20)),
+            poll_phase: None,
         };
         run_loop(&input, settings, |why| {
             wakes += 1;

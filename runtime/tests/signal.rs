@@ -40,6 +40,7 @@ fn sigterm_ends_the_loop() {
         let settings = LoopSettings {
             deadline: Duration::from_millis(30),
             housekeeping: Some(Duration::from_millis(10)),
+            poll_phase: None,
         };
         let exit = run_loop(&input, settings, |why| {
             if why == WakeReason::Tick {

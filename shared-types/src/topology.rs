@@ -164,6 +164,13 @@ impl ProcessSpec {
         self.chain == Some(Chain::Standby)
     }
 
+    /// `Some(phase)` for a stage that polls its input at `phase` after each
+    /// tick instead of waiting on its listener (the standby's sensor,
+    /// [`STANDBY_POLL_PHASE`]).
+    pub fn input_poll_phase(&self) -> Option<std::time::Duration> {
+        (self.name == SENSOR_B).then_some(STANDBY_POLL_PHASE)
+    }
+
     /// True for the processes on the control path (the hardware and the
     /// stages), whose outage the drives see.
     pub fn on_control_path(&self) -> bool {
@@ -182,9 +189,7 @@ pub fn binary_name(name: &str) -> String {
 /// that fed it only when that one is done with its cycle. On a 2-CPU
 /// machine one CPU for the chain gives by far the lowest latency (waking an
 /// idle CPU costs more than a whole hop on the same one; docs/BENCHMARKS.md).
-/// The standby chain runs on the same CPU below every primary stage, in the
-/// same falling order: it computes only while the whole primary chain
-/// waits, so the primary's latency is the same with it or without it.
+/// The standby chain runs on the other CPU ([`standby`]).
 const fn chain(priority: u8) -> DefaultPlacement {
     DefaultPlacement {
         realtime: true,
@@ -193,6 +198,29 @@ const fn chain(priority: u8) -> DefaultPlacement {
         mlockall: true,
     }
 }
+
+/// The placement of the standby chain: the first CPU, beside the
+/// recorder and the supervisor (which it pre-empts), priorities falling
+/// along its data path below every primary stage. Off the primary's CPU
+/// it leaves the primary's caches alone; its sensor polls `hw/raw`
+/// ([`STANDBY_POLL_PHASE`]) instead of listening, so the hardware's
+/// publish wakes the primary sensor alone, and its commands wake the
+/// drives only while it serves
+/// ([`crate::services::wake_only_flagged`]).
+const fn standby(priority: u8) -> DefaultPlacement {
+    DefaultPlacement {
+        realtime: true,
+        priority,
+        cpus: &[0],
+        mlockall: true,
+    }
+}
+
+/// When the standby's sensor looks for the hardware's sample: this long
+/// after the tick of the newest one plus a period. The hardware publishes
+/// `hw/raw` within a few µs of its tick; the standby's command then comes
+/// a few hundred µs before the drives' failover time.
+pub const STANDBY_POLL_PHASE: std::time::Duration = std::time::Duration::from_micros(50);
 
 /// Every process of the stack, in data-path order (the hardware first),
 /// the recorder last.
@@ -291,7 +319,7 @@ pub const PROCESSES: &[ProcessSpec] = &[
         inputs: &[HW_RAW],
         outputs: &[B_SENSE_SAMPLE, DIAG_STATS],
         start_order: 5,
-        placement: chain(75),
+        placement: standby(75),
     },
     ProcessSpec {
         name: ESTIMATOR_B,
@@ -302,7 +330,7 @@ pub const PROCESSES: &[ProcessSpec] = &[
         inputs: &[B_SENSE_SAMPLE, HW_HEADING],
         outputs: &[B_EST_STATE, DIAG_STATS],
         start_order: 6,
-        placement: chain(74),
+        placement: standby(74),
     },
     ProcessSpec {
         name: CONTROLLER_B,
@@ -313,7 +341,7 @@ pub const PROCESSES: &[ProcessSpec] = &[
         inputs: &[B_EST_STATE, OP_COMMAND, CTRL_TORQUE],
         outputs: &[B_CTRL_TORQUE, B_OP_STATUS, DIAG_STATS],
         start_order: 7,
-        placement: chain(73),
+        placement: standby(73),
     },
     ProcessSpec {
         name: ALLOCATOR_B,
@@ -324,7 +352,7 @@ pub const PROCESSES: &[ProcessSpec] = &[
         inputs: &[B_CTRL_TORQUE],
         outputs: &[B_HW_WINCH_CMD, DIAG_STATS],
         start_order: 8,
-        placement: chain(72),
+        placement: standby(72),
     },
 ];
 
@@ -477,14 +505,14 @@ mod tests {
     }
 
     #[test]
-    fn the_standby_runs_below_every_primary_stage() {
+    fn the_standby_runs_below_every_primary_stage_on_the_other_cpu() {
         let lowest_primary = chain_stages(Chain::Primary)
             .map(|p| p.placement.priority)
             .min()
             .unwrap();
         for p in chain_stages(Chain::Standby) {
             assert!(p.placement.priority < lowest_primary, "{}", p.name);
-            assert_eq!(p.placement.cpus, twin(p).unwrap().placement.cpus);
+            assert_ne!(p.placement.cpus, twin(p).unwrap().placement.cpus);
             assert_eq!(p.binary(), twin(p).unwrap().binary());
         }
     }

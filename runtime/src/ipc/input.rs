@@ -61,6 +61,8 @@ where
     max_per_drain: usize,
     last: Cell<Option<(u32, u64)>>,
     counters: Cell<InputCounters>,
+    /// The largest `origin_ns` received so far (0: none).
+    newest_origin_ns: Cell<u64>,
 }
 
 impl<T> Debug for Input<T>
@@ -99,6 +101,7 @@ where
             max_per_drain: 4 * buffer,
             last: Cell::new(None),
             counters: Cell::new(InputCounters::default()),
+            newest_origin_ns: Cell::new(0),
         }
     }
 
@@ -178,6 +181,10 @@ where
             drop(sample);
             taken += 1;
             c.received += 1;
+            let origin = value.header().origin_ns;
+            if origin > self.newest_origin_ns.get() {
+                self.newest_origin_ns.set(origin);
+            }
             f(&mut c, value);
         }
         if taken == 0 {
@@ -341,6 +348,9 @@ pub trait Wakeable {
     fn wake_listener(&self) -> Option<&Listener<Transport>>;
     /// The service name, for messages.
     fn wake_service(&self) -> &'static str;
+    /// The largest `origin_ns` of the samples received so far (0: none):
+    /// what a phase-polled loop locks its polls to.
+    fn newest_origin_ns(&self) -> u64;
 }
 
 impl<T> Wakeable for Input<T>
@@ -352,5 +362,8 @@ where
     }
     fn wake_service(&self) -> &'static str {
         self.service
+    }
+    fn newest_origin_ns(&self) -> u64 {
+        self.newest_origin_ns.get()
     }
 }

@@ -103,8 +103,9 @@ pub fn wait_connected(ports: &HwPorts) -> Result<bool, ExitError> {
             .cmd_b
             .as_ref()
             .is_none_or(|b| b.number_of_publishers() > 0);
+        // The standby's sensor polls `hw/raw`: one listener either way.
         if subscribers >= chains
-            && listeners >= chains
+            && listeners >= 1
             && publishers > 0
             && notifiers >= chains
             && standby_ready
@@ -120,8 +121,8 @@ pub fn wait_connected(ports: &HwPorts) -> Result<bool, ExitError> {
                 EXIT_NOT_CONNECTED,
                 anyhow::anyhow!(
                     "the chain did not connect within {CONNECT_TIMEOUT:?}: {HW_RAW} has \
-                     {subscribers} subscriber(s) and {listeners} listener(s) (needs {chains} \
-                     each), {HW_WINCH_CMD} has {publishers} publisher(s) and {notifiers} \
+                     {subscribers} subscriber(s) (needs {chains}) and {listeners} listener(s) \
+                     (needs 1), {HW_WINCH_CMD} has {publishers} publisher(s) and {notifiers} \
                      notifier(s) (needs 1 each){}",
                     if standby_ready {
                         String::new()

@@ -80,9 +80,9 @@ pub struct TickCounters {
     /// Commands of the leading chain (the one that serves) of an earlier
     /// cycle that arrived after their own cycle ended.
     pub late_commands: u64,
-    /// The same of the other chain. With the standby below the primary on
-    /// one CPU nearly every standby command is one: the drives find it
-    /// with the next cycle's and compare it with what served its own.
+    /// The same of the other chain: nearly every standby command, as it
+    /// comes after the primary's has served (the drives find it with the
+    /// next cycle's and compare it with what served its own).
     pub late_commands_other_chain: u64,
     /// Ticks that woke at or after the next tick's deadline.
     pub overruns: u64,

@@ -20,10 +20,11 @@
 //!   standby and takes over only when it computes what the serving chain
 //!   computes, so the handback does not jolt the camera.
 //!
-//! The standby runs below every primary stage on the chain's CPU, so its
-//! command comes after the primary's: it can come first only when the
-//! primary chain stopped answering (a dead, hung or degraded stage). Its
-//! commands wake the drives only while it serves
+//! The standby runs below every primary stage on the other CPU and its
+//! sensor polls the hardware's sample 50 µs after the tick, so its command
+//! comes after the primary's: it comes first when the primary chain
+//! stopped answering (a dead, hung or degraded stage) or the host held the
+//! primary's CPU back. Its commands wake the drives only while it serves
 //! (`shared_types::services::wake_only_flagged`): while the primary
 //! leads, a standby command waits in its port until the drives drain it
 //! with the primary's, or at the failover time.

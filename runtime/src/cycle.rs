@@ -9,7 +9,10 @@
 //! called.
 //!
 //! One input per loop: a listener of the stack's [`crate::ipc::Transport`]
-//! has no file descriptor, so no WaitSet can gather several.
+//! has no file descriptor, so no WaitSet can gather several. An input
+//! without a listener is polled at a phase after each tick instead
+//! ([`LoopSettings::poll_phase`], the standby's sensor): the loop sleeps
+//! to its next poll and calls [`WakeReason::Input`] then.
 
 use std::time::Duration;
 

@@ -7,7 +7,7 @@ use std::time::Duration;
 use iceoryx2::prelude::ZeroCopySend;
 use serde::Serialize;
 use shared_types::services::CONTROL_SUBSCRIBER_BUFFER;
-use shared_types::{HasHeader, Ranges, SeqTracker, Validate, FLAG_LAST_CYCLE, PERIOD_NS};
+use shared_types::{HasHeader, Header, Ranges, SeqTracker, Validate, FLAG_LAST_CYCLE, PERIOD_NS};
 
 use crate::clock::{age_ns, monotonic_ns};
 use crate::cycle::{run_loop, Control, CycleError, LoopExit, LoopSettings, WakeReason};
@@ -100,9 +100,17 @@ where
 
 /// What a stage process serves beside its one input and output, on ports
 /// it polls (no listener: the service's publishers never notify it): the
-/// controller's operator channel. Both calls come after the cycle's output
-/// is published, so nothing here adds to the cycle's latency.
+/// controller's operator channel, the estimator's heading.
+///
+/// The chain's priorities fall along it, so the next stage runs only once
+/// this one blocks: whatever `after_cycle` does is on the cycle's path
+/// (keep it to a poll of a port that is mostly empty), and so is
+/// `before_step`, which should do its work only when the sample it is given
+/// needs it.
 pub trait Sidecar<S> {
+    /// Before each step, with the header of the sample it steps on (after
+    /// its input age is recorded: the time counts as the stage's compute).
+    fn before_step(&mut self, _stage: &mut S, _input: &Header, _now_ns: u64) {}
     /// After each cycle's output is published.
     fn after_cycle(&mut self, _stage: &mut S, _now_ns: u64) {}
     /// On the 10 Hz housekeeping tick (also while the input is silent).
@@ -159,15 +167,20 @@ where
         ..LoopSettings::new(Duration::from_nanos(SILENCE_PERIODS * PERIOD_NS))
     };
     let exit = run_loop(&input, settings, |reason| {
-        let c = stage_loop.on_wake(reason);
         match reason {
-            WakeReason::Input if stage_loop.stepped => {
-                side.after_cycle(stage_loop.stage, monotonic_ns());
+            WakeReason::Input => {
+                stage_loop.on_input(|stage, h, now| side.before_step(stage, h, now));
+                if stage_loop.stepped {
+                    side.after_cycle(stage_loop.stage, monotonic_ns());
+                }
             }
-            WakeReason::Tick => side.on_tick(stage_loop.stage, monotonic_ns()),
-            _ => {}
+            WakeReason::Deadline => stage_loop.on_silence(),
+            WakeReason::Tick => {
+                stage_loop.on_tick();
+                side.on_tick(stage_loop.stage, monotonic_ns());
+            }
         }
-        c
+        Control::Continue
     });
 
     stage_loop.finish(proc, exit, own_counters)?;
@@ -287,23 +300,14 @@ where
         })
     }
 
-    /// [`run_loop`]'s callback: one wake, whatever its reason.
-    fn on_wake(&mut self, reason: WakeReason) -> Control {
-        match reason {
-            WakeReason::Input => self.on_input(),
-            WakeReason::Deadline => self.on_silence(),
-            WakeReason::Tick => self.on_tick(),
-        }
-        Control::Continue
-    }
-
-    /// The input was notified: drain it, step on the newest valid sample,
-    /// publish the output stamped and record the timing.
-    fn on_input(&mut self) {
+    /// The input was notified: drain it, step on the newest valid sample
+    /// (`before` first, with its header), publish the output stamped and
+    /// record the timing.
+    fn on_input(&mut self, before: impl FnOnce(&mut S, &Header, u64)) {
         let t_wake = monotonic_ns();
         self.stepped = false;
         if let Some(sample) = self.drain(t_wake) {
-            self.step_and_publish(&sample);
+            self.step_and_publish(&sample, before);
             self.stepped = true;
         }
     }
@@ -352,7 +356,7 @@ where
 
     /// One cycle on a valid `sample`: input age, `step`, compute time,
     /// the stamped publication, output age and deadline miss.
-    fn step_and_publish(&mut self, sample: &In) {
+    fn step_and_publish(&mut self, sample: &In, before: impl FnOnce(&mut S, &Header, u64)) {
         let now = monotonic_ns();
         self.live = true;
         self.ended |= sample.header().flags & FLAG_LAST_CYCLE != 0;
@@ -361,6 +365,7 @@ where
             StageTimers::INPUT_AGE,
             age_ns(now, sample.header().origin_ns),
         );
+        before(self.stage, sample.header(), now);
         let out = (self.step)(self.stage, sample, now);
         let t_out = monotonic_ns();
         let compute = t_out.saturating_sub(now);

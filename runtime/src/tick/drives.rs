@@ -8,6 +8,8 @@ use shared_types::{WinchCmd, PERIOD_NS};
 
 use super::{vote, ClockHists, TickCounters};
 use crate::clock::{age_ns, monotonic_ns};
+use crate::ipc::Input;
+use crate::process::RateLimited;
 use crate::timing::StageTimers;
 
 /// The drives while they serve cycle `k` (ticked at `t_k`): the hardware,
@@ -90,6 +92,24 @@ impl<H: Hardware> Drives<'_, H> {
             }
         }
         true
+    }
+
+    /// Every command queued on `chain`'s port `input`, oldest first,
+    /// through [`Self::take`]; a receive error counted and warned of (at
+    /// most once per second).
+    pub(super) fn take_queued(
+        &mut self,
+        chain: Chain,
+        input: &Input<WinchCmd>,
+        past_failover: bool,
+        io_warn: &mut RateLimited,
+    ) {
+        if let Err(e) = input.drain_each(|cmd| self.take(chain, cmd, past_failover)) {
+            self.c.receive_errors += 1;
+            if let Some(n) = io_warn.hit(monotonic_ns()) {
+                tracing::warn!(count = n, "receive failed: {e}");
+            }
+        }
     }
 
     /// Applies `cmd` of `chain`: it serves cycle `k`; its end-to-end

@@ -22,7 +22,10 @@
 //!    rounding; the standby's commands notify the same listener while the
 //!    standby serves, `shared_types::services::wake_only_flagged`); every
 //!    queued command is offered to the drives ([`Hardware::write`]), which
-//!    refuse the broken and foreign ones (counted per reason). A command
+//!    refuse the broken and foreign ones (counted per reason). The first
+//!    look, right after the publish, is at the leading chain's port alone:
+//!    the other chain's command there is of the cycle before, and is
+//!    compared once this cycle is served, off the sensor's path. A command
 //!    arriving at `t_a` is applied at scenario time `k·1 ms + (t_a − t_k)`;
 //!    for cycle `k` its end-to-end latency `t_a − origin_ns` is recorded, a
 //!    deadline miss counted when it exceeds the deadline; no command for
@@ -273,7 +276,23 @@ impl<H: Hardware> TickLoop<'_, H> {
                 self.serve_phase(k, t_k, t_next, true);
             }
         }
+        if self.vote.is_done() && self.vote.standby() {
+            // The other chain's commands that came meanwhile (its command
+            // of the cycle before, mostly), compared now that the cycle
+            // is served: off the serving chain's path.
+            self.drain_other(k, t_k);
+        }
         self.vote.is_done()
+    }
+
+    /// Takes the queued commands of the chain that does not lead, each
+    /// compared with what served its cycle.
+    fn drain_other(&mut self, k: u64, t_k: u64) {
+        let other = self.vote.lead().other();
+        let (mut d, ports, io_warn) = self.drives(k, t_k);
+        if let Some(input) = ports.of(other) {
+            d.take_queued(other, input, false, io_warn);
+        }
     }
 
     /// What the drives work with while they serve cycle `k`, beside the
@@ -298,24 +317,24 @@ impl<H: Hardware> TickLoop<'_, H> {
         let (mut d, ports, io_warn) = self.drives(k, t_k);
         // One listener for both chains (`shared_types::services::wake_service`).
         let listener = ports.cmd.listener();
-        let inputs = [
-            (Chain::Primary, Some(&ports.cmd)),
-            (Chain::Standby, ports.cmd_b.as_ref()),
-        ];
+        // The first drain, right after `hw/raw` went out, takes the
+        // leader's port alone: the other chain's command there is of the
+        // cycle before (compared after this one is served, off the
+        // sensor's path). Past the failover time, and after any wake, both.
+        let mut leader_only = !past_failover && d.vote.standby();
         let end = serve_on_until(listener, until, || {
             // Every queued command in order, the primary's first: each is
             // checked against its chain's stream (broken and foreign ones
             // refused), and the vote says which one serves the cycle.
-            for (chain, input) in inputs {
-                let Some(input) = input else { continue };
-                let drained = input.drain_each(|cmd| d.take(chain, cmd, past_failover));
-                if let Err(e) = drained {
-                    d.c.receive_errors += 1;
-                    if let Some(n) = io_warn.hit(monotonic_ns()) {
-                        tracing::warn!(count = n, "receive failed: {e}");
-                    }
+            for chain in Chain::BOTH {
+                if leader_only && chain != d.vote.lead() {
+                    continue;
+                }
+                if let Some(input) = ports.of(chain) {
+                    d.take_queued(chain, input, past_failover, io_warn);
                 }
             }
+            leader_only = false;
             // A leader that answered degraded hands the cycle over at once.
             d.apply_due(past_failover);
             d.vote.is_done()

@@ -6,6 +6,7 @@ use std::time::Duration;
 use shared_types::services::{
     B_HW_WINCH_CMD, HW_HEADING, HW_RAW, HW_STATE, HW_TRUTH, HW_WINCH_CMD,
 };
+use shared_types::topology::Chain;
 use shared_types::{HeadingSample, PlantSnapshot, RawHw, Truth, WinchCmd};
 
 use super::CONNECT_TIMEOUT;
@@ -48,6 +49,14 @@ impl HwPorts {
             state: None,
             stats: None,
         })
+    }
+
+    /// The command port of `chain` (the standby's only with the standby).
+    pub fn of(&self, chain: Chain) -> Option<&Input<WinchCmd>> {
+        match chain {
+            Chain::Primary => Some(&self.cmd),
+            Chain::Standby => self.cmd_b.as_ref(),
+        }
     }
 
     /// Every port of the hardware process `proc`; the standby's command

@@ -27,7 +27,9 @@
 //! primary's CPU back. Its commands wake the drives only while it serves
 //! (`shared_types::services::wake_only_flagged`): while the primary
 //! leads, a standby command waits in its port until the drives drain it
-//! with the primary's, or at the failover time.
+//! at the primary's wake, at the failover time, or once the cycle is served
+//! (the standby's command of the cycle before, compared with the command
+//! that served that cycle).
 
 use serde::Serialize;
 use shared_types::topology::{Chain, RedundancyConfig};

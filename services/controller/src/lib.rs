@@ -208,7 +208,14 @@ impl ControllerStage {
     /// Whether the other chain's command acted in the cycle before `est`
     /// (its `FLAG_STANDBY_SERVES`): this law then tracks.
     fn tracks(&self, est: &EstState) -> bool {
-        (est.header.flags & FLAG_STANDBY_SERVES != 0) != self.standby
+        self.tracks_after(&est.header)
+    }
+
+    /// Whether a step on the estimate of `header` tracks the other chain
+    /// (the process then reads the other's surfaces first,
+    /// [`Self::observe_peer`]; the chain that acts does not need them).
+    pub fn tracks_after(&self, header: &Header) -> bool {
+        (header.flags & FLAG_STANDBY_SERVES != 0) != self.standby
     }
 
     /// One control step on the estimate `est`, at `now_ns`.

@@ -22,7 +22,7 @@ use runtime::stage::{run_stage_with, Sidecar};
 use serde::Deserialize;
 use shared_types::services::{OP_COMMAND, OP_COMMAND_BUFFER, OP_STATUS};
 use shared_types::topology::{self, RedundancyConfig};
-use shared_types::{EstState, OpCommand, OpStatus, TorqueCmd};
+use shared_types::{EstState, Header, OpCommand, OpStatus, TorqueCmd};
 
 /// The launch-file sections this process needs.
 #[derive(Deserialize)]
@@ -70,6 +70,24 @@ impl Operator {
 }
 
 impl Sidecar<ControllerStage> for Operator {
+    /// The other chain's newest torque, read only when this step tracks it
+    /// (the acting chain's path has no read of the other CPU's lines).
+    fn before_step(&mut self, stage: &mut ControllerStage, input: &Header, now_ns: u64) {
+        let Some(peer) = &self.peer else { return };
+        if !stage.tracks_after(input) {
+            return;
+        }
+        match peer.drain_latest() {
+            Ok(Some(cmd)) => stage.observe_peer(&cmd),
+            Ok(None) => {}
+            Err(e) => {
+                if let Some(n) = self.warn.hit(now_ns) {
+                    tracing::warn!(count = n, "the other chain's torque: receive failed: {e}");
+                }
+            }
+        }
+    }
+
     fn after_cycle(&mut self, stage: &mut ControllerStage, now_ns: u64) {
         let mut answers: [Option<OpStatus>; OP_COMMAND_BUFFER] = [None; OP_COMMAND_BUFFER];
         let mut n = 0;
@@ -102,17 +120,6 @@ impl Sidecar<ControllerStage> for Operator {
         if let Err(e) = taken {
             if let Some(n) = self.warn.hit(now_ns) {
                 tracing::warn!(count = n, "op/command receive failed: {e}");
-            }
-        }
-        if let Some(peer) = &self.peer {
-            match peer.drain_latest() {
-                Ok(Some(cmd)) => stage.observe_peer(&cmd),
-                Ok(None) => {}
-                Err(e) => {
-                    if let Some(n) = self.warn.hit(now_ns) {
-                        tracing::warn!(count = n, "the other chain's torque: receive failed: {e}");
-                    }
-                }
             }
         }
     }

@@ -156,6 +156,9 @@ fn bad_overrides_are_refused_with_the_key_named() {
     );
     refused(&["sim", "--set", "noequals"], "noequals");
     refused(&["sim", "--duration", "-1"], "run.duration_s");
+    // bench: rounds of a comparison that is not asked for, or out of range
+    refused(&["bench", "--cycles", "2000", "--rounds", "3"], "--rounds");
+    refused(&["bench", "--compare-standby", "--rounds", "0"], "--rounds");
 }
 
 #[test]

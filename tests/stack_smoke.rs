@@ -240,3 +240,74 @@ fn the_chain_floor_passes_every_cycle_through_five_processes() {
         .collect();
     assert!(left.is_empty(), "{left:?}");
 }
+
+/// `stillwater bench --compare-standby --rounds 3` (short runs): the
+/// stack without the standby and with it, three times each in turns
+/// (A B, B A, A B), every run kept in its own directory, and the cost set
+/// against the noise; nothing of the test's prefixes left in /dev/shm.
+#[test]
+fn the_bench_compares_the_standby_in_rounds_taken_in_turns() {
+    let out = fresh_dir("bench-rounds");
+    let cfg = launch_config::LaunchConfig::default();
+    assert!(!cfg.redundancy.standby, "the main run is the one without");
+    let opts = launch_bench::BenchOpts {
+        cycles: 1000,
+        placement: launch_bench::Placement::Auto,
+        no_rt: false,
+        out: out.clone(),
+        bin_dir: Some(stillwater_tests::bin_dir()),
+        compare_recording: false,
+        compare_standby: true,
+        rounds: 3,
+    };
+    let r = launch_bench::run(&cfg, &opts).expect("the bench runs");
+    assert_eq!(r.stack_exit_code, 0, "{:?}", r.warnings);
+    let ab = &r.standby.as_ref().expect("the standby's comparison").rounds;
+    let order: Vec<(u32, bool, &str)> = ab
+        .runs
+        .iter()
+        .map(|x| (x.round, x.with, x.dir.as_str()))
+        .collect();
+    assert_eq!(
+        order,
+        [
+            (1, false, "stack"),
+            (1, true, "stack-standby"),
+            (2, true, "stack-standby-r2"),
+            (2, false, "stack-r2"),
+            (3, false, "stack-r3"),
+            (3, true, "stack-standby-r3"),
+        ]
+    );
+    for x in &ab.runs {
+        let report = stillwater_tests::json(&out.join(&x.dir).join("report.json"));
+        assert_eq!(
+            report["redundancy"]["standby"], x.with,
+            "{}: {report}",
+            x.dir
+        );
+        let e2e = x.e2e_us.unwrap_or_else(|| panic!("{}: no e2e", x.dir));
+        assert!(e2e.p50 > 0.0 && e2e.p99 >= e2e.p50, "{}: {e2e:?}", x.dir);
+    }
+    let (cost, noise) = (ab.cost_us.unwrap(), ab.noise_us.unwrap());
+    assert!(noise.p50 >= 0.0 && noise.p99 >= 0.0, "{noise:?}");
+    assert_eq!(
+        ab.within_noise_p50,
+        Some(cost.p50.abs() <= noise.p50),
+        "{ab:?}"
+    );
+    let json = stillwater_tests::json(&out.join("bench.json"));
+    assert_eq!(
+        json["standby"]["rounds"]["runs"].as_array().map(Vec::len),
+        Some(6)
+    );
+    let stem = format!("sw{}_", std::process::id());
+    let left: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&stem))
+        .collect();
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
+    let _ = std::fs::remove_dir_all(&out);
+}

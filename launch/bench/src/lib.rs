@@ -28,6 +28,7 @@ use launch_config::LaunchConfig;
 use launch_report::{plots, report};
 use launch_supervisor as supervisor;
 
+pub mod ab;
 pub mod baselines;
 pub mod futex;
 pub mod machine;
@@ -64,6 +65,9 @@ pub struct BenchOpts {
     /// Run the stack a second time with the standby chain switched the
     /// other way, and compare (`standby` in bench.json).
     pub compare_standby: bool,
+    /// Rounds of each comparison (1: the main run and one the other way;
+    /// more: both again, in turns, and the noise, [`ab`]).
+    pub rounds: u32,
 }
 
 fn bins(opts: &BenchOpts) -> anyhow::Result<PathBuf> {
@@ -158,9 +162,8 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
         Some(compare_recording(
             &cfg,
             &bins,
-            &out,
-            &stack_dir,
-            e2e,
+            (&out, opts.rounds),
+            (&stack_dir, &outcome.report),
             &mut warnings,
         )?)
     } else {
@@ -170,7 +173,7 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
         Some(compare_standby(
             &cfg,
             &bins,
-            &out,
+            (&out, opts.rounds),
             (&stack_dir, &outcome.report),
             &mut warnings,
         )?)
@@ -228,13 +231,13 @@ fn recorder_cpu_share(dir: &Path) -> Option<f64> {
 }
 
 /// The stack once more, its recorder writing no `run.mcap`: the e2e
-/// latency and the recorder's CPU with the recording and without.
+/// latency and the recorder's CPU with the recording and without; with
+/// `rounds` > 1 both again in turns, and the noise ([`ab`]).
 fn compare_recording(
     cfg: &LaunchConfig,
     bins: &Path,
-    out: &Path,
-    stack_dir: &Path,
-    e2e_on: Option<runtime::timing::Summary>,
+    (out, rounds): (&Path, u32),
+    (stack_dir, main): (&Path, &report::Report),
     warnings: &mut Vec<String>,
 ) -> anyhow::Result<result::RecordingAb> {
     let mut off = cfg.clone();
@@ -250,14 +253,54 @@ fn compare_recording(
         .filter_map(|p| std::fs::metadata(p).ok())
         .map(|m| m.len())
         .sum();
+    let main_side = ab::Side {
+        cfg,
+        with: true,
+        dir_name: "stack",
+    };
+    let other_side = ab::Side {
+        cfg: &off,
+        with: false,
+        dir_name: "stack-no-mcap",
+    };
+    let rounds = ab_rounds(
+        (&main_side, stack_dir, main),
+        (&other_side, &dir, &outcome.report),
+        (out, rounds),
+        bins,
+        warnings,
+    )?;
     Ok(result::RecordingAb {
-        e2e_on_us: e2e_on,
+        e2e_on_us: main.e2e_latency_us,
         e2e_off_us: outcome.report.e2e_latency_us,
         recorder_cpu_on: recorder_cpu_share(stack_dir),
         recorder_cpu_off: recorder_cpu_share(&dir),
         mcap_bytes,
         deadline_misses_off: outcome.report.deadline_misses,
+        rounds,
     })
+}
+
+/// Round 1 of an A/B (the main run and the other, made already) and the
+/// further rounds up to `rounds`, with their figures ([`ab`]).
+fn ab_rounds(
+    (main, main_dir, main_report): (&ab::Side, &Path, &report::Report),
+    (other, other_dir, other_report): (&ab::Side, &Path, &report::Report),
+    (out, rounds): (&Path, u32),
+    bins: &Path,
+    warnings: &mut Vec<String>,
+) -> anyhow::Result<ab::AbRounds> {
+    let mut runs = vec![
+        ab::first_run(main, out, main_dir, main_report),
+        ab::first_run(other, out, other_dir, other_report),
+    ];
+    runs.extend(ab::further_rounds(main, other, rounds, out, |cfg, dir| {
+        let tag = dir
+            .file_name()
+            .map_or(String::new(), |n| n.to_string_lossy().into_owned());
+        Ok(run_again(cfg, bins, dir, &tag, warnings)?.report)
+    })?);
+    Ok(ab::AbRounds::of(rounds.max(1), runs))
 }
 
 /// A further stack run of `cfg` into `dir` (no plots), its warnings
@@ -289,11 +332,11 @@ fn run_again(
 
 /// The stack once more with `[redundancy] standby` the other way: the
 /// e2e latency, deadline misses and CPU shares with the standby chain and
-/// without.
+/// without; with `rounds` > 1 both again in turns, and the noise ([`ab`]).
 fn compare_standby(
     cfg: &LaunchConfig,
     bins: &Path,
-    out: &Path,
+    (out, rounds): (&Path, u32),
     (main_dir, main): (&Path, &report::Report),
     warnings: &mut Vec<String>,
 ) -> anyhow::Result<result::StandbyAb> {
@@ -319,6 +362,26 @@ fn compare_standby(
         "no-standby run"
     };
     let outcome = run_again(&other, bins, &dir, tag, warnings)?;
+    let other_name = dir
+        .file_name()
+        .map_or(String::new(), |n| n.to_string_lossy().into_owned());
+    let main_side = ab::Side {
+        cfg,
+        with: cfg.redundancy.standby,
+        dir_name: "stack",
+    };
+    let other_side = ab::Side {
+        cfg: &other,
+        with: other.redundancy.standby,
+        dir_name: &other_name,
+    };
+    let rounds = ab_rounds(
+        (&main_side, main_dir, main),
+        (&other_side, &dir, &outcome.report),
+        (out, rounds),
+        bins,
+        warnings,
+    )?;
     let (on, on_dir, off, off_dir) = if cfg.redundancy.standby {
         (main, main_dir, &outcome.report, dir.as_path())
     } else {
@@ -340,6 +403,7 @@ fn compare_standby(
         cpu_share_off: result::cpu_shares(off_dir),
         cpu_share_on,
         standby_cpu_share,
+        rounds,
     })
 }
 

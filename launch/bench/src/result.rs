@@ -115,6 +115,8 @@ pub struct RecordingAb {
     pub mcap_bytes: u64,
     /// Deadline misses of the run without it (the main run's are above).
     pub deadline_misses_off: u64,
+    /// Every round's e2e, the cost and the noise (`--rounds`).
+    pub rounds: crate::ab::AbRounds,
 }
 
 /// The stack with the standby chain and without, in one sitting: what the
@@ -138,6 +140,8 @@ pub struct StandbyAb {
     pub cpu_share_on: BTreeMap<String, f64>,
     /// The standby stages' shares summed: what the standby chain costs.
     pub standby_cpu_share: f64,
+    /// Every round's e2e, the cost and the noise (`--rounds`).
+    pub rounds: crate::ab::AbRounds,
 }
 
 /// Each process's `cpu_s / wall_s` from its counters in `dir`.
@@ -264,6 +268,7 @@ pub fn table(r: &BenchResult) -> String {
             pct(a.recorder_cpu_off),
             a.mcap_bytes as f64 / 1e6
         );
+        ab_line(&a.rounds, "the recording", &mut s);
     }
     if let Some(b) = &r.standby {
         let chain = |m: &BTreeMap<String, f64>| -> f64 { m.values().sum::<f64>() * 100.0 };
@@ -280,12 +285,41 @@ pub fn table(r: &BenchResult) -> String {
             chain(&b.cpu_share_on),
             b.standby_cpu_share * 100.0
         );
+        ab_line(&b.rounds, "the standby", &mut s);
     }
     stages_and_memory(r, &mut s);
     for w in &r.warnings {
         let _ = writeln!(s, "  WARNING: {w}");
     }
     s
+}
+
+/// The line of an A/B's rounds in [`table`] (none for one round).
+fn ab_line(r: &crate::ab::AbRounds, what: &str, s: &mut String) {
+    use std::fmt::Write as _;
+    if r.rounds < 2 {
+        return;
+    }
+    let p = |v: Option<crate::ab::P50P99>| {
+        v.map_or("-".to_string(), |x| {
+            format!("p50 {:+.1} p99 {:+.1}", x.p50, x.p99)
+        })
+    };
+    let yes = |v: Option<bool>| match v {
+        Some(true) => "yes",
+        Some(false) => "no",
+        None => "-",
+    };
+    let _ = writeln!(
+        s,
+        "    {} rounds: {what} costs {} µs (medians, with − without); the noise (one \
+         configuration's spread) {} µs; within the noise: p50 {}, p99 {}",
+        r.rounds,
+        p(r.cost_us),
+        p(r.noise_us).replace('+', ""),
+        yes(r.within_noise_p50),
+        yes(r.within_noise_p99)
+    );
 }
 
 /// The per-stage, memory and RT lines of [`table`].

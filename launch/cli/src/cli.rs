@@ -193,6 +193,12 @@ pub struct BenchArgs {
     /// the standby chain and without.
     #[arg(long)]
     pub compare_standby: bool,
+    /// With --compare-recording or --compare-standby: run each side N
+    /// times, in turns (A B, B A, A B, ...), and set the cost (the
+    /// difference of the medians) against the noise (the spread of one
+    /// side's runs) in bench.json's `rounds`.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=20))]
+    pub rounds: u32,
 }
 
 #[derive(Debug, Args)]
@@ -418,6 +424,10 @@ pub fn cmd_bench(a: &BenchArgs) -> anyhow::Result<i32> {
         eprintln!("stillwater: --cycles must be at least 1000");
         return Ok(2);
     }
+    if a.rounds > 1 && !(a.compare_recording || a.compare_standby) {
+        eprintln!("stillwater: --rounds needs --compare-recording or --compare-standby");
+        return Ok(2);
+    }
     let opts = launch_bench::BenchOpts {
         cycles: a.cycles,
         placement: a.placement,
@@ -426,6 +436,7 @@ pub fn cmd_bench(a: &BenchArgs) -> anyhow::Result<i32> {
         bin_dir: None,
         compare_recording: a.compare_recording,
         compare_standby: a.compare_standby,
+        rounds: a.rounds,
     };
     let r = launch_bench::run(&cfg, &opts)?;
     print!("{}", launch_bench::table(&r));

@@ -286,6 +286,17 @@ fn the_bench_compares_the_standby_in_rounds_taken_in_turns() {
             "{}: {report}",
             x.dir
         );
+        // With the standby, each chain's own commands are timed apart from
+        // the served ones; the A/B compares the primary's.
+        let h = stillwater_tests::json(&out.join(&x.dir).join("sim-hardware.hist.json"));
+        for chain in ["e2e_primary", "e2e_standby"] {
+            let n = h[chain]["count"].as_u64();
+            assert_eq!(n.is_some_and(|n| n > 0), x.with, "{}: {chain}: {h}", x.dir);
+        }
+        if x.with {
+            let p50 = h["e2e_primary"]["p50"].as_f64().unwrap();
+            assert_eq!(x.e2e_us.map(|e| e.p50), Some(p50), "{}", x.dir);
+        }
         let e2e = x.e2e_us.unwrap_or_else(|| panic!("{}: no e2e", x.dir));
         assert!(e2e.p50 > 0.0 && e2e.p99 >= e2e.p50, "{}: {e2e:?}", x.dir);
     }

@@ -151,13 +151,22 @@ pub struct Side<'a> {
     pub dir_name: &'a str,
 }
 
-/// The run of round 1 on `side`, already made into `dir`.
-pub fn first_run(side: &Side, out: &Path, dir: &Path, report: &Report) -> AbRun {
+/// The e2e figure an A/B compares, of a run's directory and report.
+pub type Figure<'a> = &'a dyn Fn(&Path, &Report) -> Option<Summary>;
+
+/// A run of `side` in `round`, made into `dir`.
+pub fn ab_run(
+    round: u32,
+    side: &Side,
+    (out, dir): (&Path, &Path),
+    report: &Report,
+    figure: Figure,
+) -> AbRun {
     AbRun {
-        round: 1,
+        round,
         with: side.with,
         dir: relative(out, dir),
-        e2e_us: report.e2e_latency_us.map(P50P99::from),
+        e2e_us: figure(dir, report).map(P50P99::from),
         deadline_misses: report.deadline_misses,
     }
 }
@@ -165,10 +174,10 @@ pub fn first_run(side: &Side, out: &Path, dir: &Path, report: &Report) -> AbRun 
 /// Rounds `2..=rounds` of `main` and `other` (module docs for the order),
 /// each run by `run(cfg, dir)` into `out/NAME-rR`.
 pub fn further_rounds(
-    main: &Side,
-    other: &Side,
+    (main, other): (&Side, &Side),
     rounds: u32,
     out: &Path,
+    figure: Figure,
     mut run: impl FnMut(&LaunchConfig, &Path) -> anyhow::Result<Report>,
 ) -> anyhow::Result<Vec<AbRun>> {
     let mut runs = Vec::new();
@@ -186,13 +195,7 @@ pub fn further_rounds(
                 dir.display()
             );
             let report = run(side.cfg, &dir)?;
-            runs.push(AbRun {
-                round,
-                with: side.with,
-                dir: relative(out, &dir),
-                e2e_us: report.e2e_latency_us.map(P50P99::from),
-                deadline_misses: report.deadline_misses,
-            });
+            runs.push(ab_run(round, side, (out, &dir), &report, figure));
         }
     }
     Ok(runs)

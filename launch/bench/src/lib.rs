@@ -266,7 +266,7 @@ fn compare_recording(
     let rounds = ab_rounds(
         (&main_side, stack_dir, main),
         (&other_side, &dir, &outcome.report),
-        (out, rounds),
+        (out, rounds, &served_e2e),
         bins,
         warnings,
     )?;
@@ -282,25 +282,43 @@ fn compare_recording(
 }
 
 /// Round 1 of an A/B (the main run and the other, made already) and the
-/// further rounds up to `rounds`, with their figures ([`ab`]).
+/// further rounds up to `rounds`, with their `figure` ([`ab`]).
 fn ab_rounds(
     (main, main_dir, main_report): (&ab::Side, &Path, &report::Report),
     (other, other_dir, other_report): (&ab::Side, &Path, &report::Report),
-    (out, rounds): (&Path, u32),
+    (out, rounds, figure): (&Path, u32, ab::Figure),
     bins: &Path,
     warnings: &mut Vec<String>,
 ) -> anyhow::Result<ab::AbRounds> {
     let mut runs = vec![
-        ab::first_run(main, out, main_dir, main_report),
-        ab::first_run(other, out, other_dir, other_report),
+        ab::ab_run(1, main, (out, main_dir), main_report, figure),
+        ab::ab_run(1, other, (out, other_dir), other_report, figure),
     ];
-    runs.extend(ab::further_rounds(main, other, rounds, out, |cfg, dir| {
-        let tag = dir
-            .file_name()
-            .map_or(String::new(), |n| n.to_string_lossy().into_owned());
-        Ok(run_again(cfg, bins, dir, &tag, warnings)?.report)
-    })?);
+    runs.extend(ab::further_rounds(
+        (main, other),
+        rounds,
+        out,
+        figure,
+        |cfg, dir| {
+            let tag = dir
+                .file_name()
+                .map_or(String::new(), |n| n.to_string_lossy().into_owned());
+            Ok(run_again(cfg, bins, dir, &tag, warnings)?.report)
+        },
+    )?);
     Ok(ab::AbRounds::of(rounds.max(1), runs))
+}
+
+/// The served command's e2e latency (`e2e_latency`: the recording's A/B).
+fn served_e2e(_: &Path, r: &report::Report) -> Option<runtime::timing::Summary> {
+    r.e2e_latency_us
+}
+
+/// The primary chain's own e2e latency: `e2e_primary` with the standby
+/// on (its commands whether they served or not), `e2e_latency` without
+/// (every one of its commands in time serves).
+fn primary_e2e(dir: &Path, r: &report::Report) -> Option<runtime::timing::Summary> {
+    hist(dir, "sim-hardware", "e2e_primary").or(r.e2e_latency_us)
 }
 
 /// A further stack run of `cfg` into `dir` (no plots), its warnings
@@ -378,7 +396,7 @@ fn compare_standby(
     let rounds = ab_rounds(
         (&main_side, main_dir, main),
         (&other_side, &dir, &outcome.report),
-        (out, rounds),
+        (out, rounds, &primary_e2e),
         bins,
         warnings,
     )?;
@@ -395,8 +413,9 @@ fn compare_standby(
         .sum();
     Ok(result::StandbyAb {
         main_run_standby: cfg.redundancy.standby,
-        e2e_off_us: off.e2e_latency_us,
-        e2e_on_us: on.e2e_latency_us,
+        e2e_off_us: primary_e2e(off_dir, off),
+        e2e_on_us: primary_e2e(on_dir, on),
+        e2e_served_on_us: on.e2e_latency_us,
         standby_served: on.redundancy["served_by"][1].as_u64(),
         deadline_misses_off: off.deadline_misses,
         deadline_misses_on: on.deadline_misses,

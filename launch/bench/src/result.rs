@@ -126,10 +126,15 @@ pub struct StandbyAb {
     /// Whether the main stack run had the standby on (the other run has
     /// the opposite).
     pub main_run_standby: bool,
-    /// e2e latency (tick to the applied command) without the standby.
+    /// The primary chain's e2e latency (tick to its command at the drives)
+    /// without the standby.
     pub e2e_off_us: Option<Summary>,
-    /// The same with it on: the primary's command, as long as it serves.
+    /// The same with it on (`e2e_primary`: every primary command of its
+    /// cycle, whether it served or the standby's did).
     pub e2e_on_us: Option<Summary>,
+    /// With it on, the e2e of the command that served each cycle, of
+    /// either chain (`e2e_latency`: what the drives applied).
+    pub e2e_served_on_us: Option<Summary>,
     /// Cycles the standby's command was applied (the primary's late or missing).
     pub standby_served: Option<u64>,
     pub deadline_misses_off: u64,
@@ -274,10 +279,12 @@ pub fn table(r: &BenchResult) -> String {
         let chain = |m: &BTreeMap<String, f64>| -> f64 { m.values().sum::<f64>() * 100.0 };
         let _ = writeln!(
             s,
-            "  standby chain: stack e2e without {} µs, with {} µs (standby served {} cycles); \
-             deadline misses {} / {}; CPU of all processes {:.1}% / {:.1}% of one CPU, the standby's stages {:.1}%",
+            "  standby chain: the primary chain's e2e without {} µs, with {} µs (the served \
+             command's {} µs, the standby's in {} cycles); deadline misses {} / {}; CPU of all \
+             processes {:.1}% / {:.1}% of one CPU, the standby's stages {:.1}%",
             e(b.e2e_off_us),
             e(b.e2e_on_us),
+            e(b.e2e_served_on_us),
             b.standby_served.map_or("-".into(), |n| n.to_string()),
             b.deadline_misses_off,
             b.deadline_misses_on,

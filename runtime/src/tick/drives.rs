@@ -68,6 +68,9 @@ impl<H: Hardware> Drives<'_, H> {
         }
         self.timers.record(StageTimers::INPUT_AGE, age);
         if cmd.header.cycle == self.k {
+            if let Some(by_chain) = self.hists.by_chain {
+                self.timers.record(by_chain[chain.index()], age);
+            }
             match self.vote.offer(chain, past_failover) {
                 vote::Offer::Apply => self.serve(chain, &cmd, at),
                 vote::Offer::Hold => self.vote.hold(chain, cmd),

@@ -131,21 +131,39 @@ pub struct TickCounters {
     pub redundancy: Option<vote::RedundancyCounters>,
 }
 
-/// The two histograms of the clock beside the standard four.
+/// The histograms of the clock beside the standard four.
 #[derive(Debug, Clone, Copy)]
 pub struct ClockHists {
     /// `tick_jitter`: actual minus ideal wake-up.
     pub jitter: HistId,
-    /// `e2e_latency`: `origin_ns` of a sample to the arrival of its command.
+    /// `e2e_latency`: `origin_ns` of a sample to the arrival of the command
+    /// that served its cycle, of either chain (what the drives applied).
     pub e2e: HistId,
+    /// With the standby chain, `e2e_primary` and `e2e_standby`: the same
+    /// for each chain's own valid command of the cycle, whether it served
+    /// or not (the primary's latency with the standby on is this, not
+    /// `e2e_latency`, which holds the standby's too when it serves).
+    pub by_chain: Option<[HistId; 2]>,
 }
 
 impl ClockHists {
-    /// Adds `tick_jitter` and `e2e_latency` to `timers`.
-    pub fn add(timers: &mut StageTimers) -> Result<Self, crate::timing::TimingError> {
+    /// Adds `tick_jitter` and `e2e_latency` to `timers`, and with
+    /// `standby` `e2e_primary` and `e2e_standby`.
+    pub fn add(
+        timers: &mut StageTimers,
+        standby: bool,
+    ) -> Result<Self, crate::timing::TimingError> {
+        let jitter = timers.add("tick_jitter")?;
+        let e2e = timers.add("e2e_latency")?;
+        let by_chain = if standby {
+            Some([timers.add("e2e_primary")?, timers.add("e2e_standby")?])
+        } else {
+            None
+        };
         Ok(ClockHists {
-            jitter: timers.add("tick_jitter")?,
-            e2e: timers.add("e2e_latency")?,
+            jitter,
+            e2e,
+            by_chain,
         })
     }
 }
@@ -429,7 +447,8 @@ pub fn read_resume(path: &Path, cycles: u64) -> Result<PlantSnapshot, ExitError>
 /// real-time settings, every port, `NAME.ready`, the wait for the chain,
 /// `cycles` ticks (from the cycle after the snapshot when resumed), the
 /// safe state, then the histograms (the standard four, `tick_jitter`,
-/// `e2e_latency`) and `NAME.counters.json`.
+/// `e2e_latency`, with the standby `e2e_primary` and `e2e_standby`) and
+/// `NAME.counters.json`.
 pub fn run_hardware<H: Hardware>(proc: &Process, hw: &mut H, cycles: u64) -> anyhow::Result<()> {
     let resume = match &proc.args().resume {
         Some(path) => {
@@ -455,7 +474,7 @@ pub fn run_hardware<H: Hardware>(proc: &Process, hw: &mut H, cycles: u64) -> any
     let node = proc.node()?;
     let mut ports = HwPorts::all(&node, proc, redundancy.standby)?;
     let mut timers = StageTimers::new()?;
-    let hists = ClockHists::add(&mut timers)?;
+    let hists = ClockHists::add(&mut timers, redundancy.standby)?;
     proc.apply_rt()?;
     proc.write_ready()?;
 

@@ -281,7 +281,7 @@ fn clock(a: &Args, name: &str) -> anyhow::Result<()> {
     let epoch = runtime::ipc::new_epoch();
     let mut ports = HwPorts::control(&node, epoch)?;
     let mut timers = StageTimers::new()?;
-    let hists = ClockHists::add(&mut timers)?;
+    let hists = ClockHists::add(&mut timers, false)?;
     ready(a)?;
     let mut c = TickCounters {
         process: "raw-clock",

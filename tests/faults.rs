@@ -6,7 +6,10 @@
 //! No latency or timing figure is asserted.
 //!
 //! The runs are serialised (one stack at a time: they are real-time
-//! processes on a small machine).
+//! processes on a small machine), each with the primary chain alone
+//! (`[redundancy] standby = false`): what a fault costs without the
+//! standby. `tests/standby.rs` has the faults with the standby chain,
+//! which the default launch file runs.
 
 use std::path::Path;
 use std::process::Command;
@@ -20,9 +23,25 @@ use shared_types::{Truth, FLAG_BRAKED};
 use stillwater_tests::fault_trace;
 use stillwater_tests::steady::assert_tensions_within_range;
 use stillwater_tests::{
-    bin, describe, fresh_dir, json, run_ideal as run, run_prefix, run_with_timeout, shm_left,
-    spawn_run, wait_for,
+    bin, describe, fresh_dir, json, run_ideal, run_prefix, run_with_timeout, shm_left, spawn_run,
+    wait_for,
 };
+
+/// The primary chain alone.
+const NO_STANDBY: &str = "redundancy.standby=false";
+
+/// [`run_ideal`] without the standby chain.
+fn run(
+    tag: &str,
+    duration_s: u32,
+    faults: &[&str],
+    extra: &[&str],
+) -> (std::path::PathBuf, std::process::Output) {
+    let sets: Vec<&str> = std::iter::once(NO_STANDBY)
+        .chain(extra.iter().copied())
+        .collect();
+    run_ideal(tag, duration_s, faults, &sets)
+}
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
@@ -329,6 +348,8 @@ fn inject_kills_a_process_of_a_running_stack() {
         &[
             "--duration",
             "9",
+            "--set",
+            NO_STANDBY,
             "--set",
             "sensors.ideal=true",
             "--no-plots",

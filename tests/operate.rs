@@ -419,7 +419,11 @@ fn a_long_run_stays_bounded_and_a_sigterm_to_the_group_stops_it_cleanly() {
         .into_iter()
         .filter_map(|(n, p)| Some((n, p, rss_kb(p)?)))
         .collect();
-    assert_eq!(early.len(), 6, "{early:?}");
+    // every process of the default launch file (the standby chain's too)
+    let want =
+        launch_report::report::processes_run(&launch_config::LaunchConfig::default().redundancy)
+            .len();
+    assert_eq!(early.len(), want, "{early:?}");
     // two rotations at full rate: trace-0002.csv kept, trace-0001.csv gone
     wait_for("the second rotation", Duration::from_secs(40), || {
         run.join("trace-0002.csv").exists().then_some(())

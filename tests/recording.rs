@@ -214,14 +214,35 @@ fn check_against_trace(dir: &Path, cycles: usize) {
             })
             .collect()
     };
-    let est = by_cycle("/est/state");
     let truth = by_cycle("/hw/truth");
-    let cmd = by_cycle("/hw/winch-cmd");
+    // A trace row is of the chain that served its cycle: the standby's
+    // when the next cycle's truth carries FLAG_STANDBY_SERVES.
+    let chain = |c: u64| -> Option<&str> {
+        let next = truth.get(&(c + 1))?;
+        let flags = next["header.flags"][0] as u32;
+        Some(if flags & shared_types::FLAG_STANDBY_SERVES != 0 {
+            "/b"
+        } else {
+            ""
+        })
+    };
+    let mut est = BTreeMap::new();
+    let mut cmd = BTreeMap::new();
+    for b in ["", "/b"] {
+        if f.messages.contains_key(&format!("{b}/est/state")) {
+            est.insert(b, by_cycle(&format!("{b}/est/state")));
+            cmd.insert(b, by_cycle(&format!("{b}/hw/winch-cmd")));
+        }
+    }
     let mut compared = 0;
     for row in &trace {
         let c = (row.t_s * 1000.0).round() as u64;
-        let (Some(e), Some(t), Some(w)) = (est.get(&c), truth.get(&c), cmd.get(&c)) else {
-            panic!("cycle {c} of the trace is not in the recording");
+        // (the last cycle has no next truth to say)
+        let Some(b) = chain(c) else { continue };
+        let e = est.get(b).and_then(|m| m.get(&c));
+        let w = cmd.get(b).and_then(|m| m.get(&c));
+        let (Some(e), Some(t), Some(w)) = (e, truth.get(&c), w) else {
+            panic!("cycle {c} of the trace ({b:?}) is not in the recording");
         };
         assert_eq!(deg(e, "theta_rad", 0), row.alpha_est_deg, "cycle {c}");
         assert_eq!(deg(e, "theta_rad", 2), row.gamma_est_deg, "cycle {c}");

@@ -79,6 +79,10 @@ fn run_and_check(out: &Path) -> (serde_json::Value, Vec<TraceRow>) {
                 "3",
                 "--set",
                 "sensors.ideal=true",
+                // the primary chain alone, which the lockstep simulator
+                // chains: a cycle the standby served is its own trajectory
+                "--set",
+                "redundancy.standby=false",
                 "--out",
             ])
             .arg(out),

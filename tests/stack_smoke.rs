@@ -100,8 +100,18 @@ fn five_processes_run_a_two_second_scenario() {
     let prefix = format!("swsmoke{}_", std::process::id());
     let old = "\nduration_s = 15.0\n";
     assert_eq!(DEFAULT_TOML.matches(old).count(), 1, "default.toml changed");
+    // The five of the primary chain, started by hand: no standby chain.
+    let standby = "\nstandby = true\n";
+    assert_eq!(
+        DEFAULT_TOML.matches(standby).count(),
+        1,
+        "default.toml changed"
+    );
     let launch = dir.join("launch.toml");
-    std::fs::write(&launch, DEFAULT_TOML.replace(old, "\nduration_s = 2.0\n")).expect("launch");
+    let text = DEFAULT_TOML
+        .replace(old, "\nduration_s = 2.0\n")
+        .replace(standby, "\nstandby = false\n");
+    std::fs::write(&launch, text).expect("launch");
 
     let mut children = Children(Vec::new(), prefix.clone());
     for (i, name) in STAGES.iter().enumerate() {
@@ -249,7 +259,7 @@ fn the_chain_floor_passes_every_cycle_through_five_processes() {
 fn the_bench_compares_the_standby_in_rounds_taken_in_turns() {
     let out = fresh_dir("bench-rounds");
     let cfg = launch_config::LaunchConfig::default();
-    assert!(!cfg.redundancy.standby, "the main run is the one without");
+    assert!(cfg.redundancy.standby, "the main run is the one with");
     let opts = launch_bench::BenchOpts {
         cycles: 1000,
         placement: launch_bench::Placement::Auto,
@@ -271,12 +281,12 @@ fn the_bench_compares_the_standby_in_rounds_taken_in_turns() {
     assert_eq!(
         order,
         [
-            (1, false, "stack"),
-            (1, true, "stack-standby"),
-            (2, true, "stack-standby-r2"),
-            (2, false, "stack-r2"),
-            (3, false, "stack-r3"),
-            (3, true, "stack-standby-r3"),
+            (1, true, "stack"),
+            (1, false, "stack-no-standby"),
+            (2, false, "stack-no-standby-r2"),
+            (2, true, "stack-r2"),
+            (3, true, "stack-r3"),
+            (3, false, "stack-no-standby-r3"),
         ]
     );
     for x in &ab.runs {

@@ -9,7 +9,9 @@
 //!    relays, the stack's hops, services and sample types, doing no work:
 //!    `raw_chain_latency_us`;
 //! 3. the stack itself, through [`supervisor::run`] for `cycles` ms with
-//!    control running: `e2e_latency_us`, `tick_jitter_us`, deadline misses;
+//!    control running: `e2e_latency_us` (the primary chain's; with the
+//!    standby on, `e2e_served_us` of the command that served),
+//!    `tick_jitter_us`, deadline misses;
 //!    meanwhile every 100 ms the bench samples each process's
 //!    `/proc/PID/status` (VmRSS, VmHWM) and the run's `/dev/shm` files.
 //!
@@ -136,7 +138,14 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
     let outcome = outcome?;
     warnings.extend(outcome.report.warnings.iter().cloned());
 
-    let e2e = outcome.report.e2e_latency_us;
+    // The primary chain's, the five processes the baselines stand for
+    // (with the standby on, the served command's is beside it).
+    let e2e = primary_e2e(&stack_dir, &outcome.report);
+    let e2e_served = cfg
+        .redundancy
+        .standby
+        .then_some(outcome.report.e2e_latency_us)
+        .flatten();
     let raw = hist(&raw_dir, "raw-clock", "e2e_latency");
     let floor = hist(&floor_dir, "raw-floor", "wakeup");
     let (rt, mut allocations, cpus) = stack_rt_allocations_cpus(&cfg, &stack_dir);
@@ -186,6 +195,7 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
         realtime_requested: !opts.no_rt,
         cpus,
         e2e_latency_us: e2e,
+        e2e_served_us: e2e_served,
         raw_chain_latency_us: raw,
         wakeup_floor_us: floor,
         tick_jitter_us: outcome.report.tick_jitter_us,
@@ -266,13 +276,13 @@ fn compare_recording(
     let rounds = ab_rounds(
         (&main_side, stack_dir, main),
         (&other_side, &dir, &outcome.report),
-        (out, rounds, &served_e2e),
+        (out, rounds, &primary_e2e),
         bins,
         warnings,
     )?;
     Ok(result::RecordingAb {
-        e2e_on_us: main.e2e_latency_us,
-        e2e_off_us: outcome.report.e2e_latency_us,
+        e2e_on_us: primary_e2e(stack_dir, main),
+        e2e_off_us: primary_e2e(&dir, &outcome.report),
         recorder_cpu_on: recorder_cpu_share(stack_dir),
         recorder_cpu_off: recorder_cpu_share(&dir),
         mcap_bytes,
@@ -307,11 +317,6 @@ fn ab_rounds(
         },
     )?);
     Ok(ab::AbRounds::of(rounds.max(1), runs))
-}
-
-/// The served command's e2e latency (`e2e_latency`: the recording's A/B).
-fn served_e2e(_: &Path, r: &report::Report) -> Option<runtime::timing::Summary> {
-    r.e2e_latency_us
 }
 
 /// The primary chain's own e2e latency: `e2e_primary` with the standby

@@ -44,8 +44,14 @@ pub struct BenchResult {
     pub realtime_requested: bool,
     /// The CPUs of each process as run.
     pub cpus: BTreeMap<String, Vec<usize>>,
-    /// Stack: sensor sample to winch command arrival.
+    /// Stack: sensor sample to winch command arrival, of the primary
+    /// chain (its own commands, `e2e_primary`, with the standby on): the
+    /// five processes the raw chain and the chain floor stand for.
     pub e2e_latency_us: Option<Summary>,
+    /// With the standby on, the same of the command that served each
+    /// cycle, of either chain (`e2e_latency`: what the drives applied).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub e2e_served_us: Option<Summary>,
     /// Raw chain: the same path with relays doing nothing.
     pub raw_chain_latency_us: Option<Summary>,
     /// The scheduling floor: wake-up latency of a 1 kHz absolute sleeper.
@@ -104,9 +110,10 @@ pub struct BenchResult {
 /// sitting.
 #[derive(Debug, Clone, Serialize)]
 pub struct RecordingAb {
-    /// e2e latency with the recording (the main stack run).
+    /// The primary chain's e2e latency with the recording (the main stack
+    /// run).
     pub e2e_on_us: Option<Summary>,
-    /// e2e latency without it (`record.mcap = false`).
+    /// The same without it (`record.mcap = false`).
     pub e2e_off_us: Option<Summary>,
     /// The recorder's CPU time over its wall time, each way.
     pub recorder_cpu_on: Option<f64>,
@@ -207,6 +214,7 @@ pub fn table(r: &BenchResult) -> String {
     );
     for (label, v) in [
         ("stack e2e", r.e2e_latency_us),
+        ("  the served command's", r.e2e_served_us),
         ("raw chain e2e", r.raw_chain_latency_us),
         ("chain floor (futex)", r.chain_floor_us),
         ("wake-up floor", r.wakeup_floor_us),
@@ -221,6 +229,7 @@ pub fn table(r: &BenchResult) -> String {
                     x.p50, x.p99, x.p999, x.p9999, x.max
                 );
             }
+            None if label.starts_with(' ') => {}
             None => {
                 let _ = writeln!(s, "  {label:<24} {:>8}", "-");
             }

@@ -142,7 +142,7 @@ pub struct RedundancyConfig {
 impl Default for RedundancyConfig {
     fn default() -> Self {
         RedundancyConfig {
-            standby: false,
+            standby: true,
             failover_us: 700,
             disagree_n: 3.0,
             rejoin_cycles: 200,

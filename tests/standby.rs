@@ -158,3 +158,48 @@ fn a_stall_of_both_chains_brakes_briefly_and_costs_little() {
     assert_eq!(r["redundancy"]["standby"], true);
     fault_trace::check_stall(&out);
 }
+
+/// sim-hardware stands in for the drives, which no standby covers: killed
+/// with the standby on (the default) it is restarted and resumes the plant
+/// from its snapshot as without the standby, the plant frozen meanwhile
+/// (0.01°, far within the failover bound), nobody else restarted, and both
+/// chains run on into the resumed drives: the primary leads.
+#[test]
+fn a_killed_sim_hardware_resumes_with_both_chains() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (out, o) = run_ideal(
+        "standby-sim-hardware",
+        7,
+        &["kill sim-hardware @3s"],
+        &[STANDBY],
+    );
+    assert!(o.status.success(), "{}", describe(&o));
+    let r = json(&out.join("report.json"));
+    only_restarted(&r, &["sim-hardware"]);
+    let faults = r["faults"].as_array().expect("faults");
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    let f = &faults[0];
+    println!("{f}");
+    assert_eq!(
+        (f["kind"].as_str(), f["detected_by"].as_str()),
+        (Some("killed"), Some("exit"))
+    );
+    let peak = f["peak_excursion_deg"].as_f64().expect("peak");
+    assert!(peak <= EXCURSION_FAILOVER_DEG, "{f}");
+    // The resumed drives: the scenario ran to its end from the snapshot,
+    // the primary chain serving.
+    let hw = hardware_counters(&out);
+    assert!(
+        hw["resumed_after_cycle"]
+            .as_u64()
+            .is_some_and(|c| (3000..3100).contains(&c)),
+        "{hw}"
+    );
+    assert_eq!(hw["cycles"], 7000, "{hw}");
+    assert_eq!(hw["stopped_by"], "end of scenario", "{hw}");
+    let red = &hw["redundancy"];
+    assert_eq!(red["standby"], true, "{red}");
+    assert_eq!(red["lead"], "primary", "{red}");
+    assert!(red["served_by"][0].as_u64().unwrap() > 3000, "{red}");
+    fault_trace::check(&out, 7.0);
+}

@@ -159,6 +159,7 @@ fn bad_overrides_are_refused_with_the_key_named() {
     // bench: rounds of a comparison that is not asked for, or out of range
     refused(&["bench", "--cycles", "2000", "--rounds", "3"], "--rounds");
     refused(&["bench", "--compare-standby", "--rounds", "0"], "--rounds");
+    refused(&["bench", "--repeat", "0"], "--repeat");
 }
 
 #[test]

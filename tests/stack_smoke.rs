@@ -269,6 +269,7 @@ fn the_bench_compares_the_standby_in_rounds_taken_in_turns() {
         compare_recording: false,
         compare_standby: true,
         rounds: 3,
+        repeat: 1,
     };
     let r = launch_bench::run(&cfg, &opts).expect("the bench runs");
     assert_eq!(r.stack_exit_code, 0, "{:?}", r.warnings);
@@ -322,6 +323,87 @@ fn the_bench_compares_the_standby_in_rounds_taken_in_turns() {
         json["standby"]["rounds"]["runs"].as_array().map(Vec::len),
         Some(6)
     );
+    let stem = format!("sw{}_", std::process::id());
+    let left: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&stem))
+        .collect();
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// `stillwater bench --repeat 3` (short runs): the chain floor, the raw
+/// chain and the stack measured three times in turns, each round's runs
+/// in their own directory, the ratios of each round of its own three runs
+/// and their medians over the rounds; nothing left in /dev/shm.
+#[test]
+fn the_bench_repeats_its_three_chains_in_turns() {
+    let out = fresh_dir("bench-repeat");
+    let opts = launch_bench::BenchOpts {
+        cycles: 1000,
+        placement: launch_bench::Placement::Auto,
+        no_rt: false,
+        out: out.clone(),
+        bin_dir: Some(stillwater_tests::bin_dir()),
+        compare_recording: false,
+        compare_standby: false,
+        rounds: 1,
+        repeat: 3,
+    };
+    let r =
+        launch_bench::run(&launch_config::LaunchConfig::default(), &opts).expect("the bench runs");
+    assert_eq!(r.stack_exit_code, 0, "{:?}", r.warnings);
+    let x = r.repeats.as_ref().expect("the rounds");
+    assert_eq!(x.rounds, 3);
+    let names: Vec<(u32, &str)> = x.runs.iter().map(|g| (g.round, g.dir.as_str())).collect();
+    assert_eq!(names, [(1, ""), (2, "repeat-r2"), (3, "repeat-r3")]);
+    // round 1 is the main measurement
+    let main = &x.runs[0];
+    assert_eq!(main.e2e_us.map(|e| e.p50), r.e2e_latency_us.map(|e| e.p50));
+    assert_eq!(main.overhead_ratio.map(|o| o.p50), r.overhead_ratio_p50);
+    let (mut p50s, mut within) = (Vec::new(), 0);
+    for g in &x.runs {
+        let (e2e, raw, floor) = (
+            g.e2e_us
+                .unwrap_or_else(|| panic!("round {}: no stack e2e", g.round)),
+            g.raw_chain_us
+                .unwrap_or_else(|| panic!("round {}: no raw chain", g.round)),
+            g.chain_floor_us
+                .unwrap_or_else(|| panic!("round {}: no chain floor", g.round)),
+        );
+        let o = g.overhead_ratio.unwrap();
+        assert!(
+            (o.p50 - e2e.p50 / raw.p50).abs() < 1e-9,
+            "round {}: {g:?}",
+            g.round
+        );
+        let f = g.floor_ratio.unwrap();
+        assert!(
+            (f.p99 - e2e.p99 / floor.p99).abs() < 1e-9,
+            "round {}: {g:?}",
+            g.round
+        );
+        if g.round > 1 {
+            // each round's runs are its own, with their histograms
+            let d = out.join(&g.dir);
+            for sub in ["chain-floor", "raw", "stack"] {
+                assert!(d.join(sub).is_dir(), "{}/{sub}", g.dir);
+            }
+            let report = stillwater_tests::json(&d.join("stack").join("report.json"));
+            assert_eq!(report["deadline_misses"].as_u64(), Some(g.deadline_misses));
+        }
+        within += u32::from(o.p50 <= 1.2);
+        p50s.push(o.p50);
+    }
+    p50s.sort_by(f64::total_cmp);
+    let o = x.overhead_ratio.unwrap();
+    assert_eq!(o.median.p50, p50s[1]);
+    assert_eq!((o.range_p50.min, o.range_p50.max), (p50s[0], p50s[2]));
+    assert_eq!(x.rounds_overhead_p50_within_1_2x, within);
+    let json = stillwater_tests::json(&out.join("bench.json"));
+    assert_eq!(json["repeats"]["runs"].as_array().map(Vec::len), Some(3));
     let stem = format!("sw{}_", std::process::id());
     let left: Vec<String> = std::fs::read_dir("/dev/shm")
         .unwrap()

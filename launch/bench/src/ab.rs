@@ -112,20 +112,23 @@ impl AbRounds {
 /// The median of each percentile (the mean of the middle two for an even
 /// count).
 fn median(v: &[P50P99]) -> Option<P50P99> {
-    let m = |f: fn(&P50P99) -> f64| -> Option<f64> {
-        let mut x: Vec<f64> = v.iter().map(f).collect();
-        x.sort_by(f64::total_cmp);
-        let n = x.len();
-        match n {
-            0 => None,
-            _ if n % 2 == 1 => Some(x[n / 2]),
-            _ => Some(0.5 * (x[n / 2 - 1] + x[n / 2])),
-        }
-    };
+    let m = |f: fn(&P50P99) -> f64| median_of(&v.iter().map(f).collect::<Vec<f64>>());
     Some(P50P99 {
         p50: m(|p| p.p50)?,
         p99: m(|p| p.p99)?,
     })
+}
+
+/// The median of `x` (the mean of the middle two for an even count).
+pub(crate) fn median_of(x: &[f64]) -> Option<f64> {
+    let mut x = x.to_vec();
+    x.sort_by(f64::total_cmp);
+    let n = x.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(x[n / 2]),
+        _ => Some(0.5 * (x[n / 2 - 1] + x[n / 2])),
+    }
 }
 
 /// max − min of each percentile; none for fewer than two runs.

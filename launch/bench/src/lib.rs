@@ -35,6 +35,7 @@ pub mod baselines;
 pub mod futex;
 pub mod machine;
 pub mod placement;
+pub mod repeat;
 pub mod result;
 
 pub use baselines::RAW_HOP_BIN;
@@ -70,6 +71,9 @@ pub struct BenchOpts {
     /// Rounds of each comparison (1: the main run and one the other way;
     /// more: both again, in turns, and the noise, [`ab`]).
     pub rounds: u32,
+    /// Rounds of the chain floor, the raw chain and the stack (1: the main
+    /// measurement alone; more: the three again, in turns, [`repeat`]).
+    pub repeat: u32,
 }
 
 fn bins(opts: &BenchOpts) -> anyhow::Result<PathBuf> {
@@ -150,7 +154,6 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
     let floor = hist(&floor_dir, "raw-floor", "wakeup");
     let (rt, mut allocations, cpus) = stack_rt_allocations_cpus(&cfg, &stack_dir);
     let rt_baselines = baseline_rt_allocations(&raw_dir, &floor_dir, &mut allocations);
-    let raw_counters = read_counters(&raw_dir, "raw-clock");
     let stages = stage_rows(&stack_dir, &raw_dir);
     let p50 = ratio(e2e, raw, |s| s.p50);
     let chain_floor = hist(&chain_floor_dir, "raw-futex-clock", "e2e_latency");
@@ -167,6 +170,25 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
         Some((r.trim_start_matches("futex-").to_string(), s))
     })
     .collect();
+    let repeats = if opts.repeat > 1 {
+        let main_round = repeat::RepeatRound::of(
+            (1, String::new()),
+            [e2e, raw, chain_floor].map(|s| s.map(ab::P50P99::from)),
+            (
+                outcome.report.deadline_misses,
+                raw_deadline_misses(&raw_dir),
+            ),
+        );
+        Some(repeat_rounds(
+            &cfg,
+            (&bins, &raw_bin),
+            (&out, opts.repeat),
+            main_round,
+            &mut warnings,
+        )?)
+    } else {
+        None
+    };
     let recording = if opts.compare_recording {
         Some(compare_recording(
             &cfg,
@@ -209,10 +231,7 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
         goal_p50_within_1_2x: p50.map(|r| r <= 1.2),
         deadline_misses: outcome.report.deadline_misses,
         missing_commands: outcome.report.missing_commands,
-        raw_chain_deadline_misses: raw_counters
-            .as_ref()
-            .and_then(|c| c.get("deadline_misses"))
-            .and_then(serde_json::Value::as_u64),
+        raw_chain_deadline_misses: raw_deadline_misses(&raw_dir),
         stack_exit_code: outcome.exit_code,
         rt,
         rt_baselines,
@@ -220,6 +239,7 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
         memory,
         allocations,
         stages,
+        repeats,
         recording,
         standby,
         warnings,
@@ -230,6 +250,74 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
     )?;
     plot_percentiles(opts, &out, [&stack_dir, &raw_dir, &floor_dir]);
     Ok(result)
+}
+
+/// The raw chain's deadline misses (its clock's counters in `dir`).
+fn raw_deadline_misses(dir: &Path) -> Option<u64> {
+    read_counters(dir, "raw-clock")?
+        .get("deadline_misses")?
+        .as_u64()
+}
+
+/// Rounds `2..=rounds` of the chain floor, the raw chain and the stack
+/// (`--repeat`, [`repeat`] for the order), after `main_round`.
+fn repeat_rounds(
+    cfg: &LaunchConfig,
+    (bins, raw_bin): (&Path, &Path),
+    (out, rounds): (&Path, u32),
+    main_round: repeat::RepeatRound,
+    warnings: &mut Vec<String>,
+) -> anyhow::Result<repeat::Repeats> {
+    let cycles = cfg.cycles();
+    let mut runs = vec![main_round];
+    for round in 2..=rounds {
+        let name = format!("repeat-r{round}");
+        let dir = out.join(&name);
+        let mut stack = None;
+        for chain in repeat::order(round) {
+            let d = dir.join(chain.dir_name());
+            eprintln!(
+                "bench, repeat round {round} of {rounds}: {}, {cycles} cycles ({})",
+                match chain {
+                    repeat::Chain::Floor => "chain floor",
+                    repeat::Chain::Raw => "raw iceoryx2 chain",
+                    repeat::Chain::Stack => "the stack",
+                },
+                d.display()
+            );
+            let tagged = |w: Vec<String>| w.into_iter().map(|w| format!("{name}: {w}"));
+            match chain {
+                repeat::Chain::Floor => match run_futex_chain(raw_bin, &d, cfg, cycles) {
+                    Ok(w) => warnings.extend(tagged(w)),
+                    Err(e) => warnings.push(format!("{name}: {e:#}")),
+                },
+                repeat::Chain::Raw => match run_raw_chain(raw_bin, &d, cfg, cycles) {
+                    Ok(w) => warnings.extend(tagged(w)),
+                    Err(e) => warnings.push(format!("{name}: {e:#}")),
+                },
+                repeat::Chain::Stack => {
+                    stack = Some(run_again(cfg, bins, &d, &name, warnings)?.report);
+                }
+            }
+        }
+        let stack_dir = dir.join("stack");
+        let e2e = stack.as_ref().and_then(|r| primary_e2e(&stack_dir, r));
+        let raw_dir = dir.join("raw");
+        runs.push(repeat::RepeatRound::of(
+            (round, name.clone()),
+            [
+                e2e,
+                hist(&raw_dir, "raw-clock", "e2e_latency"),
+                hist(&dir.join("chain-floor"), "raw-futex-clock", "e2e_latency"),
+            ]
+            .map(|s| s.map(ab::P50P99::from)),
+            (
+                stack.as_ref().map_or(0, |r| r.deadline_misses),
+                raw_deadline_misses(&raw_dir),
+            ),
+        ));
+    }
+    Ok(repeat::Repeats::of(runs))
 }
 
 /// The recorder's CPU share of one CPU (`recorder.counters.json`).

@@ -96,6 +96,10 @@ pub struct BenchResult {
     pub allocations: BTreeMap<String, serde_json::Value>,
     /// Per-stage histograms, stack and raw chain.
     pub stages: Vec<StageRow>,
+    /// `--repeat`: the chain floor, the raw chain and the stack again, in
+    /// turns, each round's ratios and their medians.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub repeats: Option<crate::repeat::Repeats>,
     /// `--compare-recording`: the stack with its MCAP recording and without.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recording: Option<RecordingAb>,
@@ -266,6 +270,9 @@ pub fn table(r: &BenchResult) -> String {
         r.raw_chain_deadline_misses
             .map_or("-".into(), |n| n.to_string())
     );
+    if let Some(x) = &r.repeats {
+        repeat_line(x, &mut s);
+    }
     let e = |v: Option<Summary>| {
         v.map_or("-".to_string(), |x| {
             format!("p50 {:.1} p99 {:.1}", x.p50, x.p99)
@@ -308,6 +315,36 @@ pub fn table(r: &BenchResult) -> String {
         let _ = writeln!(s, "  WARNING: {w}");
     }
     s
+}
+
+/// The line of `--repeat`'s rounds in [`table`].
+fn repeat_line(r: &crate::repeat::Repeats, s: &mut String) {
+    use std::fmt::Write as _;
+    let over = |v: &Option<crate::repeat::RatioOverRounds>| {
+        v.map_or("-".to_string(), |x| {
+            format!(
+                "p50 {:.2}× ({:.2}–{:.2}), p99 {:.2}× ({:.2}–{:.2})",
+                x.median.p50,
+                x.range_p50.min,
+                x.range_p50.max,
+                x.median.p99,
+                x.range_p99.min,
+                x.range_p99.max
+            )
+        })
+    };
+    let _ = writeln!(
+        s,
+        "  {} rounds in turns, medians (ranges): stack / raw chain {}; stack / chain floor {}; \
+         p50 ≤ 1.2× the raw chain in {} of {} rounds, ≤ 3× the chain floor at p50 and p99 in {} of {}",
+        r.rounds,
+        over(&r.overhead_ratio),
+        over(&r.floor_ratio),
+        r.rounds_overhead_p50_within_1_2x,
+        r.rounds,
+        r.rounds_floor_within_3x,
+        r.rounds
+    );
 }
 
 /// The line of an A/B's rounds in [`table`] (none for one round).

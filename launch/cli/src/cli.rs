@@ -199,6 +199,13 @@ pub struct BenchArgs {
     /// side's runs) in bench.json's `rounds`.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=20))]
     pub rounds: u32,
+    /// Measure the chain floor, the raw chain and the stack N times in all,
+    /// in turns (into repeat-rR/), and give each round's stack / raw chain
+    /// and stack / chain floor with their medians and ranges in
+    /// bench.json's `repeats`: the ratios with the host's noise beside
+    /// them.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=20))]
+    pub repeat: u32,
 }
 
 #[derive(Debug, Args)]
@@ -437,6 +444,7 @@ pub fn cmd_bench(a: &BenchArgs) -> anyhow::Result<i32> {
         compare_recording: a.compare_recording,
         compare_standby: a.compare_standby,
         rounds: a.rounds,
+        repeat: a.repeat,
     };
     let r = launch_bench::run(&cfg, &opts)?;
     print!("{}", launch_bench::table(&r));

@@ -13,6 +13,11 @@
 //! without a listener is polled at a phase after each tick instead
 //! ([`LoopSettings::poll_phase`], the standby's sensor): the loop sleeps
 //! to its next poll and calls [`WakeReason::Input`] then.
+//!
+//! A stage may warm up before each sample ([`LoopSettings::warm_lead`]):
+//! the loop wakes once per sample received, `lead` before the next one is
+//! due, with [`WakeReason::Warm`], and the stage steps a scratch copy of
+//! itself then, so that the sample finds its code and data in the caches.
 
 use std::time::Duration;
 
@@ -31,6 +36,9 @@ pub enum WakeReason {
     Deadline,
     /// The housekeeping interval elapsed.
     Tick,
+    /// The next sample is due in [`LoopSettings::warm_lead`]: warm the
+    /// caches for it.
+    Warm,
 }
 
 /// What the callback wants next.
@@ -66,6 +74,11 @@ pub struct LoopSettings {
     /// silent for [`POLL_SLOW_AFTER_NS`]. `None`: the input's listener
     /// wakes the loop.
     pub poll_phase: Option<Duration>,
+    /// `Some(lead)`: wake with [`WakeReason::Warm`] this long before the
+    /// next sample is due (the `origin_ns` of the newest plus one period),
+    /// once per sample received, when that is still ahead by more than the
+    /// shortest wait. `None`: no warm-up.
+    pub warm_lead: Option<Duration>,
 }
 
 impl LoopSettings {
@@ -75,6 +88,7 @@ impl LoopSettings {
             deadline,
             housekeeping: Some(Duration::from_millis(100)),
             poll_phase: None,
+            warm_lead: None,
         }
     }
 }
@@ -139,6 +153,15 @@ where
     // A polled input: when to look next, and the newest sample seen.
     let mut next_poll = start;
     let mut seen_origin = input.newest_origin_ns();
+    let warm_lead_ns = settings.warm_lead.map(|l| l.as_nanos() as u64);
+    let mut next_warm: Option<u64> = None;
+    // After a sample: the warm-up before the next one, if it is still ahead.
+    let warm_after = |now: u64| -> Option<u64> {
+        let lead = warm_lead_ns?;
+        let origin = input.newest_origin_ns();
+        let at = (origin + PERIOD_NS).checked_sub(lead)?;
+        (origin > 0 && at > now + MIN_WAIT_NS).then_some(at)
+    };
     loop {
         if crate::shutdown::shutdown_requested() {
             return Ok(LoopExit::Shutdown);
@@ -156,6 +179,7 @@ where
                     last_input = now;
                     next_deadline = now + deadline_ns;
                     next_poll = (origin + PERIOD_NS + phase).max(now + MIN_WAIT_NS);
+                    next_warm = warm_after(now);
                 } else if now.saturating_sub(last_input) < POLL_SLOW_AFTER_NS {
                     next_poll = now + POLL_RETRY_NS;
                 } else {
@@ -181,11 +205,20 @@ where
                 return Ok(LoopExit::Stopped);
             }
         }
+        if next_warm.is_some_and(|w| now >= w) {
+            next_warm = None;
+            if on_wake(WakeReason::Warm) == Control::Stop {
+                return Ok(LoopExit::Stopped);
+            }
+        }
         let mut wake_at = next_tick.map_or(next_deadline, |t| {
             t.max(last_input + TICK_AFTER_INPUT_NS).min(next_deadline)
         });
         if poll_phase_ns.is_some() {
             wake_at = wake_at.min(next_poll);
+        }
+        if let Some(w) = next_warm {
+            wake_at = wake_at.min(w);
         }
         // `sem_wait` on the listener's semaphore, bounded by the thread's
         // alarm; the wait consumes the events. With a sample every cycle
@@ -201,6 +234,7 @@ where
                 if on_wake(WakeReason::Input) == Control::Stop {
                     return Ok(LoopExit::Stopped);
                 }
+                next_warm = warm_after(monotonic_ns());
             }
             Waited::Interrupted => {
                 // SIGCONT after SIGSTOP interrupts the wait too, and so

@@ -77,7 +77,12 @@ pub struct StageCounters {
 ///    `step(stage, &newest_valid, now)`, publish it stamped, record input age,
 ///    compute time, output age and period, count deadline misses
 ///    (output age > `processes.NAME.deadline_us`);
-/// 4. on SIGTERM/SIGINT: the histograms and `NAME.counters.json` (with
+/// 4. with `processes.NAME.warm_lead_us` > 0, a warm-up that long before
+///    each next sample is due ([`LoopSettings::warm_lead`]): a scratch copy
+///    of the stage (made once; copied over, which allocates nothing for a
+///    stage without heap memory) steps on the last sample made the next
+///    cycle's, its output dropped: nothing published, counted or timed;
+/// 5. on SIGTERM/SIGINT: the histograms and `NAME.counters.json` (with
 ///    `own_counters(stage)` under `"stage"`).
 ///
 /// Rejected samples are counted per reason, with at most one warning line
@@ -90,6 +95,7 @@ pub fn run_stage<S, In, Out, F, C>(
     own_counters: C,
 ) -> anyhow::Result<()>
 where
+    S: Clone,
     In: Debug + Copy + ZeroCopySend + HasHeader + Validate + 'static,
     Out: Debug + Copy + ZeroCopySend + HasHeader + 'static,
     F: FnMut(&mut S, &In, u64) -> Out,
@@ -129,6 +135,7 @@ pub fn run_stage_with<S, In, Out, F, K, M, C>(
     own_counters: C,
 ) -> anyhow::Result<()>
 where
+    S: Clone,
     In: Debug + Copy + ZeroCopySend + HasHeader + Validate + 'static,
     Out: Debug + Copy + ZeroCopySend + HasHeader + 'static,
     F: FnMut(&mut S, &In, u64) -> Out,
@@ -152,6 +159,13 @@ where
         None => node.input::<In>(input_service)?,
     };
     let mut side = sidecar(&node)?;
+    // The warm-up's scratch copy of the stage, made once (a stage holds no
+    // heap memory: copying it over does not allocate).
+    let warm_lead = match proc.settings().warm_lead_us {
+        0 => None,
+        us => Some(Duration::from_micros(u64::from(us))),
+    };
+    let mut scratch = warm_lead.map(|_| stage.clone());
     let mut stage_loop = StageLoop::new(proc, &node, &input, output_service, stage, step)?;
     proc.apply_rt()?;
     proc.write_ready()?;
@@ -164,6 +178,7 @@ where
 
     let settings = LoopSettings {
         poll_phase,
+        warm_lead,
         ..LoopSettings::new(Duration::from_nanos(SILENCE_PERIODS * PERIOD_NS))
     };
     let exit = run_loop(&input, settings, |reason| {
@@ -178,6 +193,12 @@ where
             WakeReason::Tick => {
                 stage_loop.on_tick();
                 side.on_tick(stage_loop.stage, monotonic_ns());
+            }
+            WakeReason::Warm => {
+                if let Some(scratch) = scratch.as_mut() {
+                    scratch.clone_from(stage_loop.stage);
+                    stage_loop.warm(scratch);
+                }
             }
         }
         Control::Continue
@@ -251,6 +272,8 @@ where
     live: bool,
     /// A sample flagged as the scenario's last cycle came.
     ended: bool,
+    /// The last sample stepped on.
+    last: Option<In>,
     /// The last input wake stepped (and published).
     stepped: bool,
     reject_warn: RateLimited,
@@ -293,6 +316,7 @@ where
             c: StageCounters::new(proc.name(), proc.epoch()),
             live: false,
             ended: false,
+            last: None,
             stepped: false,
             reject_warn: RateLimited::default(),
             silent_warn: RateLimited::default(),
@@ -359,6 +383,7 @@ where
     fn step_and_publish(&mut self, sample: &In, before: impl FnOnce(&mut S, &Header, u64)) {
         let now = monotonic_ns();
         self.live = true;
+        self.last = Some(*sample);
         self.ended |= sample.header().flags & FLAG_LAST_CYCLE != 0;
         self.timers.record_arrival(now);
         self.timers.record(
@@ -388,6 +413,18 @@ where
         if out_age > self.deadline_ns {
             self.c.deadline_misses += 1;
         }
+    }
+
+    /// The caches warmed for the next sample: `scratch` (a copy of the
+    /// stage) stepped on the last sample made the next cycle's, its output
+    /// dropped. Nothing is published or counted.
+    fn warm(&mut self, scratch: &mut S) {
+        let Some(mut next) = self.last else { return };
+        let h = next.header_mut();
+        h.cycle = h.cycle.wrapping_add(1);
+        h.origin_ns = h.origin_ns.wrapping_add(PERIOD_NS);
+        h.seq = h.seq.wrapping_add(1);
+        let _ = std::hint::black_box((self.step)(scratch, &next, monotonic_ns()));
     }
 
     /// The input's silence deadline passed.

@@ -88,6 +88,7 @@ fn five_hundred_samples_at_1khz_through_run_loop() {
                         }
                         WakeReason::Deadline => deadlines += 1,
                         WakeReason::Tick => ticks += 1,
+                        WakeReason::Warm => panic!("no warm-up was asked for"),
                     }
                     if last_cycle == Some(499) || t0.elapsed() > Duration::from_secs(10) {
                         Control::Stop
@@ -254,6 +255,91 @@ fn a_phase_polled_input_takes_every_sample_without_a_listener_and_without_spinni
 }
 
 #[test]
+fn the_warm_up_wakes_once_per_sample_its_lead_before_the_next_is_due() {
+    // A stage with a warm-up lead: after each sample the loop wakes with
+    // `Warm` once, no sooner than `lead` before the next sample is due (the
+    // newest `origin_ns` plus a period), and not again until a sample
+    // came; after the last sample at most one more.
+    const N: u64 = 200;
+    const LEAD_NS: u64 = 300_000;
+    let prefix = unique_prefix();
+    let p = prefix.clone();
+    let (events, early) = with_timeout(Duration::from_secs(20), move || {
+        let node = IpcNode::new("test_warm", Some(&p)).expect("node");
+        let input = node.input::<RawHw>(HW_RAW).expect("raw");
+        let q = p.clone();
+        let publisher = std::thread::spawn(move || {
+            let node = IpcNode::new("test_hw", Some(&q)).expect("node hw");
+            let mut out = node.output::<RawHw>(HW_RAW).expect("out");
+            let start = monotonic_ns() + 20_000_000;
+            for k in 0..N {
+                let t_k = start + k * 1_000_000;
+                runtime::clock::sleep_until_ns(t_k);
+                let mut raw = RawHw::default();
+                raw.header.cycle = k;
+                raw.header.seq = k;
+                raw.header.origin_ns = t_k;
+                out.publish_stamped(raw, monotonic_ns()).expect("publish");
+            }
+            // silent for longer than a period or two before the end
+            std::thread::sleep(Duration::from_millis(30));
+        });
+        let settings = LoopSettings {
+            warm_lead: Some(Duration::from_nanos(LEAD_NS)),
+            ..LoopSettings::new(Duration::from_millis(5))
+        };
+        let (mut events, mut early) = (Vec::new(), 0u32);
+        let mut newest_origin = 0u64;
+        let t0 = std::time::Instant::now();
+        run_loop(&input, settings, |why| {
+            match why {
+                WakeReason::Input => {
+                    if let Some(s) = input.drain_latest().expect("drain") {
+                        newest_origin = s.header.origin_ns;
+                        events.push('i');
+                    }
+                }
+                WakeReason::Warm => {
+                    events.push('w');
+                    if monotonic_ns() + LEAD_NS < newest_origin + 1_000_000 {
+                        early += 1;
+                    }
+                }
+                _ => {}
+            }
+            if publisher.is_finished() || t0.elapsed() > Duration::from_secs(10) {
+                Control::Stop
+            } else {
+                Control::Continue
+            }
+        })
+        .expect("run_loop");
+        publisher.join().expect("publisher");
+        (events.into_iter().collect::<String>(), early)
+    });
+    let warms = events.matches('w').count() as u64;
+    let inputs = events.matches('i').count() as u64;
+    println!("warm-up: {inputs} inputs, {warms} warm-ups");
+    assert_eq!(early, 0, "a warm-up came before its lead: {events}");
+    assert!(
+        !events.contains("ww"),
+        "two warm-ups without a sample: {events}"
+    );
+    assert!(
+        !events.starts_with('w'),
+        "a warm-up before any sample: {events}"
+    );
+    assert!(inputs >= N - 10, "{inputs} of {N}");
+    // one per sample but the last's (and those whose next sample came
+    // before the warm-up's time): not one a loop pass
+    assert!(
+        warms >= N / 2 && warms <= inputs,
+        "{warms} warm-ups for {inputs} samples"
+    );
+    common::clean_up(&prefix);
+}
+
+#[test]
 fn silent_input_wakes_at_every_deadline_without_spinning() {
     // No publisher at all: the loop lives on its alarm alone (the
     // listener's `sem_wait` is bounded by a per-thread POSIX timer).
@@ -268,6 +354,7 @@ fn silent_input_wakes_at_every_deadline_without_spinning() {
             deadline: Duration::from_millis(5),
             housekeeping: Some(Duration::from_millis(20)),
             poll_phase: None,
+            warm_lead: None,
         };
         run_loop(&input, settings, |why| {
             wakes += 1;
@@ -275,6 +362,7 @@ fn silent_input_wakes_at_every_deadline_without_spinning() {
                 WakeReason::Deadline => deadlines += 1,
                 WakeReason::Tick => ticks += 1,
                 WakeReason::Input => panic!("woken for an input nobody publishes"),
+                WakeReason::Warm => panic!("no warm-up was asked for"),
             }
             if t0.elapsed() >= Duration::from_millis(300) {
                 Control::Stop

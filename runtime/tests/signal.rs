@@ -41,6 +41,7 @@ fn sigterm_ends_the_loop() {
             deadline: Duration::from_millis(30),
             housekeeping: Some(Duration::from_millis(10)),
             poll_phase: None,
+            warm_lead: None,
         };
         let exit = run_loop(&input, settings, |why| {
             if why == WakeReason::Tick {

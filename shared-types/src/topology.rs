@@ -24,7 +24,10 @@
 use serde::{Deserialize, Serialize};
 
 mod settings;
-pub use settings::{ProcessSettings, ProcessesConfig, RedundancyConfig, SettingError};
+pub use settings::{
+    ProcessSettings, ProcessesConfig, RedundancyConfig, SettingError, DEFAULT_WARM_LEAD_US,
+    MAX_WARM_LEAD_US,
+};
 
 use crate::services::{
     B_CTRL_TORQUE, B_EST_STATE, B_HW_WINCH_CMD, B_OP_STATUS, B_SENSE_SAMPLE, CTRL_TORQUE,
@@ -122,6 +125,8 @@ pub struct DefaultPlacement {
     pub cpus: &'static [usize],
     /// `mlockall`.
     pub mlockall: bool,
+    /// A stage's warm-up lead (µs, 0: none; `processes.NAME.warm_lead_us`).
+    pub warm_lead_us: u32,
 }
 
 /// One process of the stack.
@@ -196,6 +201,16 @@ const fn chain(priority: u8) -> DefaultPlacement {
         priority,
         cpus: &[1],
         mlockall: true,
+        warm_lead_us: 0,
+    }
+}
+
+/// [`chain`] for a primary stage: with the warm-up before each sample
+/// ([`settings::DEFAULT_WARM_LEAD_US`]).
+const fn chain_stage(priority: u8) -> DefaultPlacement {
+    DefaultPlacement {
+        warm_lead_us: settings::DEFAULT_WARM_LEAD_US,
+        ..chain(priority)
     }
 }
 
@@ -213,6 +228,7 @@ const fn standby(priority: u8) -> DefaultPlacement {
         priority,
         cpus: &[0],
         mlockall: true,
+        warm_lead_us: 0,
     }
 }
 
@@ -245,7 +261,7 @@ pub const PROCESSES: &[ProcessSpec] = &[
         inputs: &[HW_RAW],
         outputs: &[SENSE_SAMPLE, DIAG_STATS],
         start_order: 1,
-        placement: chain(85),
+        placement: chain_stage(85),
     },
     ProcessSpec {
         name: ESTIMATOR,
@@ -256,7 +272,7 @@ pub const PROCESSES: &[ProcessSpec] = &[
         inputs: &[SENSE_SAMPLE, HW_HEADING],
         outputs: &[EST_STATE, DIAG_STATS],
         start_order: 2,
-        placement: chain(84),
+        placement: chain_stage(84),
     },
     ProcessSpec {
         name: CONTROLLER,
@@ -267,7 +283,7 @@ pub const PROCESSES: &[ProcessSpec] = &[
         inputs: &[EST_STATE, OP_COMMAND, B_CTRL_TORQUE],
         outputs: &[CTRL_TORQUE, OP_STATUS, DIAG_STATS],
         start_order: 3,
-        placement: chain(83),
+        placement: chain_stage(83),
     },
     ProcessSpec {
         name: ALLOCATOR,
@@ -278,7 +294,7 @@ pub const PROCESSES: &[ProcessSpec] = &[
         inputs: &[CTRL_TORQUE],
         outputs: &[HW_WINCH_CMD, DIAG_STATS],
         start_order: 4,
-        placement: chain(82),
+        placement: chain_stage(82),
     },
     ProcessSpec {
         name: RECORDER,
@@ -308,6 +324,7 @@ pub const PROCESSES: &[ProcessSpec] = &[
             priority: 1,
             cpus: &[0],
             mlockall: false,
+            warm_lead_us: 0,
         },
     },
     ProcessSpec {

@@ -145,6 +145,7 @@ const FLOOR: f64 = 1e-6;
 /// in SI. ω̇_d is the analytic derivative of Eq. 36 with the switching term
 /// held constant (its derivative is the impulse train of the sign, or the
 /// high gain of the layer, which would feed the gyro noise into the torque).
+#[derive(Debug, Clone)]
 pub struct Digftsmc {
     g: DigftsmcGains,
     sw1: Switch,
@@ -270,6 +271,7 @@ fn single_loop_torque(inner: Vector3<f64>, p: &Plant) -> Vector3<f64> {
 }
 
 /// GFTSMC (Eqs. 55–57), in radians, with Eq. 57's −M_e read as −M_g.
+#[derive(Debug, Clone)]
 pub struct Gftsmc {
     g: GftsmcGains,
     sw: Switch,
@@ -315,6 +317,7 @@ impl ControlLaw for Gftsmc {
 
 /// Conventional SMC (Eqs. 58–60), in radians, with Eq. 60's K7 θ_e read as
 /// K7 θ̇_e (`docs/model.md` R11).
+#[derive(Debug, Clone)]
 pub struct Smc {
     g: SmcGains,
     sw: Switch,
@@ -392,6 +395,50 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+}
+
+/// One of the three laws, chosen by `[controller] kind`: a value (no box),
+/// so that the stage is `Clone` without allocating (its warm-up copy,
+/// `processes.NAME.warm_lead_us`).
+// One law per stage, held by value: a box would make the copy allocate.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone)]
+pub enum Law {
+    Digftsmc(Digftsmc),
+    Gftsmc(Gftsmc),
+    Smc(Smc),
+}
+
+impl Law {
+    fn law(&mut self) -> &mut dyn ControlLaw {
+        match self {
+            Law::Digftsmc(l) => l,
+            Law::Gftsmc(l) => l,
+            Law::Smc(l) => l,
+        }
+    }
+}
+
+impl ControlLaw for Law {
+    fn step(&mut self, plant: &Plant, r: &Ref, dt: f64) -> LawOutput {
+        self.law().step(plant, r, dt)
+    }
+    fn start_at_zero_surface(&mut self) {
+        self.law().start_at_zero_surface();
+    }
+    fn start_at_surfaces(&mut self, s: [Vector3<f64>; 2]) {
+        self.law().start_at_surfaces(s);
+    }
+    fn hold_integrals(&mut self) {
+        self.law().hold_integrals();
+    }
+    fn surfaces(&self) -> [Vector3<f64>; 2] {
+        match self {
+            Law::Digftsmc(l) => l.surfaces(),
+            Law::Gftsmc(l) => l.surfaces(),
+            Law::Smc(l) => l.surfaces(),
         }
     }
 }

@@ -15,7 +15,7 @@ pub use config::{ControllerConfig, Kind, SurfaceInit, Switching};
 pub use pointing::{expected_disturbance, OperatorConfig, Pointing, PointingResume};
 pub use reference::{CarrierAttitude, Ref, Reference, ReferenceConfig, Scenario, Shaping};
 
-use laws::{ControlLaw, Digftsmc, Gftsmc, Plant, Smc};
+use laws::{ControlLaw, Digftsmc, Gftsmc, Law, Plant, Smc};
 use nalgebra::Vector3;
 use platform::dynamics::{Body, CarrierState};
 use platform::params::{ParamError, PlatformParams};
@@ -35,11 +35,12 @@ use shared_types::*;
 pub const START_WINDOW_CYCLES: u64 = 20;
 
 /// The controller stage.
+#[derive(Debug, Clone)]
 pub struct ControllerStage {
     cfg: ControllerConfig,
     reference: Reference,
     pointing: Pointing,
-    law: Box<dyn ControlLaw>,
+    law: Law,
     body: Body,
     inertia: Vector3<f64>,
     ranges: Ranges,
@@ -106,16 +107,16 @@ impl ControllerStage {
         let dt = PERIOD_NS as f64 * 1e-9;
         let inertia = v3(p.inertia_p_kgm2);
         let scale = cfg.boundary_layer_scale;
-        let law: Box<dyn ControlLaw> = match cfg.kind {
-            Kind::Digftsmc => Box::new(Digftsmc::new(
+        let law = match cfg.kind {
+            Kind::Digftsmc => Law::Digftsmc(Digftsmc::new(
                 &cfg.digftsmc,
                 cfg.switching,
                 scale,
                 dt,
                 &inertia,
             )),
-            Kind::Gftsmc => Box::new(Gftsmc::new(&cfg.gftsmc, cfg.switching, scale, dt)),
-            Kind::Smc => Box::new(Smc::new(&cfg.smc, cfg.switching, scale, dt)),
+            Kind::Gftsmc => Law::Gftsmc(Gftsmc::new(&cfg.gftsmc, cfg.switching, scale, dt)),
+            Kind::Smc => Law::Smc(Smc::new(&cfg.smc, cfg.switching, scale, dt)),
         };
         Ok(ControllerStage {
             cfg: cfg.clone(),

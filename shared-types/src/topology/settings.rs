@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{hardware, names, ProcessSpec, PROCESSES};
+use super::{hardware, names, ProcessSpec, Role, PROCESSES};
 
 /// A refused per-process setting; `key` is the dotted launch-file key.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -37,6 +37,56 @@ pub struct ProcessSettings {
     /// empty: `stillwater-NAME`. A driver of real hardware takes the
     /// simulation's place here (`docs/hardware.md`).
     pub binary: String,
+    /// A stage only: wake this long (µs) before its next sample is due and
+    /// step a scratch copy of the stage on the last sample, so that its
+    /// code and data are in the caches when the sample comes (output
+    /// dropped, nothing published); 0: no warm-up. Up to
+    /// [`MAX_WARM_LEAD_US`] (`docs/BENCHMARKS.md`, "The levers").
+    pub warm_lead_us: u32,
+}
+
+/// The largest `warm_lead_us`: half a period.
+pub const MAX_WARM_LEAD_US: u32 = 500;
+
+/// The warm-up lead of the primary chain's stages by default: their
+/// warm-up runs about 75 µs before the tick (the samples' `origin_ns` is the
+/// hardware's wake, some 25 µs after it), on the chain's CPU idle since
+/// the cycle before, and is done before the hardware wakes.
+pub const DEFAULT_WARM_LEAD_US: u32 = 100;
+
+/// Every field of [`ProcessSettings`], each optional: a launch file's
+/// section sets only the keys it names, the rest stay the table's defaults.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SettingsPatch {
+    realtime: Option<bool>,
+    priority: Option<u8>,
+    cpus: Option<Vec<usize>>,
+    mlockall: Option<bool>,
+    deadline_us: Option<u32>,
+    binary: Option<String>,
+    warm_lead_us: Option<u32>,
+}
+
+impl SettingsPatch {
+    fn apply(self, s: &mut ProcessSettings) {
+        let SettingsPatch {
+            realtime,
+            priority,
+            cpus,
+            mlockall,
+            deadline_us,
+            binary,
+            warm_lead_us,
+        } = self;
+        s.realtime = realtime.unwrap_or(s.realtime);
+        s.priority = priority.unwrap_or(s.priority);
+        s.cpus = cpus.unwrap_or(std::mem::take(&mut s.cpus));
+        s.mlockall = mlockall.unwrap_or(s.mlockall);
+        s.deadline_us = deadline_us.unwrap_or(s.deadline_us);
+        s.binary = binary.unwrap_or(std::mem::take(&mut s.binary));
+        s.warm_lead_us = warm_lead_us.unwrap_or(s.warm_lead_us);
+    }
 }
 
 impl Default for ProcessSettings {
@@ -48,6 +98,7 @@ impl Default for ProcessSettings {
             mlockall: true,
             deadline_us: 800,
             binary: String::new(),
+            warm_lead_us: 0,
         }
     }
 }
@@ -68,6 +119,7 @@ impl ProcessSettings {
             priority: spec.placement.priority,
             cpus: spec.placement.cpus.to_vec(),
             mlockall: spec.placement.mlockall,
+            warm_lead_us: spec.placement.warm_lead_us,
             ..Self::default()
         }
     }
@@ -100,6 +152,16 @@ impl ProcessSettings {
                 message: format!(
                     "a file name or a path without surrounding blanks, got {:?}",
                     self.binary
+                ),
+            });
+        }
+        if self.warm_lead_us > MAX_WARM_LEAD_US {
+            return Err(SettingError {
+                key: key("warm_lead_us"),
+                message: format!(
+                    "must be in 0..={MAX_WARM_LEAD_US} µs (0: no warm-up; at most half the \
+                     period), got {}",
+                    self.warm_lead_us
                 ),
             });
         }
@@ -240,6 +302,19 @@ impl ProcessesConfig {
     pub fn validate(&self, n_cpus: usize) -> Result<(), SettingError> {
         for (spec, s) in self.iter() {
             s.validate(spec.name, n_cpus)?;
+            if s.warm_lead_us > 0 && spec.role != Role::Stage {
+                return Err(SettingError {
+                    key: format!("processes.{}.warm_lead_us", spec.name),
+                    message: format!(
+                        "only a stage warms its caches before its input; {} is {}: set 0",
+                        spec.name,
+                        match spec.role {
+                            Role::Hardware => "the hardware",
+                            _ => "an observer",
+                        }
+                    ),
+                });
+            }
         }
         Ok(())
     }
@@ -277,7 +352,7 @@ impl<'de> Deserialize<'de> for ProcessesConfig {
                             known.join(", ")
                         )));
                     };
-                    *slot = map.next_value()?;
+                    map.next_value::<SettingsPatch>()?.apply(slot);
                 }
                 Ok(c)
             }
@@ -322,5 +397,76 @@ mod tests {
         }
         assert!(!c.get(RECORDER).unwrap().realtime);
         assert_eq!(c.hardware().priority, 90);
+        // the primary chain's stages warm up before their samples, nothing
+        // else does
+        for spec in PROCESSES {
+            let primary_stage =
+                spec.role == Role::Stage && spec.chain == Some(crate::topology::Chain::Primary);
+            let want = if primary_stage {
+                DEFAULT_WARM_LEAD_US
+            } else {
+                0
+            };
+            assert_eq!(
+                c.get(spec.name).unwrap().warm_lead_us,
+                want,
+                "{}",
+                spec.name
+            );
+        }
+    }
+
+    #[test]
+    fn a_section_sets_only_the_keys_it_names() {
+        #[derive(Deserialize)]
+        struct File {
+            processes: ProcessesConfig,
+        }
+        let f: File = toml::from_str(
+            "[processes.estimator]\ncpus = [0]\n[processes.controller]\nwarm_lead_us = 0\n",
+        )
+        .unwrap();
+        let table = ProcessesConfig::default();
+        let est = f.processes.get(crate::topology::ESTIMATOR).unwrap();
+        let table_est = table.get(crate::topology::ESTIMATOR).unwrap();
+        assert_eq!(est.cpus, [0]);
+        assert_eq!(
+            (est.priority, est.warm_lead_us, est.deadline_us),
+            (
+                table_est.priority,
+                DEFAULT_WARM_LEAD_US,
+                table_est.deadline_us
+            )
+        );
+        assert_eq!(f.processes.get(CONTROLLER).unwrap().warm_lead_us, 0);
+        assert_eq!(
+            f.processes.get(CONTROLLER).unwrap().priority,
+            table.get(CONTROLLER).unwrap().priority
+        );
+        let bad = toml::from_str::<File>("[processes.sensor]\nwarm_lead = 5\n");
+        assert!(bad.is_err(), "an unknown key is refused");
+    }
+
+    #[test]
+    fn a_warm_up_is_a_stage_s_and_at_most_half_a_period() {
+        let mut c = ProcessesConfig::default();
+        c.get_mut(SENSOR).unwrap().warm_lead_us = MAX_WARM_LEAD_US;
+        assert!(c.validate(2).is_ok());
+        c.get_mut(SENSOR).unwrap().warm_lead_us = MAX_WARM_LEAD_US + 1;
+        assert_eq!(
+            c.validate(2).unwrap_err().key,
+            "processes.sensor.warm_lead_us"
+        );
+        let mut c = ProcessesConfig::default();
+        c.get_mut(SIM_HARDWARE).unwrap().warm_lead_us = 100;
+        let e = c.validate(2).unwrap_err();
+        assert_eq!(e.key, "processes.sim-hardware.warm_lead_us");
+        assert!(e.message.contains("only a stage"), "{e}");
+        let mut c = ProcessesConfig::default();
+        c.get_mut(RECORDER).unwrap().warm_lead_us = 100;
+        assert_eq!(
+            c.validate(2).unwrap_err().key,
+            "processes.recorder.warm_lead_us"
+        );
     }
 }

@@ -222,7 +222,8 @@ where
         }
         // `sem_wait` on the listener's semaphore, bounded by the thread's
         // alarm; the wait consumes the events. With a sample every cycle
-        // the alarm is re-armed one cycle in four and never fires.
+        // and no warm-up the alarm is re-armed one cycle in four and never
+        // fires; with a warm-up it fires once a cycle, for the warm-up.
         // A polled input sleeps to its next poll (no listener).
         match crate::ipc::wait_on_until(listener, wake_at) {
             Waited::Deadline => {}

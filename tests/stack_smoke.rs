@@ -323,14 +323,7 @@ fn the_bench_compares_the_standby_in_rounds_taken_in_turns() {
         json["standby"]["rounds"]["runs"].as_array().map(Vec::len),
         Some(6)
     );
-    let stem = format!("sw{}_", std::process::id());
-    let left: Vec<String> = std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with(&stem))
-        .collect();
-    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
+    assert_no_stack_files_left();
     let _ = std::fs::remove_dir_all(&out);
 }
 
@@ -404,6 +397,13 @@ fn the_bench_repeats_its_three_chains_in_turns() {
     assert_eq!(x.rounds_overhead_p50_within_1_2x, within);
     let json = stillwater_tests::json(&out.join("bench.json"));
     assert_eq!(json["repeats"]["runs"].as_array().map(Vec::len), Some(3));
+    assert_no_stack_files_left();
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Nothing of this test process's stacks (prefix `sw{pid}_`) is left in
+/// /dev/shm.
+fn assert_no_stack_files_left() {
     let stem = format!("sw{}_", std::process::id());
     let left: Vec<String> = std::fs::read_dir("/dev/shm")
         .unwrap()
@@ -412,5 +412,4 @@ fn the_bench_repeats_its_three_chains_in_turns() {
         .filter(|n| n.starts_with(&stem))
         .collect();
     assert!(left.is_empty(), "left in /dev/shm: {left:?}");
-    let _ = std::fs::remove_dir_all(&out);
 }

@@ -201,23 +201,7 @@ fn a_phase_polled_input_takes_every_sample_without_a_listener_and_without_spinni
             let node = IpcNode::new("test_polled", Some(&p)).expect("node");
             let input = node.input_polled::<RawHw>(HW_RAW, 4).expect("raw");
             let q = p.clone();
-            let publisher = std::thread::spawn(move || {
-                let node = IpcNode::new("test_hw", Some(&q)).expect("node hw");
-                let mut out = node.output::<RawHw>(HW_RAW).expect("out");
-                let listeners = out.number_of_listeners();
-                let start = monotonic_ns() + 20_000_000;
-                for k in 0..N {
-                    let t_k = start + k * 1_000_000;
-                    runtime::clock::sleep_until_ns(t_k);
-                    let mut raw = RawHw::default();
-                    raw.header.cycle = k;
-                    raw.header.seq = k;
-                    raw.header.origin_ns = t_k;
-                    out.publish_stamped(raw, monotonic_ns()).expect("publish");
-                }
-                std::thread::sleep(Duration::from_millis(20));
-                listeners
-            });
+            let publisher = std::thread::spawn(move || publish_at_1khz(&q, N, 20));
             let mut polls = 0u64;
             let settings = LoopSettings {
                 poll_phase: Some(Duration::from_micros(200)),
@@ -268,22 +252,8 @@ fn the_warm_up_wakes_once_per_sample_its_lead_before_the_next_is_due() {
         let node = IpcNode::new("test_warm", Some(&p)).expect("node");
         let input = node.input::<RawHw>(HW_RAW).expect("raw");
         let q = p.clone();
-        let publisher = std::thread::spawn(move || {
-            let node = IpcNode::new("test_hw", Some(&q)).expect("node hw");
-            let mut out = node.output::<RawHw>(HW_RAW).expect("out");
-            let start = monotonic_ns() + 20_000_000;
-            for k in 0..N {
-                let t_k = start + k * 1_000_000;
-                runtime::clock::sleep_until_ns(t_k);
-                let mut raw = RawHw::default();
-                raw.header.cycle = k;
-                raw.header.seq = k;
-                raw.header.origin_ns = t_k;
-                out.publish_stamped(raw, monotonic_ns()).expect("publish");
-            }
-            // silent for longer than a period or two before the end
-            std::thread::sleep(Duration::from_millis(30));
-        });
+        // silent for longer than a period or two before the end
+        let publisher = std::thread::spawn(move || publish_at_1khz(&q, N, 30));
         let settings = LoopSettings {
             warm_lead: Some(Duration::from_nanos(LEAD_NS)),
             ..LoopSettings::new(Duration::from_millis(5))
@@ -458,4 +428,25 @@ fn standby_commands_wake_the_primary_command_listener_while_the_standby_serves()
         "woken only by the deadline"
     );
     common::clean_up(&prefix);
+}
+
+/// `n` samples on `hw/raw` of `prefix` at 1 kHz, each carrying its tick
+/// as `origin_ns` (as the hardware's do), then `quiet_ms` of silence; the
+/// listeners the output had when it opened.
+fn publish_at_1khz(prefix: &str, n: u64, quiet_ms: u64) -> usize {
+    let node = IpcNode::new("test_hw", Some(prefix)).expect("node hw");
+    let mut out = node.output::<RawHw>(HW_RAW).expect("out");
+    let listeners = out.number_of_listeners();
+    let start = monotonic_ns() + 20_000_000;
+    for k in 0..n {
+        let t_k = start + k * 1_000_000;
+        runtime::clock::sleep_until_ns(t_k);
+        let mut raw = RawHw::default();
+        raw.header.cycle = k;
+        raw.header.seq = k;
+        raw.header.origin_ns = t_k;
+        out.publish_stamped(raw, monotonic_ns()).expect("publish");
+    }
+    std::thread::sleep(Duration::from_millis(quiet_ms));
+    listeners
 }

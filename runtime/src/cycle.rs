@@ -155,11 +155,20 @@ where
     let mut seen_origin = input.newest_origin_ns();
     let warm_lead_ns = settings.warm_lead.map(|l| l.as_nanos() as u64);
     let mut next_warm: Option<u64> = None;
+    // After a warm-up, where the alarm waits for the next one (a period
+    // on) until a sample says when that is: the next warm-up keeps this
+    // time if it is at most WARM_KEEP_NS late, so that the alarm is not
+    // re-armed after the step, on the chain's path.
+    let mut warm_guess: Option<u64> = None;
     // After a sample: the warm-up before the next one, if it is still ahead.
-    let warm_after = |now: u64| -> Option<u64> {
+    let warm_after = |now: u64, guess: Option<u64>| -> Option<u64> {
         let lead = warm_lead_ns?;
         let origin = input.newest_origin_ns();
         let at = (origin + PERIOD_NS).checked_sub(lead)?;
+        let at = match guess {
+            Some(g) if g >= at && g - at <= WARM_KEEP_NS => g,
+            _ => at,
+        };
         (origin > 0 && at > now + MIN_WAIT_NS).then_some(at)
     };
     loop {
@@ -179,7 +188,7 @@ where
                     last_input = now;
                     next_deadline = now + deadline_ns;
                     next_poll = (origin + PERIOD_NS + phase).max(now + MIN_WAIT_NS);
-                    next_warm = warm_after(now);
+                    next_warm = warm_after(now, warm_guess.take());
                 } else if now.saturating_sub(last_input) < POLL_SLOW_AFTER_NS {
                     next_poll = now + POLL_RETRY_NS;
                 } else {
@@ -205,11 +214,16 @@ where
                 return Ok(LoopExit::Stopped);
             }
         }
-        if next_warm.is_some_and(|w| now >= w) {
+        if let Some(w) = next_warm.filter(|&w| now >= w) {
             next_warm = None;
+            warm_guess = Some(w + PERIOD_NS);
             if on_wake(WakeReason::Warm) == Control::Stop {
                 return Ok(LoopExit::Stopped);
             }
+        }
+        if warm_guess.is_some_and(|g| now >= g) {
+            // no sample came since the last warm-up: none before the next
+            warm_guess = None;
         }
         let mut wake_at = next_tick.map_or(next_deadline, |t| {
             t.max(last_input + TICK_AFTER_INPUT_NS).min(next_deadline)
@@ -217,7 +231,7 @@ where
         if poll_phase_ns.is_some() {
             wake_at = wake_at.min(next_poll);
         }
-        if let Some(w) = next_warm {
+        if let Some(w) = next_warm.or(warm_guess) {
             wake_at = wake_at.min(w);
         }
         // `sem_wait` on the listener's semaphore, bounded by the thread's
@@ -235,7 +249,7 @@ where
                 if on_wake(WakeReason::Input) == Control::Stop {
                     return Ok(LoopExit::Stopped);
                 }
-                next_warm = warm_after(monotonic_ns());
+                next_warm = warm_after(monotonic_ns(), warm_guess.take());
             }
             Waited::Interrupted => {
                 // SIGCONT after SIGSTOP interrupts the wait too, and so
@@ -254,6 +268,11 @@ where
         }
     }
 }
+
+/// A warm-up is taken up to this much after its time when that is where
+/// the alarm already waits (a period after the last warm-up): the
+/// hardware's wake moves a few µs from tick to tick.
+pub const WARM_KEEP_NS: u64 = 25_000;
 
 /// The shortest wait: a deadline or a tick closer than this is taken as
 /// due.

@@ -261,15 +261,9 @@ fn the_bench_compares_the_standby_in_rounds_taken_in_turns() {
     let cfg = launch_config::LaunchConfig::default();
     assert!(cfg.redundancy.standby, "the main run is the one with");
     let opts = launch_bench::BenchOpts {
-        cycles: 1000,
-        placement: launch_bench::Placement::Auto,
-        no_rt: false,
-        out: out.clone(),
-        bin_dir: Some(stillwater_tests::bin_dir()),
-        compare_recording: false,
         compare_standby: true,
         rounds: 3,
-        repeat: 1,
+        ..short_bench(&out)
     };
     let r = launch_bench::run(&cfg, &opts).expect("the bench runs");
     assert_eq!(r.stack_exit_code, 0, "{:?}", r.warnings);
@@ -298,12 +292,20 @@ fn the_bench_compares_the_standby_in_rounds_taken_in_turns() {
             x.dir
         );
         // With the standby, each chain's own commands are timed apart from
-        // the served ones; the A/B compares the primary's.
+        // the served ones; the A/B compares the primary's. The standby's
+        // commands do not wake the drives while the primary leads: its
+        // histogram holds those the drives took within their cycle, which a
+        // fast host may leave at none.
         let h = stillwater_tests::json(&out.join(&x.dir).join("sim-hardware.hist.json"));
-        for chain in ["e2e_primary", "e2e_standby"] {
-            let n = h[chain]["count"].as_u64();
-            assert_eq!(n.is_some_and(|n| n > 0), x.with, "{}: {chain}: {h}", x.dir);
-        }
+        let n = h["e2e_primary"]["count"].as_u64();
+        assert_eq!(
+            n.is_some_and(|n| n > 0),
+            x.with,
+            "{}: e2e_primary: {h}",
+            x.dir
+        );
+        let n = h["e2e_standby"]["count"].as_u64();
+        assert_eq!(n.is_some(), x.with, "{}: e2e_standby: {h}", x.dir);
         if x.with {
             let p50 = h["e2e_primary"]["p50"].as_f64().unwrap();
             assert_eq!(x.e2e_us.map(|e| e.p50), Some(p50), "{}", x.dir);
@@ -335,15 +337,8 @@ fn the_bench_compares_the_standby_in_rounds_taken_in_turns() {
 fn the_bench_repeats_its_three_chains_in_turns() {
     let out = fresh_dir("bench-repeat");
     let opts = launch_bench::BenchOpts {
-        cycles: 1000,
-        placement: launch_bench::Placement::Auto,
-        no_rt: false,
-        out: out.clone(),
-        bin_dir: Some(stillwater_tests::bin_dir()),
-        compare_recording: false,
-        compare_standby: false,
-        rounds: 1,
         repeat: 3,
+        ..short_bench(&out)
     };
     let r =
         launch_bench::run(&launch_config::LaunchConfig::default(), &opts).expect("the bench runs");
@@ -412,4 +407,20 @@ fn assert_no_stack_files_left() {
         .filter(|n| n.starts_with(&stem))
         .collect();
     assert!(left.is_empty(), "left in /dev/shm: {left:?}");
+}
+
+/// A bench of 1 000-cycle runs into `out` with the test's binaries, the
+/// launch file's placement, nothing compared and nothing repeated.
+fn short_bench(out: &std::path::Path) -> launch_bench::BenchOpts {
+    launch_bench::BenchOpts {
+        cycles: 1000,
+        placement: launch_bench::Placement::Auto,
+        no_rt: false,
+        out: out.to_path_buf(),
+        bin_dir: Some(stillwater_tests::bin_dir()),
+        compare_recording: false,
+        compare_standby: false,
+        rounds: 1,
+        repeat: 1,
+    }
 }

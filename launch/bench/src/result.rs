@@ -407,12 +407,14 @@ fn stages_and_memory(r: &BenchResult, s: &mut String) {
             .get(name)
             .map(|a| {
                 format!(
-                    "allocs after warm-up {} (iceoryx2 loans {}, other {})",
+                    "allocs after warm-up {} (iceoryx2 loans {}, connects {}, other {})",
                     a.get("allocations_after_warmup")
                         .unwrap_or(&serde_json::Value::Null),
                     a.get("allocations_in_iceoryx2_loan")
                         .unwrap_or(&serde_json::Value::Null),
-                    a.get("allocations_outside_iceoryx2_loan")
+                    a.get("allocations_in_iceoryx2_connect")
+                        .unwrap_or(&serde_json::Value::Null),
+                    a.get("allocations_outside_iceoryx2")
                         .unwrap_or(&serde_json::Value::Null)
                 )
             })
@@ -458,7 +460,8 @@ pub fn stack_rt_allocations_cpus(
                 "allocation_counting",
                 "allocations_after_warmup",
                 "allocations_in_iceoryx2_loan",
-                "allocations_outside_iceoryx2_loan",
+                "allocations_in_iceoryx2_connect",
+                "allocations_outside_iceoryx2",
             ];
             let v: serde_json::Map<String, serde_json::Value> = keys
                 .iter()
@@ -488,12 +491,12 @@ pub fn baseline_rt_allocations(
             rt_baselines.insert(format!("raw-{role}"), r);
         }
         if let Some(c) = read_counters(raw_dir, &format!("raw-{role}")) {
-            if let Some(n) = c.get("allocations_outside_iceoryx2_loan") {
+            if let Some(n) = c.get("allocations_outside_iceoryx2") {
                 allocations.insert(
                     format!("raw-{role}"),
                     serde_json::json!({
                         "allocations_after_warmup": c.get("allocations_after_warmup"),
-                        "allocations_outside_iceoryx2_loan": n,
+                        "allocations_outside_iceoryx2": n,
                     }),
                 );
             }

@@ -8,6 +8,7 @@ use std::fmt::Debug;
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::{PortFactory, ZeroCopySend};
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
@@ -159,10 +160,23 @@ where
         })
     }
 
+    /// Connects the subscriber to the publishers that appeared since its
+    /// last call (a started or restarted process's), which iceoryx2 would
+    /// otherwise do inside the next receive; its allocations are counted as
+    /// iceoryx2's connect ([`crate::alloc_count::in_iceoryx2_connect`]).
+    /// Every drain calls it first; a process calls it on its housekeeping
+    /// tick for an input it drains rarely (the other chain's torque), so
+    /// that the drain that needs it finds it connected. A failure is
+    /// reported by the receive that follows (which tries again).
+    pub fn connect(&self) {
+        let _ = crate::alloc_count::in_iceoryx2_connect(|| self.subscriber.update_connections());
+    }
+
     /// Receives at most four buffer depths of samples, each handed to `f`
     /// with the counters; counts received samples and empty drains.
     fn drain_with(&self, mut f: impl FnMut(&mut InputCounters, T)) -> Result<usize, IpcError> {
         self.consume_events()?;
+        self.connect();
         let mut c = self.counters.get();
         let mut taken = 0usize;
         while taken < self.max_per_drain {

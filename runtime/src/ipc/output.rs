@@ -5,6 +5,7 @@ use std::fmt::Debug;
 
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::{PortFactory, ZeroCopySend};
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
@@ -85,6 +86,7 @@ where
     /// waiting on it wake at the next notification or deadline.
     pub fn publish(&mut self, value: T) -> Result<(), IpcError> {
         let service = self.service;
+        self.connect();
         // iceoryx2 0.10 allocates one small `Rc` per loan: counted apart.
         let sample = crate::alloc_count::in_iceoryx2_loan(|| self.publisher.loan_uninit())
             .map_err(|source| IpcError::Loan { service, source })?;
@@ -108,6 +110,20 @@ where
                 Err(IpcError::Notify { service, source })
             }
         }
+    }
+
+    /// Connects the publisher and the notifier to the subscribers and
+    /// listeners that appeared since the last call (a started or restarted
+    /// process's, a monitor's), which iceoryx2 would otherwise do inside the
+    /// next send and notify; its allocations are counted as iceoryx2's
+    /// connect ([`crate::alloc_count::in_iceoryx2_connect`]). Every publish
+    /// calls it first. A failure is reported by the send that follows
+    /// (which tries again).
+    pub fn connect(&self) {
+        crate::alloc_count::in_iceoryx2_connect(|| {
+            let _ = self.publisher.update_connections();
+            let _ = self.notifier.update_connections();
+        });
     }
 
     /// Sets the header's `seq` (this output's own counter), `epoch` (this

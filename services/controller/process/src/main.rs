@@ -125,6 +125,14 @@ impl Sidecar<ControllerStage> for Operator {
     }
 
     fn on_tick(&mut self, stage: &mut ControllerStage, now_ns: u64) {
+        // The other chain's torque is drained only while this chain tracks
+        // it (after a failover): connected here, at 10 Hz, its first drain
+        // then finds the twin's port mapped instead of mapping it on the
+        // control path.
+        if let Some(peer) = &self.peer {
+            peer.connect();
+        }
+        self.commands.connect();
         let (limited, cycles) = stage.pointing().limited();
         if limited {
             if let Some(n) = self.limit_warn.hit(now_ns) {

@@ -15,7 +15,7 @@
 
 use shared_types::services::DIAG_STATS;
 use shared_types::topology::ProcessSpec;
-use shared_types::{Header, Stats};
+use shared_types::{Flags, Header, Stats, FLAG_LAST_CYCLE};
 
 use crate::ipc::{IpcError, IpcNode, Output};
 use crate::timing::StageTimers;
@@ -92,8 +92,31 @@ impl StatsPublisher {
         timers: &StageTimers,
         now_ns: u64,
     ) -> Result<(), IpcError> {
+        self.publish_flagged(counters, timers, now_ns, 0)
+    }
+
+    /// Publishes the stats now, flagged [`FLAG_LAST_CYCLE`]: the clock's
+    /// last heartbeat, after the scenario's last cycle (the supervisor then
+    /// watches the exit that follows for death only).
+    pub fn publish_last(
+        &mut self,
+        counters: &Counters,
+        timers: &StageTimers,
+        now_ns: u64,
+    ) -> Result<(), IpcError> {
+        self.publish_flagged(counters, timers, now_ns, FLAG_LAST_CYCLE)
+    }
+
+    fn publish_flagged(
+        &mut self,
+        counters: &Counters,
+        timers: &StageTimers,
+        now_ns: u64,
+        flags: Flags,
+    ) -> Result<(), IpcError> {
         timers.close_interval(now_ns);
-        let sample = self.sample(counters, timers, now_ns);
+        let mut sample = self.sample(counters, timers, now_ns);
+        sample.header.flags |= flags;
         self.heartbeat += 1;
         self.last_publish_ns = Some(now_ns);
         self.output.publish_stamped(sample, now_ns)

@@ -16,7 +16,7 @@ use runtime::clock::monotonic_ns;
 use runtime::ipc::{remove_dead_nodes, Input, IpcError, IpcNode};
 use shared_types::services::{B_HW_WINCH_CMD, DIAG_STATS, HW_STATE, HW_WINCH_CMD, OP_STATUS};
 use shared_types::topology;
-use shared_types::{OpStatus, PlantSnapshot, Stats, WinchCmd};
+use shared_types::{OpStatus, PlantSnapshot, Stats, WinchCmd, FLAG_LAST_CYCLE};
 
 use crate::children::{describe, Stack, Stop};
 use crate::{HW_EXTRA_TIMEOUT, READY_TIMEOUT, WATCH_POLL};
@@ -87,6 +87,10 @@ pub struct Watch {
     pub heartbeat: Option<(u64, u64)>,
     /// When the present instance started running (ns).
     pub running_since_ns: u64,
+    /// Its last heartbeat said the scenario is done ([`FLAG_LAST_CYCLE`]:
+    /// sim-hardware after its last cycle): the exit that follows is watched
+    /// for death only, however long its histograms and teardown take.
+    pub finished: bool,
 }
 
 impl Watch {
@@ -240,6 +244,7 @@ impl<'c> Supervisor<'c> {
                 window_start_ns: now,
                 heartbeat: None,
                 running_since_ns: now,
+                finished: false,
             })
             .collect();
         self.t0_ns = now;
@@ -289,6 +294,7 @@ impl<'c> Supervisor<'c> {
                 Some((hb, _)) if s.heartbeat <= hb => {}
                 _ => w.heartbeat = Some((s.heartbeat, now)),
             }
+            w.finished |= s.header.flags & FLAG_LAST_CYCLE != 0;
         }
         // The plant snapshot to resume from: only sim-hardware's own (its
         // present epoch), and only numbers.
@@ -549,6 +555,9 @@ impl<'c> Supervisor<'c> {
                     if !is_on_control_path(stack.procs[i].name) {
                         continue; // no diag/stats: death detection only
                     }
+                    if self.watch[i].finished {
+                        continue; // the scenario is done: it is exiting
+                    }
                     if let Some(h) = lagging.filter(|h| h.proc == i) {
                         tracing::warn!(
                             "{} hung: its input is {} cycles ahead of its output, the first \
@@ -613,6 +622,7 @@ impl<'c> Supervisor<'c> {
                         w.phase = Phase::Running;
                         w.heartbeat = None;
                         w.running_since_ns = now;
+                        w.finished = false;
                     } else if now - since_ns > READY_TIMEOUT.as_nanos() as u64 {
                         tracing::warn!("{} did not get ready again: SIGKILL", p.name);
                         p.signal(Signal::SIGKILL);
@@ -689,6 +699,7 @@ mod tests {
             window_start_ns: 0,
             heartbeat: None,
             running_since_ns: 0,
+            finished: false,
         };
         let s = 1_000_000_000u64;
         // two allowed per 10 s: the third within the window is refused

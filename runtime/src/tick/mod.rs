@@ -207,6 +207,10 @@ impl<H: Hardware> TickLoop<'_, H> {
             self.tick(k, t_k, k + 1 == cycles);
             k += 1;
         }
+        // The last heartbeat says the scenario is done (`cycles` of all):
+        // the supervisor watches the exit that follows (the histograms,
+        // the counters, the ports' teardown) for death, not for a hang.
+        self.publish_stats(true);
         "end of scenario"
     }
 
@@ -376,6 +380,12 @@ impl<H: Hardware> TickLoop<'_, H> {
             let result = out.publish_stamped(snap, snap.header.stamp_ns);
             self.published(result, snap.header.stamp_ns);
         }
+        self.publish_stats(false);
+    }
+
+    /// The stats on `diag/stats`: when due (10 Hz), or now as the last
+    /// heartbeat of the scenario (`last`).
+    fn publish_stats(&mut self, last: bool) {
         let Some(stats) = self.ports.stats.as_mut() else {
             return;
         };
@@ -385,7 +395,13 @@ impl<H: Hardware> TickLoop<'_, H> {
             lost: self.ports.cmd.counters().lost(),
             deadline_misses: self.c.deadline_misses,
         };
-        match stats.publish_if_due(&counters, self.timers, monotonic_ns()) {
+        let t = monotonic_ns();
+        let published = if last {
+            stats.publish_last(&counters, self.timers, t).map(|()| true)
+        } else {
+            stats.publish_if_due(&counters, self.timers, t)
+        };
+        match published {
             Ok(true) => self.c.stats_published += 1,
             Ok(false) => {}
             Err(IpcError::Notify { .. }) => self.c.stats_published += 1,

@@ -33,11 +33,12 @@
 //!
 //! With `STILLWATER_TRACE_ALLOCATIONS=1` in its environment (read once, at
 //! the first cycle) a process also captures the call stack of its first
-//! counted allocation outside iceoryx2's loan and connect, and [`annotate`] adds it as
-//! `first_allocation_outside_iceoryx2` (the frames below the
-//! allocator): where the per-cycle path allocated, in the counters that say
-//! it did. Off by default: the capture costs a real-time process about a
-//! millisecond, once.
+//! counted allocation outside iceoryx2's loan and connect, and [`annotate`]
+//! adds it as `first_allocation_outside_iceoryx2` (the frames from the
+//! allocator's caller down to `main`): where the per-cycle path allocated,
+//! in the counters that say it did. Off by default: the capture unwinds
+//! the stack inside the allocator, a pause a real-time process should take
+//! only when asked to.
 
 // `GlobalAlloc` is an unsafe trait: this module is the one place of the
 // runtime (besides `rt`) that needs `unsafe`, and only to forward calls.
@@ -67,7 +68,7 @@ static TRACE: AtomicBool = AtomicBool::new(false);
 /// The first counted allocation outside iceoryx2 was claimed for capture.
 static TRACE_CLAIMED: AtomicBool = AtomicBool::new(false);
 /// Its call stack (unresolved until [`annotate`]).
-static FIRST_OUTSIDE_LOAN: OnceLock<Backtrace> = OnceLock::new();
+static FIRST_OWN: OnceLock<Backtrace> = OnceLock::new();
 
 /// The environment variable that turns the capture on (`1`).
 pub const TRACE_ENV: &str = "STILLWATER_TRACE_ALLOCATIONS";
@@ -116,7 +117,7 @@ impl CountingAllocator {
         if IN_CAPTURE.try_with(|c| c.set(true)).is_err() {
             return;
         }
-        let _ = FIRST_OUTSIDE_LOAN.set(Backtrace::force_capture());
+        let _ = FIRST_OWN.set(Backtrace::force_capture());
         let _ = IN_CAPTURE.try_with(|c| c.set(false));
     }
 }
@@ -308,7 +309,7 @@ pub fn annotate(value: &mut serde_json::Value) {
             obj.insert(k, v);
         }
     }
-    if let Some(bt) = FIRST_OUTSIDE_LOAN.get() {
+    if let Some(bt) = FIRST_OWN.get() {
         obj.insert(
             "first_allocation_outside_iceoryx2".into(),
             below_the_allocator(&bt.to_string()).into(),
@@ -316,9 +317,9 @@ pub fn annotate(value: &mut serde_json::Value) {
     }
 }
 
-/// The frames of a resolved backtrace below this module's (those of the
-/// code that allocated), as one line each: `function (file:line)`, at most
-/// 40; std's own frames before the first caller are left out.
+/// The frames of a resolved backtrace from the allocator's caller on (the
+/// capture's and the allocator's own frames left out), one line each:
+/// `function (file:line)`, at most 40.
 fn below_the_allocator(bt: &str) -> Vec<String> {
     let mut frames: Vec<String> = Vec::new();
     let mut lines = bt.lines().map(str::trim).peekable();

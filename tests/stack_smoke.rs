@@ -170,6 +170,15 @@ fn five_processes_run_a_two_second_scenario() {
             assert!(hist.get(h).is_some(), "{name}.hist.json lacks {h}");
             assert!(dir.join(format!("{name}.{h}.hgrm")).exists());
         }
+        if name != "sim-hardware" {
+            // a stage's wake, before its drain: as many as its inputs
+            let wake = hist["wake_age"]["count"].as_u64().unwrap_or(0);
+            assert_eq!(
+                Some(wake),
+                hist["input_age"]["count"].as_u64(),
+                "{name}.hist.json: wake_age against input_age"
+            );
+        }
         let counters = json(&dir.join(format!("{name}.counters.json")));
         assert!(
             counters["cycles"].as_u64().unwrap_or(0) > 0,

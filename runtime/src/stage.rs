@@ -14,7 +14,7 @@ use crate::cycle::{run_loop, Control, CycleError, LoopExit, LoopSettings, WakeRe
 use crate::ipc::{Input, InputCounters, IpcError, IpcNode, Output};
 use crate::process::{Process, RateLimited, RejectCounts};
 use crate::stats::{Counters, StatsPublisher};
-use crate::timing::StageTimers;
+use crate::timing::{HistId, StageTimers};
 
 /// A downstream stage counts its input as silent after this many periods
 /// without a sample.
@@ -81,7 +81,8 @@ pub struct StageCounters {
 ///    each next sample is due ([`LoopSettings::warm_lead`]): a scratch copy
 ///    of the stage (made once; copied over, which allocates nothing for a
 ///    stage without heap memory) steps on the last sample made the next
-///    cycle's, its output dropped: nothing published, counted or timed;
+///    cycle's, its output dropped, after the drain's checks ran on it
+///    (a copy of the tracker): nothing published, counted or timed;
 /// 5. on SIGTERM/SIGINT: the histograms and `NAME.counters.json` (with
 ///    `own_counters(stage)` under `"stage"`).
 ///
@@ -262,6 +263,9 @@ where
     output: Output<Out>,
     stats: StatsPublisher,
     timers: StageTimers,
+    /// `wake_age`: the input's age when the stage woke for it, before the
+    /// drain and validation that `input_age` (taken after them) includes.
+    wake_age: HistId,
     stage: &'a mut S,
     step: F,
     ranges: Ranges,
@@ -301,13 +305,15 @@ where
         let mut output = node.output::<Out>(output_service)?;
         output.set_epoch(proc.epoch());
         let stats = StatsPublisher::new(node, proc.spec())?;
-        let timers = StageTimers::new()?;
+        let mut timers = StageTimers::new()?;
+        let wake_age = timers.add("wake_age")?;
         Ok(StageLoop {
             input_service,
             input,
             output,
             stats,
             timers,
+            wake_age,
             stage,
             step,
             ranges: Ranges::default(),
@@ -331,6 +337,8 @@ where
         let t_wake = monotonic_ns();
         self.stepped = false;
         if let Some(sample) = self.drain(t_wake) {
+            let wake_age = age_ns(t_wake, sample.header().origin_ns);
+            self.timers.record(self.wake_age, wake_age);
             self.step_and_publish(&sample, before);
             self.stepped = true;
         }
@@ -424,7 +432,15 @@ where
         h.cycle = h.cycle.wrapping_add(1);
         h.origin_ns = h.origin_ns.wrapping_add(PERIOD_NS);
         h.seq = h.seq.wrapping_add(1);
-        let _ = std::hint::black_box((self.step)(scratch, &next, monotonic_ns()));
+        // the drain's checks too, on copies: the next sample's admission
+        // finds their code and data in the caches
+        let now = monotonic_ns();
+        let mut tracker = self.tracker;
+        let _ = std::hint::black_box(
+            next.validate(&self.ranges)
+                .and_then(|()| tracker.check(next.header(), now, STALE_AFTER_NS)),
+        );
+        let _ = std::hint::black_box((self.step)(scratch, &next, now));
     }
 
     /// The input's silence deadline passed.

@@ -31,6 +31,12 @@ pub struct StageRow {
     pub stack_compute_p50: f64,
     /// Output age on publish in the stack (µs, p50).
     pub stack_output_age_p50: f64,
+    /// Input age when the stage woke for it, before its drain and checks,
+    /// in the stack (µs, p50): `input_age` less this is the drain's share
+    /// of the hop.
+    pub stack_wake_age_p50: f64,
+    /// The same in the raw chain (µs, p50).
+    pub raw_wake_age_p50: f64,
 }
 
 /// `bench.json`.
@@ -380,19 +386,22 @@ fn stages_and_memory(r: &BenchResult, s: &mut String) {
     use std::fmt::Write as _;
     let _ = writeln!(
         s,
-        "  per stage [µs]           in-age p50  raw p50  in-age p99  raw p99  compute p50  out-age p50"
+        "  per stage [µs]           in-age p50  raw p50  in-age p99  raw p99  compute p50  out-age p50  \
+         wake-age p50  raw p50"
     );
     for st in &r.stages {
         let _ = writeln!(
             s,
-            "  {:<24} {:>10.1} {:>8.1} {:>11.1} {:>8.1} {:>12.1} {:>12.1}",
+            "  {:<24} {:>10.1} {:>8.1} {:>11.1} {:>8.1} {:>12.1} {:>12.1} {:>13.1} {:>8.1}",
             st.process,
             st.stack_input_age_p50,
             st.raw_input_age_p50,
             st.stack_input_age_p99,
             st.raw_input_age_p99,
             st.stack_compute_p50,
-            st.stack_output_age_p50
+            st.stack_output_age_p50,
+            st.stack_wake_age_p50,
+            st.raw_wake_age_p50
         );
     }
     let _ = writeln!(
@@ -524,6 +533,8 @@ pub fn stage_rows(stack_dir: &Path, raw_dir: &Path) -> Vec<StageRow> {
                 raw_input_age_p99: g(&r, "input_age").p99,
                 stack_compute_p50: g(&s, "compute").p50,
                 stack_output_age_p50: g(&s, "output_age").p50,
+                stack_wake_age_p50: g(&s, "wake_age").p50,
+                raw_wake_age_p50: g(&r, "wake_age").p50,
             }
         })
         .collect()

@@ -330,6 +330,8 @@ where
     let mut out = node.output::<Out>(output)?;
     out.set_epoch(runtime::ipc::new_epoch());
     let mut timers = StageTimers::new()?;
+    // as a stage's: the input's age at the wake, before the drain
+    let wake_age = timers.add("wake_age")?;
     ready(a)?;
     let (mut cycles, mut errors) = (0u64, 0u64);
     let settings = LoopSettings::new(Duration::from_nanos(5 * PERIOD_NS));
@@ -340,8 +342,10 @@ where
             timers.flush();
         }
         if let WakeReason::Input = why {
+            let t_wake = monotonic_ns();
             match input.drain_latest() {
                 Ok(Some(s)) => {
+                    timers.record(wake_age, age_ns(t_wake, s.header().origin_ns));
                     let now = monotonic_ns();
                     timers.record_arrival(now);
                     timers.record(StageTimers::INPUT_AGE, age_ns(now, s.header().origin_ns));

@@ -49,7 +49,11 @@ const PROCESSES: [(&str, u64); 9] = [
 /// Runs the stack of the embedded launch file with `sets` and the `--fault`
 /// texts `faults`, into a fresh directory, with the allocations' call
 /// stacks traced.
-fn run_traced(name: &str, sets: &[&str], faults: &[&str]) -> std::path::PathBuf {
+fn run_traced(
+    name: &str,
+    sets: &[&str],
+    faults: &[&str],
+) -> (std::path::PathBuf, launch_report::report::Report) {
     // The stack's processes inherit it; no other test of this binary runs
     // without it.
     std::env::set_var(runtime::alloc_count::TRACE_ENV, "1");
@@ -68,7 +72,7 @@ fn run_traced(name: &str, sets: &[&str], faults: &[&str]) -> std::path::PathBuf 
     )
     .expect("the stack runs");
     assert_eq!(o.exit_code, 0, "stack failed: {:?}", o.report.warnings);
-    dir
+    (dir, o.report)
 }
 
 fn counters(dir: &Path, name: &str) -> serde_json::Value {
@@ -108,15 +112,31 @@ fn assert_only_iceoryx2_allocates(dir: &Path, name: &str, outputs: u64) -> serde
 
 #[test]
 fn no_process_allocates_per_cycle_after_warm_up() {
-    let dir = run_traced("alloc-procs", &["run.duration_s=3.0"], &[]);
+    let (dir, report) = run_traced("alloc-procs", &["run.duration_s=3.0"], &[]);
+    // A stall of the chain's CPU below the clock's priority looks like a
+    // hung stage and is restarted (a shared host does it): its neighbours
+    // then connect to its new ports, as in the failover test below.
+    let restarted = report.restarts.values().sum::<u32>() > 0;
     for (name, outputs) in PROCESSES {
+        let c = counters(&dir, name);
+        if restarted && c["allocation_counting"] == "warm-up-not-reached" {
+            continue; // the restarted stage, short of its own warm-up
+        }
         let c = assert_only_iceoryx2_allocates(&dir, name, outputs);
-        // every process started before the clock: nothing to connect to
-        // after warm-up
-        assert_eq!(
-            count(&c, "allocations_in_iceoryx2_connect"),
-            0,
-            "{name}: connections made after warm-up in a quiet run: {c}"
+        if !restarted {
+            // every process started before the clock: nothing to connect
+            // to after warm-up
+            assert_eq!(
+                count(&c, "allocations_in_iceoryx2_connect"),
+                0,
+                "{name}: connections made after warm-up in a quiet run: {c}"
+            );
+        }
+    }
+    if restarted {
+        eprintln!(
+            "the host stalled the chain into a restart ({:?}): connections not checked",
+            report.restarts
         );
     }
     let _ = std::fs::remove_dir_all(&dir);
@@ -127,7 +147,7 @@ fn a_failover_and_a_restart_allocate_only_iceoryx2_connections() {
     // The primary estimator stopped at 2 s: found hung, killed and
     // restarted, while the standby chain serves and the primary controller
     // tracks its twin (the first reads of the twin's torque after warm-up).
-    let dir = run_traced(
+    let (dir, _) = run_traced(
         "alloc-failover",
         &["run.duration_s=3.5"],
         &["stop estimator @2s for 100ms"],

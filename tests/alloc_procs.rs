@@ -87,15 +87,14 @@ fn count(c: &serde_json::Value, key: &str) -> u64 {
         .unwrap_or_else(|| panic!("no {key} in the counters: {c}"))
 }
 
-/// Asserts that `name` (publishing `outputs` samples per cycle) allocated
-/// nothing of its own after warm-up, and that its loans are bounded; returns
-/// its counters.
-fn assert_only_iceoryx2_allocates(dir: &Path, name: &str, outputs: u64) -> serde_json::Value {
-    let c = counters(dir, name);
+/// Asserts that `name` (publishing `outputs` samples per cycle), whose
+/// counters are `c`, allocated nothing of its own after warm-up, and that
+/// its loans are bounded.
+fn assert_only_iceoryx2_allocates(name: &str, c: &serde_json::Value, outputs: u64) {
     assert_eq!(c["allocation_counting"], "counted", "{name}: {c}");
-    let cycles = count(&c, "cycles");
-    let outside = count(&c, "allocations_outside_iceoryx2");
-    let loans = count(&c, "allocations_in_iceoryx2_loan");
+    let cycles = count(c, "cycles");
+    let outside = count(c, "allocations_outside_iceoryx2");
+    let loans = count(c, "allocations_in_iceoryx2_loan");
     assert_eq!(
         outside, 0,
         "{name}: {outside} allocations after warm-up outside iceoryx2: {c}"
@@ -107,7 +106,6 @@ fn assert_only_iceoryx2_allocates(dir: &Path, name: &str, outputs: u64) -> serde
         loans <= bound,
         "{name}: {loans} loan allocations > {bound}: {c}"
     );
-    c
 }
 
 #[test]
@@ -122,7 +120,7 @@ fn no_process_allocates_per_cycle_after_warm_up() {
         if restarted && c["allocation_counting"] == "warm-up-not-reached" {
             continue; // the restarted stage, short of its own warm-up
         }
-        let c = assert_only_iceoryx2_allocates(&dir, name, outputs);
+        assert_only_iceoryx2_allocates(name, &c, outputs);
         if !restarted {
             // every process started before the clock: nothing to connect
             // to after warm-up
@@ -166,7 +164,7 @@ fn a_failover_and_a_restart_allocate_only_iceoryx2_connections() {
             );
             continue;
         }
-        let c = assert_only_iceoryx2_allocates(&dir, name, outputs);
+        assert_only_iceoryx2_allocates(name, &c, outputs);
         connected += count(&c, "allocations_in_iceoryx2_connect");
     }
     let ctl = counters(&dir, "controller");

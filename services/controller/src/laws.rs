@@ -356,6 +356,53 @@ impl ControlLaw for Smc {
     }
 }
 
+/// One of the three laws, chosen by `[controller] kind`: a value (no box),
+/// so that the stage is `Clone` without allocating (its warm-up copy,
+/// `processes.NAME.warm_lead_us`).
+#[allow(clippy::large_enum_variant)] // one per stage, by value on purpose
+#[derive(Debug, Clone)]
+pub enum Law {
+    Digftsmc(Digftsmc),
+    Gftsmc(Gftsmc),
+    Smc(Smc),
+}
+
+impl Law {
+    fn law(&mut self) -> &mut dyn ControlLaw {
+        match self {
+            Law::Digftsmc(l) => l,
+            Law::Gftsmc(l) => l,
+            Law::Smc(l) => l,
+        }
+    }
+
+    fn law_ref(&self) -> &dyn ControlLaw {
+        match self {
+            Law::Digftsmc(l) => l,
+            Law::Gftsmc(l) => l,
+            Law::Smc(l) => l,
+        }
+    }
+}
+
+impl ControlLaw for Law {
+    fn step(&mut self, plant: &Plant, r: &Ref, dt: f64) -> LawOutput {
+        self.law().step(plant, r, dt)
+    }
+    fn start_at_zero_surface(&mut self) {
+        self.law().start_at_zero_surface();
+    }
+    fn start_at_surfaces(&mut self, s: [Vector3<f64>; 2]) {
+        self.law().start_at_surfaces(s);
+    }
+    fn hold_integrals(&mut self) {
+        self.law().hold_integrals();
+    }
+    fn surfaces(&self) -> [Vector3<f64>; 2] {
+        self.law_ref().surfaces()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -395,50 +442,6 @@ mod tests {
                     );
                 }
             }
-        }
-    }
-}
-
-/// One of the three laws, chosen by `[controller] kind`: a value (no box),
-/// so that the stage is `Clone` without allocating (its warm-up copy,
-/// `processes.NAME.warm_lead_us`).
-// One law per stage, held by value: a box would make the copy allocate.
-#[allow(clippy::large_enum_variant)]
-#[derive(Debug, Clone)]
-pub enum Law {
-    Digftsmc(Digftsmc),
-    Gftsmc(Gftsmc),
-    Smc(Smc),
-}
-
-impl Law {
-    fn law(&mut self) -> &mut dyn ControlLaw {
-        match self {
-            Law::Digftsmc(l) => l,
-            Law::Gftsmc(l) => l,
-            Law::Smc(l) => l,
-        }
-    }
-}
-
-impl ControlLaw for Law {
-    fn step(&mut self, plant: &Plant, r: &Ref, dt: f64) -> LawOutput {
-        self.law().step(plant, r, dt)
-    }
-    fn start_at_zero_surface(&mut self) {
-        self.law().start_at_zero_surface();
-    }
-    fn start_at_surfaces(&mut self, s: [Vector3<f64>; 2]) {
-        self.law().start_at_surfaces(s);
-    }
-    fn hold_integrals(&mut self) {
-        self.law().hold_integrals();
-    }
-    fn surfaces(&self) -> [Vector3<f64>; 2] {
-        match self {
-            Law::Digftsmc(l) => l.surfaces(),
-            Law::Gftsmc(l) => l.surfaces(),
-            Law::Smc(l) => l.surfaces(),
         }
     }
 }

@@ -1,9 +1,10 @@
 //! Fixtures of the benches: a warmed-up chain of the embedded default, and
 //! one cycle's samples to feed each stage on its own.
 
+use estimator::EstimatorStage;
 use launch_config::LaunchConfig;
 use launch_lockstep::Chain;
-use shared_types::{EstState, RawHw, SenseSample, TorqueCmd};
+use shared_types::{EstState, HeadingSample, RawHw, SenseSample, TorqueCmd};
 
 /// The samples of one cycle of a warmed-up chain.
 pub struct Fixture {
@@ -36,6 +37,30 @@ pub fn fixture(warmup: u64) -> Fixture {
         est,
         torque,
     }
+}
+
+/// The estimator of a chain of the embedded default run for `warmup`
+/// cycles, and the sensor samples of the `n` cycles after (with the heading
+/// sample each cycle brought, fused after its step as the process does): a
+/// stretch of the running scenario to replay through copies of it, where a
+/// sample repeated would take forward kinematics and the checks the same
+/// short way every time.
+pub struct SenseStream {
+    pub estimator: EstimatorStage,
+    pub samples: Vec<(SenseSample, Option<HeadingSample>)>,
+}
+
+/// [`SenseStream`] of the embedded default.
+pub fn sense_stream(warmup: u64, n: usize) -> SenseStream {
+    let mut f = fixture(warmup);
+    let estimator = f.chain.estimator.clone();
+    let samples = (0..n)
+        .map(|_| {
+            let s = f.chain.cycle_samples();
+            (s.sense, s.heading)
+        })
+        .collect();
+    SenseStream { estimator, samples }
 }
 
 /// Advance a sample's header to the next cycle (stages refuse repeats).

@@ -7,7 +7,7 @@ use std::hint::black_box;
 
 use allocator::{AllocatorConfig, AllocatorStage, Method};
 use controller::{ControllerConfig, ControllerStage, Kind};
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use estimator::EstimatorStage;
 use platform::geometry::Geometry;
 use platform::kinematics::{forward_kinematics, FkOptions};
@@ -15,7 +15,7 @@ use platform::v3;
 use sensor::SensorStage;
 use shared_types::PERIOD_NS;
 use sim_hardware::SimHardware;
-use stillwater_benches::{fixture, next_cycle};
+use stillwater_benches::{fixture, next_cycle, sense_stream};
 
 fn stages(c: &mut Criterion) {
     let f = fixture(3000);
@@ -49,6 +49,22 @@ fn stages(c: &mut Criterion) {
             next_cycle(&mut s);
             black_box(e.step(&s, s.header.origin_ns));
         })
+    });
+
+    c.bench_function("estimator: 1000 steps of the running scenario", |b| {
+        let st = sense_stream(3000, 1000);
+        b.iter_batched_ref(
+            || st.estimator.clone(),
+            |e| {
+                for (s, h) in &st.samples {
+                    black_box(e.step(s, s.header.origin_ns));
+                    if let Some(h) = h {
+                        e.heading(h);
+                    }
+                }
+            },
+            BatchSize::SmallInput,
+        )
     });
 
     for kind in Kind::ALL {

@@ -52,6 +52,7 @@
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use platform::rotation::{jp, wrap_pi};
 
+use crate::chol3::Chol3;
 use crate::ekf::d_jp_omega_d_theta;
 
 /// Number of states.
@@ -59,7 +60,6 @@ pub const N: usize = 6;
 type Mat = SMatrix<f64, N, N>;
 type VecN = SVector<f64, N>;
 type Gain = SMatrix<f64, N, 3>;
-type Obs = SMatrix<f64, 3, N>;
 
 /// Indices of the blocks.
 const TH: usize = 0;
@@ -353,12 +353,10 @@ impl CarrierEkf {
         }
         let (v, dv) = up_in_body(&self.theta());
         let res = f - rt * (v * s + l);
-        let mut h = Obs::zeros();
-        h.fixed_view_mut::<3, 3>(0, TH).copy_from(&(rt * dv * s));
         let vs = rt * v;
         let cov = Matrix3::identity() * (var + self.noise.horizontal_var)
             + vs * vs.transpose() * self.noise.vertical_var;
-        self.fuse(&res, &h, &cov, GATE_3)
+        self.fuse(&res, &(rt * dv * s), &cov, GATE_3)
     }
 
     /// A heading sample `psi` (rad): the yaw of {O} in {S}, with the
@@ -388,10 +386,20 @@ impl CarrierEkf {
         Update::Fused
     }
 
-    fn fuse(&mut self, r: &Vector3<f64>, h: &Obs, cov: &Matrix3<f64>, gate: f64) -> Update {
-        let ph: Gain = self.p * h.transpose();
-        let s = h * ph + cov;
-        let Some(chol) = s.cholesky() else {
+    /// The update with residual `r`, of covariance `cov`, whose Jacobian
+    /// is `h_th` in the attitude's columns and 0 in the bias's (an
+    /// accelerometer sees the tilt, not the gyro bias): `P Hᵀ` and
+    /// `H P Hᵀ` take only those columns.
+    fn fuse(
+        &mut self,
+        r: &Vector3<f64>,
+        h_th: &Matrix3<f64>,
+        cov: &Matrix3<f64>,
+        gate: f64,
+    ) -> Update {
+        let ph: Gain = self.p.fixed_columns::<3>(TH) * h_th.transpose();
+        let s = h_th * ph.fixed_rows::<3>(TH) + cov;
+        let Some(chol) = Chol3::new(&s) else {
             return Update::Invalid;
         };
         let nis = r.dot(&chol.solve(r));

@@ -14,8 +14,10 @@
 //! With ideal sensors R = 0 and the bias covariance is 0, so K = [I; 0]:
 //! the update returns θ_FK itself and b stays exactly 0.
 
-use nalgebra::{Cholesky, Matrix3, Matrix3x6, Matrix6, Matrix6x3, Vector3};
+use nalgebra::{Matrix3, Matrix3x6, Matrix6, Matrix6x3, Vector3};
 use platform::rotation::{jp, jp_inv, rotation, skew};
+
+use crate::chol3::Chol3;
 
 /// The floor added to the attitude block of Q every step (rad²), so that
 /// P stays positive definite even with perfect sensors.
@@ -301,7 +303,7 @@ impl AttitudeEkf {
         let r = self.meas_cov(sensitivity);
         let p_tt: Matrix3<f64> = self.p.fixed_view::<3, 3>(0, 0).into_owned();
         let s = p_tt + r;
-        let Some(chol) = Cholesky::new(s) else {
+        let Some(chol) = Chol3::new(&s) else {
             return false;
         };
         // K = P Hᵀ S⁻¹  ⇔  S Kᵀ = H P (S symmetric)

@@ -71,6 +71,7 @@
 pub mod attribution;
 pub mod carrier;
 pub mod carrier_ekf;
+pub mod chol3;
 pub mod config;
 pub mod ekf;
 pub mod health;

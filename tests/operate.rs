@@ -424,6 +424,12 @@ fn a_long_run_stays_bounded_and_a_sigterm_to_the_group_stops_it_cleanly() {
         launch_report::report::processes_run(&launch_config::LaunchConfig::default().redundancy)
             .len();
     assert_eq!(early.len(), want, "{early:?}");
+    // each named after its process, a chain's twins apart
+    for (name, pid, _) in &early {
+        let comm = std::fs::read_to_string(format!("/proc/{pid}/comm")).expect("comm");
+        let want: String = format!("sw-{name}").chars().take(15).collect();
+        assert_eq!(comm.trim_end(), want, "{name}'s process name");
+    }
     // two rotations at full rate: trace-0002.csv kept, trace-0001.csv gone
     wait_for("the second rotation", Duration::from_secs(40), || {
         run.join("trace-0002.csv").exists().then_some(())

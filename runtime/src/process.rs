@@ -142,6 +142,21 @@ where
     .into()
 }
 
+/// Names the process `sw-NAME` in `/proc/PID/comm` (what `top`, `ps` and
+/// `perf` show; 15 bytes at most), where the binary's own name, cut to 15
+/// bytes, would name a chain's twins alike (`stillwater-cont` for both
+/// `controller` and `controller-b`).
+fn set_comm(name: &str) {
+    let mut comm: Vec<u8> = format!("sw-{name}").into_bytes();
+    comm.truncate(15);
+    let Ok(comm) = std::ffi::CString::new(comm) else {
+        return;
+    };
+    if let Err(e) = nix::sys::prctl::set_name(&comm) {
+        tracing::debug!("cannot set the process name: {e}");
+    }
+}
+
 /// Runs a process main: parses the arguments (exit 2 on bad ones), starts
 /// logging (`STILLWATER_LOG`, default `info`, on stderr), arms the death
 /// signal on the supervisor's death ([`crate::parent::die_with_parent`]),
@@ -154,6 +169,7 @@ where
     let args = ProcessArgs::parse();
     init_logging();
     let name = args.name.clone().unwrap_or_else(|| program.to_string());
+    set_comm(&name);
     let span = tracing::info_span!("proc", name).entered();
     let result = match topology::process(&name) {
         Some(spec) if spec.program == program => Process::new(spec, args).and_then(|p| body(&p)),

@@ -1,5 +1,6 @@
-//! Fixtures of the benches: a warmed-up chain of the embedded default, and
-//! one cycle's samples to feed each stage on its own.
+//! Fixtures of the benches: a warmed-up chain of the embedded default, one
+//! cycle's samples to feed each stage on its own, and a second of sensor
+//! samples to replay through the estimator.
 
 use estimator::EstimatorStage;
 use launch_config::LaunchConfig;

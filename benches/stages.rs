@@ -1,5 +1,6 @@
-//! Criterion benches: each stage's `step`, the forward kinematics, one full
-//! lockstep cycle and a whole 15 s scenario.
+//! Criterion benches: each stage's `step`, the estimator's over a second of
+//! the running scenario, the forward kinematics, one full lockstep cycle
+//! and a whole 15 s scenario.
 //!
 //! `cargo bench -p stillwater-benches` (figures in docs/BENCHMARKS.md).
 

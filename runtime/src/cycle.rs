@@ -17,7 +17,9 @@
 //! A stage may warm up before each sample ([`LoopSettings::warm_lead`]):
 //! the loop wakes once per sample received, `lead` before the next one is
 //! due, with [`WakeReason::Warm`], and the stage steps a scratch copy of
-//! itself then, so that the sample finds its code and data in the caches.
+//! itself then, so that the sample finds its code and data in the caches,
+//! unless by what its recent warm-ups took it would not end before the
+//! tick ([`WarmBudget`]).
 
 use std::time::Duration;
 
@@ -292,4 +294,73 @@ fn listener_of(input: &dyn Wakeable) -> Result<&Listener<Transport>, CycleError>
     input
         .wake_listener()
         .ok_or_else(|| CycleError::Polled(input.wake_service()))
+}
+
+/// A warm-up is stepped only if, by what the recent ones took, it ends at
+/// least this long before the next tick: the hardware's wake moves by its
+/// jitter (about 12 µs p50) from tick to tick.
+pub const WARM_GUARD_NS: u64 = 20_000;
+
+/// What a stage's warm-up takes, and whether the next one fits before the
+/// tick: the longest of the recent warm-ups, decaying by a sixteenth at
+/// every warm-up wake (stepped or not), so that one slow warm-up leaves
+/// out the next few and not all of them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct WarmBudget {
+    cost_ns: u64,
+}
+
+impl WarmBudget {
+    /// At a warm-up wake at `now_ns`: whether a warm-up ends
+    /// [`WARM_GUARD_NS`] before `tick_ns`.
+    pub fn fits(&mut self, now_ns: u64, tick_ns: u64) -> bool {
+        self.cost_ns -= self.cost_ns / 16;
+        now_ns.saturating_add(self.cost_ns + WARM_GUARD_NS) <= tick_ns
+    }
+
+    /// A warm-up took `ns`.
+    pub fn took(&mut self, ns: u64) {
+        self.cost_ns = self.cost_ns.max(ns);
+    }
+
+    /// What the next warm-up is expected to take (ns).
+    pub fn cost_ns(&self) -> u64 {
+        self.cost_ns
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const US: u64 = 1_000;
+
+    #[test]
+    fn a_warm_up_runs_only_when_it_ends_before_the_tick() {
+        let tick = 10_000 * US;
+        let mut b = WarmBudget::default();
+        // nothing known yet: anything up to the guard fits
+        assert!(b.fits(tick - WARM_GUARD_NS, tick));
+        assert!(!b.fits(tick - WARM_GUARD_NS + 1, tick));
+        b.took(16 * US);
+        // 16 µs, a sixteenth less at this wake: 15 µs + the guard
+        assert!(b.fits(tick - 35 * US, tick));
+        assert_eq!(b.cost_ns(), 15 * US);
+        assert!(!b.fits(tick - 34 * US, tick));
+    }
+
+    #[test]
+    fn one_slow_warm_up_leaves_out_a_few_and_then_they_run_again() {
+        let mut b = WarmBudget::default();
+        b.took(15 * US);
+        b.took(400 * US); // a host stall in the middle of one
+                          // each cycle's warm-up wake is 200 µs before its tick
+        let wake = |k: u64| k * 1_000 * US;
+        let tick = |k: u64| wake(k) + 200 * US;
+        let left_out = (1..200).take_while(|&k| !b.fits(wake(k), tick(k))).count();
+        assert!((1..40).contains(&left_out), "{left_out} left out");
+        // runs again at once after that, and a normal one takes over
+        b.took(15 * US);
+        assert!(b.fits(wake(300), tick(300)));
+    }
 }

@@ -10,7 +10,7 @@ use shared_types::services::CONTROL_SUBSCRIBER_BUFFER;
 use shared_types::{HasHeader, Header, Ranges, SeqTracker, Validate, FLAG_LAST_CYCLE, PERIOD_NS};
 
 use crate::clock::{age_ns, monotonic_ns};
-use crate::cycle::{run_loop, Control, CycleError, LoopExit, LoopSettings, WakeReason};
+use crate::cycle::{run_loop, Control, CycleError, LoopExit, LoopSettings, WakeReason, WarmBudget};
 use crate::ipc::{Input, InputCounters, IpcError, IpcNode, Output};
 use crate::process::{Process, RateLimited, RejectCounts};
 use crate::stats::{Counters, StatsPublisher};
@@ -21,6 +21,7 @@ use crate::timing::{HistId, StageTimers};
 pub const SILENCE_PERIODS: u64 = 5;
 /// A sample older than this on receipt is rejected as stale (ns).
 pub const STALE_AFTER_NS: u64 = SILENCE_PERIODS * PERIOD_NS;
+
 /// `NAME.counters.json` of a downstream stage.
 #[derive(Debug, Clone, Serialize)]
 pub struct StageCounters {
@@ -58,6 +59,11 @@ pub struct StageCounters {
     pub receive_errors: u64,
     /// `diag/stats` samples published.
     pub stats_published: u64,
+    /// Warm-ups stepped ([`crate::cycle::LoopSettings::warm_lead`]).
+    pub warm_ups: u64,
+    /// Warm-ups left out because they would not have ended
+    /// [`crate::cycle::WARM_GUARD_NS`] before the next tick.
+    pub warm_ups_skipped: u64,
     /// The stage's own counters.
     pub stage: serde_json::Value,
 }
@@ -197,7 +203,6 @@ where
             }
             WakeReason::Warm => {
                 if let Some(scratch) = scratch.as_mut() {
-                    scratch.clone_from(stage_loop.stage);
                     stage_loop.warm(scratch);
                 }
             }
@@ -245,6 +250,8 @@ impl StageCounters {
             notify_failures: 0,
             receive_errors: 0,
             stats_published: 0,
+            warm_ups: 0,
+            warm_ups_skipped: 0,
             stage: serde_json::Value::Null,
         }
     }
@@ -280,6 +287,8 @@ where
     last: Option<In>,
     /// The last input wake stepped (and published).
     stepped: bool,
+    /// What a warm-up takes.
+    warm: WarmBudget,
     reject_warn: RateLimited,
     silent_warn: RateLimited,
     io_warn: RateLimited,
@@ -324,6 +333,7 @@ where
             ended: false,
             last: None,
             stepped: false,
+            warm: WarmBudget::default(),
             reject_warn: RateLimited::default(),
             silent_warn: RateLimited::default(),
             io_warn: RateLimited::default(),
@@ -425,9 +435,26 @@ where
 
     /// The caches warmed for the next sample: `scratch` (a copy of the
     /// stage) stepped on the last sample made the next cycle's, its output
-    /// dropped. Nothing is published or counted.
-    fn warm(&mut self, scratch: &mut S) {
+    /// dropped. Nothing is published.
+    ///
+    /// Unless it would not end [`crate::cycle::WARM_GUARD_NS`] before the next tick (the
+    /// last sample's `origin_ns` plus a period), by what the recent
+    /// warm-ups took: the four stages' warm-ups are due at the same time
+    /// and run one after another, and one still running at the tick would
+    /// hold off this stage's real step until it ends (the chain ahead
+    /// pre-empts it, and it resumes when the stage before this one blocks).
+    fn warm(&mut self, scratch: &mut S)
+    where
+        S: Clone,
+    {
         let Some(mut next) = self.last else { return };
+        let t0 = monotonic_ns();
+        let tick = next.header().origin_ns.saturating_add(PERIOD_NS);
+        if !self.warm.fits(t0, tick) {
+            self.c.warm_ups_skipped += 1;
+            return;
+        }
+        scratch.clone_from(self.stage);
         let h = next.header_mut();
         h.cycle = h.cycle.wrapping_add(1);
         h.origin_ns = h.origin_ns.wrapping_add(PERIOD_NS);
@@ -441,6 +468,8 @@ where
                 .and_then(|()| tracker.check(next.header(), now, STALE_AFTER_NS)),
         );
         let _ = std::hint::black_box((self.step)(scratch, &next, now));
+        self.warm.took(monotonic_ns().saturating_sub(t0));
+        self.c.warm_ups += 1;
     }
 
     /// The input's silence deadline passed.

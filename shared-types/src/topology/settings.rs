@@ -48,11 +48,15 @@ pub struct ProcessSettings {
 /// The largest `warm_lead_us`: half a period.
 pub const MAX_WARM_LEAD_US: u32 = 500;
 
-/// The warm-up lead of the primary chain's stages by default: their
-/// warm-up runs about 75 µs before the tick (the samples' `origin_ns` is the
-/// hardware's wake, some 25 µs after it), on the chain's CPU idle since
-/// the cycle before, and is done before the hardware wakes.
-pub const DEFAULT_WARM_LEAD_US: u32 = 100;
+/// The warm-up lead of the primary chain's stages by default. The four
+/// stages' warm-ups are due at the same time and run one after another,
+/// 15–20 µs each with their wake on a virtual CPU: from 200 µs ahead they
+/// are done before the hardware wakes, where from 100 µs one was still
+/// running at the tick in 34–100 % of the cycles and held off its stage's
+/// real step (`docs/BENCHMARKS.md`, "The warm-ups against the tick"). A
+/// warm-up that would not end before the tick is left out
+/// (`runtime::cycle::WARM_GUARD_NS`).
+pub const DEFAULT_WARM_LEAD_US: u32 = 200;
 
 /// Every field of [`ProcessSettings`], each optional: a launch file's
 /// section sets only the keys it names, the rest stay the table's defaults.

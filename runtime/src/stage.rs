@@ -486,6 +486,10 @@ where
             }
             return;
         }
+        // Before the first sample (and after an upstream restart) the
+        // peers appear: connect to them now, not in the first cycle.
+        self.input.connect();
+        self.output.connect();
         self.c.input_silent_deadlines += 1;
         if self.live {
             self.live = false;

@@ -35,7 +35,33 @@ pub struct HwPorts {
     pub stats: Option<StatsPublisher>,
 }
 
+/// How long the clock waits after the chain is connected before its first
+/// tick: two silence deadlines of the stages
+/// ([`crate::stage::SILENCE_PERIODS`] periods each), at which each
+/// connects its ports.
+pub const CONNECT_SETTLE: Duration =
+    Duration::from_nanos(2 * crate::stage::SILENCE_PERIODS * shared_types::PERIOD_NS + 1_000_000);
+
 impl HwPorts {
+    /// Connects every port to the peers that appeared
+    /// ([`Output::connect`], [`Input::connect`]).
+    pub fn connect(&self) {
+        self.raw.connect();
+        self.cmd.connect();
+        if let Some(b) = &self.cmd_b {
+            b.connect();
+        }
+        if let Some(t) = &self.truth {
+            t.connect();
+        }
+        if let Some(h) = &self.heading {
+            h.connect();
+        }
+        if let Some(s) = &self.state {
+            s.connect();
+        }
+    }
+
     /// The two control-path ports on `node`, publishing with `epoch`.
     pub fn control(node: &IpcNode, epoch: u32) -> Result<Self, IpcError> {
         let mut raw = node.output::<RawHw>(HW_RAW)?;
@@ -119,6 +145,13 @@ pub fn wait_connected(ports: &HwPorts) -> Result<bool, ExitError> {
             && notifiers >= chains
             && standby_ready
         {
+            ports.connect();
+            // The stages connect their ports while their input is silent,
+            // at every silence deadline: give them two before the first
+            // tick, so that cycle 0 does not open the chain's connections
+            // (a few hundred µs a stage, which made its command late).
+            std::thread::sleep(CONNECT_SETTLE);
+            ports.connect();
             return Ok(true);
         }
         if shutdown_requested() {

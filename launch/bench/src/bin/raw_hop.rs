@@ -341,6 +341,12 @@ where
             // a stage's 10 Hz tick does.
             timers.flush();
         }
+        if why == WakeReason::Deadline && cycles == 0 {
+            // As a stage does while its input is silent before the first
+            // sample: connect to the peers that appeared.
+            input.connect();
+            out.connect();
+        }
         if let WakeReason::Input = why {
             let t_wake = monotonic_ns();
             match input.drain_latest() {

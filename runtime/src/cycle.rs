@@ -353,8 +353,9 @@ mod tests {
     fn one_slow_warm_up_leaves_out_a_few_and_then_they_run_again() {
         let mut b = WarmBudget::default();
         b.took(15 * US);
-        b.took(400 * US); // a host stall in the middle of one
-                          // each cycle's warm-up wake is 200 µs before its tick
+        // a host stall in the middle of one
+        b.took(400 * US);
+        // each cycle's warm-up wake is 200 µs before its tick
         let wake = |k: u64| k * 1_000 * US;
         let tick = |k: u64| wake(k) + 200 * US;
         let left_out = (1..200).take_while(|&k| !b.fits(wake(k), tick(k))).count();

@@ -437,12 +437,13 @@ where
     /// stage) stepped on the last sample made the next cycle's, its output
     /// dropped. Nothing is published.
     ///
-    /// Unless it would not end [`crate::cycle::WARM_GUARD_NS`] before the next tick (the
-    /// last sample's `origin_ns` plus a period), by what the recent
-    /// warm-ups took: the four stages' warm-ups are due at the same time
-    /// and run one after another, and one still running at the tick would
-    /// hold off this stage's real step until it ends (the chain ahead
-    /// pre-empts it, and it resumes when the stage before this one blocks).
+    /// Unless, by what the recent warm-ups took, it would not end
+    /// [`crate::cycle::WARM_GUARD_NS`] before the next tick (the last
+    /// sample's `origin_ns` plus a period): the four stages' warm-ups are
+    /// due at the same time and run one after another, and one still
+    /// running at the tick would hold off this stage's real step until it
+    /// ends (the chain ahead pre-empts it, and it resumes when the stage
+    /// before this one blocks).
     fn warm(&mut self, scratch: &mut S)
     where
         S: Clone,

@@ -111,7 +111,8 @@ pub trait Hardware {
 
     /// Nothing more is applied in this cycle until `t_ns`, the next tick
     /// (the drives hold the last command). A simulation integrates its
-    /// plant ahead in the slack of the cycle; a driver may do nothing.
+    /// plant ahead in the slack of the cycle and may take the readings of
+    /// `t_ns` there, for [`Self::read`] to stamp; a driver may do nothing.
     fn hold_until(&mut self, t_ns: u64);
 
     /// Enter the safe state now (brakes on, cable lengths held), e.g. when

@@ -10,7 +10,9 @@
 //! - [`SimHardware::sample`] at each tick: the raw readings of this instant;
 //! - [`SimHardware::apply`] when a winch command arrives: the drives take it
 //!   at once (zero-order hold);
-//! - [`SimHardware::advance_to`] in between: RK4 sub-steps of the plant.
+//! - [`SimHardware::advance_to`] in between: RK4 sub-steps of the plant;
+//!   the seam's `hold_until` then takes the next tick's readings
+//!   ([`SimHardware::read_ahead`]), which the tick stamps.
 
 pub mod config;
 pub mod faults;
@@ -92,6 +94,24 @@ pub struct SimHardware {
     ///
     /// [`Hardware::read`]: shared_types::hardware::Hardware::read
     truth_at_read: Option<Truth>,
+    /// The readings of the next tick's instant, taken when the plant got
+    /// there in the slack of the cycle before ([`Self::read_ahead`]); `None`
+    /// once anything the readings depend on changed since.
+    ahead: Option<Ahead>,
+}
+
+/// Readings taken ahead of their tick: the plant's state at `t_ns` does not
+/// change between the end of one cycle and the next tick, so the IMUs' and
+/// encoders' models (noise, biases, the carrier's motion, the cables'
+/// lengths) run in the slack and the tick only stamps them, as a real
+/// driver reads the registers its sensors filled.
+#[derive(Debug, Clone)]
+struct Ahead {
+    t_ns: u64,
+    raw: RawHw,
+    /// The sensor models before the readings: a dropped read is undone, so
+    /// that the noise and the biases go on as if it had not been taken.
+    before: sensors::ReadState,
 }
 
 impl SimHardware {
@@ -119,6 +139,7 @@ impl SimHardware {
             last_header: Header::default(),
             faults,
             truth_at_read: None,
+            ahead: None,
         })
     }
 
@@ -138,6 +159,30 @@ impl SimHardware {
         self.plant.advance_to(t_ns, &mut self.winches);
     }
 
+    /// Take the readings of the present instant now, for the read at it
+    /// ([`Self::sample_raw`] stamps them): the hardware seam's
+    /// `hold_until` does this once the plant reached the next tick, so
+    /// that the sensor models run in the slack and not between the tick
+    /// and the sample. Anything that changes the drives or the plant
+    /// before the read drops them, and the read then takes its own.
+    pub fn read_ahead(&mut self) {
+        self.drop_ahead();
+        let t_ns = self.plant.time_ns();
+        let before = self.imus.read_state();
+        let dt = self.period_ns as f64 * 1e-9;
+        let raw = self
+            .imus
+            .read(&self.plant, &self.winches, Header::default(), dt);
+        self.ahead = Some(Ahead { t_ns, raw, before });
+    }
+
+    /// Readings taken ahead are not to be used: undo them.
+    fn drop_ahead(&mut self) {
+        if let Some(a) = self.ahead.take() {
+            self.imus.undo_read(&a.before);
+        }
+    }
+
     /// Take a winch command of the primary chain now ([`Self::apply_from`]).
     pub fn apply(&mut self, cmd: &WinchCmd, now_ns: u64) -> Result<(), Refusal> {
         self.apply_from(cmd, now_ns, Chain::Primary)
@@ -149,6 +194,7 @@ impl SimHardware {
     /// then keep their previous set-points, and a braked drive starts
     /// counting good commands again.
     pub fn apply_from(&mut self, cmd: &WinchCmd, now_ns: u64, chain: Chain) -> Result<(), Refusal> {
+        self.drop_ahead();
         let checked = self.check_command(cmd, now_ns, chain);
         match checked {
             Ok(()) => self.apply_checked(cmd),
@@ -190,6 +236,7 @@ impl SimHardware {
     /// Apply a command [`Self::check_command`] accepted, at the plant's
     /// present time.
     pub fn apply_checked(&mut self, cmd: &WinchCmd) {
+        self.drop_ahead();
         if cmd.header.flags & FLAG_PARK_BRAKE != 0 {
             let (len, ldot) = self
                 .plant
@@ -228,8 +275,15 @@ impl SimHardware {
         self.seq += 1;
         self.counters.samples += 1;
         self.last_header = header;
-        let dt = self.period_ns as f64 * 1e-9;
-        let mut raw = self.imus.read(&self.plant, &self.winches, header, dt);
+        let mut raw = match &self.ahead {
+            Some(a) if a.t_ns == self.plant.time_ns() => RawHw { header, ..a.raw },
+            _ => {
+                self.drop_ahead();
+                let dt = self.period_ns as f64 * 1e-9;
+                self.imus.read(&self.plant, &self.winches, header, dt)
+            }
+        };
+        self.ahead = None;
         if !self.faults.is_empty() {
             self.faults.apply(header.cycle, &mut raw);
         }
@@ -304,6 +358,7 @@ impl SimHardware {
     /// the drives do on a command timeout; called when the process is told
     /// to stop, e.g. its supervisor died). Returns whether they are braked.
     pub fn brake_now(&mut self) -> bool {
+        self.drop_ahead();
         if self.winches.mode() != winch::WinchMode::Braked {
             let (len, ldot) = self
                 .plant
@@ -339,6 +394,7 @@ impl SimHardware {
     /// Resume from a snapshot (the real platform does not reset when its
     /// driver restarts).
     pub fn restore(&mut self, s: &PlantState) {
+        self.drop_ahead();
         self.plant.restore(s);
         self.winches.restore(s);
     }

@@ -49,6 +49,8 @@ impl Hardware for SimHardware {
     fn hold_until(&mut self, t_ns: u64) {
         self.keep_truth_of_read();
         self.advance_to(t_ns);
+        // the next tick's readings, in the slack (the plant is there now)
+        self.read_ahead();
     }
 
     fn enter_safe_state(&mut self) -> bool {

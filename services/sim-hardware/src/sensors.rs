@@ -180,4 +180,38 @@ impl SensorModel {
             a3(&self.accel_o.bias),
         ]
     }
+
+    /// What a [`Self::read`] changes in the model (the noise generator and
+    /// the biases' random walks), to undo a read whose readings are not
+    /// used ([`Self::undo_read`]).
+    pub fn read_state(&self) -> ReadState {
+        ReadState {
+            rng: self.rng.clone(),
+            bias: [
+                self.gyro_p.bias,
+                self.accel_p.bias,
+                self.gyro_o.bias,
+                self.accel_o.bias,
+            ],
+        }
+    }
+
+    /// Back to `s`, as if the reads since [`Self::read_state`] had not
+    /// happened.
+    pub fn undo_read(&mut self, s: &ReadState) {
+        self.rng = s.rng.clone();
+        [
+            self.gyro_p.bias,
+            self.accel_p.bias,
+            self.gyro_o.bias,
+            self.accel_o.bias,
+        ] = s.bias;
+    }
+}
+
+/// The state a read moves on ([`SensorModel::read_state`]).
+#[derive(Debug, Clone)]
+pub struct ReadState {
+    rng: ChaCha8Rng,
+    bias: [Vector3<f64>; 4],
 }

@@ -265,3 +265,59 @@ fn the_truth_of_a_read_is_of_its_instant_however_late_it_is_asked_for() {
         assert_ne!(late.truth(raw_l.header).theta, truth_l.theta, "cycle {k}");
     }
 }
+
+/// The seam takes the next tick's readings in the slack (`hold_until`)
+/// and the tick only stamps them: the readings are those a read at the
+/// tick takes itself, the same seed giving the same noise, and a command
+/// that comes between the hold and the read (here at the tick itself)
+/// is in the read's tensions.
+#[test]
+fn readings_taken_ahead_are_those_of_the_tick() {
+    use shared_types::hardware::{Arrival, Hardware, Tick};
+    use shared_types::topology::Chain;
+    let mut seam = SimHardware::new(&setup(false), 1).unwrap();
+    let mut direct = SimHardware::new(&setup(false), 1).unwrap();
+    let cmd = |seq: u64, k: u64, tension: f64| WinchCmd {
+        tension: [tension; 4],
+        ..pretension_cmd(seq, k)
+    };
+    let mut seq = 0;
+    for k in 0..400u64 {
+        let t = k * PERIOD_NS;
+        let raw_s = seam.read(Tick {
+            cycle: k,
+            now_ns: t,
+        });
+        direct.advance_to(t);
+        let raw_d = direct.sample_raw(t);
+        assert_eq!(raw_s, raw_d, "cycle {k}");
+        let at = t + 150_000;
+        let arrival = Arrival {
+            t_ns: at,
+            now_ns: at,
+            chain: Chain::Primary,
+        };
+        if k % 5 != 0 {
+            // (cycles 5, 10, …: served by the command at their tick)
+            seam.write(&cmd(seq, k, 105.0), arrival).expect("applied");
+            direct.advance_to(at);
+            direct.apply(&cmd(seq, k, 105.0), at).expect("applied");
+            seq += 1;
+        }
+        seam.hold_until(t + PERIOD_NS);
+        direct.advance_to(t + PERIOD_NS);
+        if k % 5 == 4 {
+            // a command at the next tick, before its read
+            let next = Arrival {
+                t_ns: t + PERIOD_NS,
+                now_ns: t + PERIOD_NS,
+                chain: Chain::Primary,
+            };
+            seam.write(&cmd(seq, k + 1, 120.0), next).expect("applied");
+            direct
+                .apply(&cmd(seq, k + 1, 120.0), t + PERIOD_NS)
+                .expect("applied");
+            seq += 1;
+        }
+    }
+}

@@ -1,6 +1,7 @@
-//! Real-time setup: SCHED_FIFO priority, CPU affinity, mlockall and stack
-//! pre-faulting, each applied as asked where the OS allows and reported as
-//! it actually took effect.
+//! Real-time setup: SCHED_FIFO priority, CPU affinity, mlockall, stack
+//! pre-faulting and keeping the process's CPUs out of the idle halt, each
+//! applied as asked where the OS allows and reported as it actually took
+//! effect.
 //!
 //! Call [`apply`] at the start of `main`, before any thread is spawned:
 //! scheduling policy and affinity are per thread (threads spawned later
@@ -33,6 +34,11 @@ pub struct RtSettings {
     pub mlockall: bool,
     /// KiB of stack to touch now so the loop never page-faults on it (0: none).
     pub prefault_stack_kib: usize,
+    /// Keep every CPU of `cpus` from halting when it goes idle: one
+    /// SCHED_IDLE thread per CPU spins there whenever nothing else runs
+    /// ([`keep_awake`]).
+    #[serde(default)]
+    pub keep_awake: bool,
 }
 
 /// What actually took effect, read back from the OS after [`apply`].
@@ -47,6 +53,9 @@ pub struct RtReport {
     pub cpus: Vec<usize>,
     /// Whether `mlockall` succeeded.
     pub mlockall: bool,
+    /// The CPUs a keep-awake thread spins on ([`RtSettings::keep_awake`]).
+    #[serde(default)]
+    pub keep_awake: Vec<usize>,
     /// One line per setting the OS refused or that could not be read back.
     pub warnings: Vec<String>,
 }
@@ -64,7 +73,13 @@ impl RtReport {
             want.dedup();
             want == self.cpus
         };
-        prio_ok && cpus_ok && (!settings.mlockall || self.mlockall)
+        let awake_ok = !settings.keep_awake || {
+            let mut want = settings.cpus.clone();
+            want.sort_unstable();
+            want.dedup();
+            !want.is_empty() && want == self.keep_awake
+        };
+        prio_ok && cpus_ok && (!settings.mlockall || self.mlockall) && awake_ok
     }
 }
 
@@ -130,11 +145,34 @@ pub fn apply(settings: &RtSettings) -> RtReport {
         }
     };
 
+    let mut awake = Vec::new();
+    if settings.keep_awake {
+        let mut on = settings.cpus.clone();
+        on.sort_unstable();
+        on.dedup();
+        if on.is_empty() {
+            warn(
+                &mut warnings,
+                "keep_awake needs the process's cpus; none are set".to_string(),
+            );
+        }
+        for cpu in on {
+            match keep_awake(cpu) {
+                Ok(()) => awake.push(cpu),
+                Err(e) => warn(
+                    &mut warnings,
+                    format!("keep-awake on CPU {cpu} refused: {e}"),
+                ),
+            }
+        }
+    }
+
     let report = RtReport {
         policy,
         priority,
         cpus,
         mlockall: locked,
+        keep_awake: awake,
         warnings,
     };
     tracing::info!(
@@ -142,10 +180,49 @@ pub fn apply(settings: &RtSettings) -> RtReport {
         priority = report.priority,
         cpus = ?report.cpus,
         mlockall = report.mlockall,
+        keep_awake = ?report.keep_awake,
         "real-time settings in effect"
     );
     report
 }
+
+/// Starts a thread that keeps `cpu` from halting when it goes idle: pinned
+/// to it under SCHED_IDLE, it spins (`spin_loop`, no memory, no system
+/// call) whenever nothing else wants the CPU, and any other thread there
+/// pre-empts it at once. On a virtual CPU an idle halt hands the core back
+/// to the host, which runs other work on it: the next wake-up takes longer
+/// and finds the caches of the chain gone (`docs/BENCHMARKS.md`, "The
+/// chain's CPU kept out of the halt"). The price is the whole CPU, busy all
+/// the time (`top` shows 100 %); the thread lives as long as the process.
+pub fn keep_awake(cpu: usize) -> Result<(), String> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::Builder::new()
+        .name(format!("keep-awake-{cpu}"))
+        .stack_size(KEEP_AWAKE_STACK)
+        .spawn(move || {
+            let set = set_affinity(&[cpu]).and_then(|()| {
+                thread_priority::set_thread_priority_and_policy(
+                    thread_priority::thread_native_id(),
+                    ThreadPriority::Min,
+                    ThreadSchedulePolicy::Normal(thread_priority::NormalThreadSchedulePolicy::Idle),
+                )
+                .map_err(|e| format!("SCHED_IDLE: {e:?}"))
+            });
+            let spin = set.is_ok();
+            let _ = tx.send(set);
+            if spin {
+                loop {
+                    std::hint::spin_loop();
+                }
+            }
+        })
+        .map_err(|e| format!("cannot start the thread: {e}"))?;
+    rx.recv()
+        .map_err(|_| "the thread ended before it was set up".to_string())?
+}
+
+/// The keep-awake thread's stack: it calls nothing once it spins.
+const KEEP_AWAKE_STACK: usize = 64 * 1024;
 
 fn warn(warnings: &mut Vec<String>, msg: String) {
     tracing::warn!("REAL-TIME SETTING NOT APPLIED: {msg}; running on without it");
@@ -268,6 +345,7 @@ pub fn settings_of(s: &shared_types::topology::ProcessSettings) -> RtSettings {
         cpus: s.cpus.clone(),
         mlockall: s.mlockall,
         prefault_stack_kib: 256,
+        keep_awake: s.keep_awake,
     }
 }
 
@@ -399,6 +477,51 @@ mod tests {
         }
     }
 
+    /// A keep-awake thread runs on its CPU under SCHED_IDLE, and `apply`
+    /// reports it; without CPUs to keep awake it warns.
+    #[test]
+    fn keep_awake_spins_on_its_cpu_at_the_idle_class() {
+        let report = apply(&RtSettings {
+            cpus: vec![0],
+            keep_awake: true,
+            ..RtSettings::default()
+        });
+        assert_eq!(report.keep_awake, vec![0], "{:?}", report.warnings);
+        let tasks = std::fs::read_dir("/proc/self/task").unwrap();
+        let tid = tasks
+            .filter_map(|t| t.ok())
+            .find(|t| {
+                std::fs::read_to_string(t.path().join("comm"))
+                    .is_ok_and(|c| c.trim() == "keep-awake-0")
+            })
+            .and_then(|t| t.file_name().to_str()?.parse::<i32>().ok())
+            .expect("a thread named keep-awake-0");
+        // the policy, field 41 of the thread's stat (after "pid (comm)")
+        let stat = std::fs::read_to_string(format!("/proc/self/task/{tid}/stat")).unwrap();
+        let after = &stat[stat.rfind(')').unwrap() + 2..];
+        let policy: i32 = after.split(' ').nth(41 - 3).unwrap().parse().unwrap();
+        assert_eq!(policy, libc::SCHED_IDLE);
+        let status = std::fs::read_to_string(format!("/proc/self/task/{tid}/status")).unwrap();
+        let allowed = status
+            .lines()
+            .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+            .unwrap()
+            .trim()
+            .to_string();
+        assert_eq!(allowed, "0");
+
+        let report = apply(&RtSettings {
+            keep_awake: true,
+            ..RtSettings::default()
+        });
+        assert!(report.keep_awake.is_empty());
+        assert!(
+            report.warnings.iter().any(|w| w.contains("keep_awake")),
+            "{:?}",
+            report.warnings
+        );
+    }
+
     /// What `apply` logs, captured on the calling thread.
     #[derive(Clone, Default)]
     struct Log(Arc<Mutex<Vec<u8>>>);
@@ -467,6 +590,7 @@ mod tests {
             priority: Some(10),
             cpus: vec![0],
             mlockall: false,
+            keep_awake: false,
             prefault_stack_kib: 64,
         };
         let (report, before, after, log) = apply_in_thread(settings.clone(), || {});
@@ -514,6 +638,7 @@ mod tests {
             priority,
             cpus: vec![missing_cpu],
             mlockall: false,
+            keep_awake: false,
             prefault_stack_kib: 0,
         };
         let (report, before, after, log) =
@@ -546,6 +671,7 @@ mod tests {
             priority: None,
             cpus: cpus.clone(),
             mlockall: false,
+            keep_awake: false,
             prefault_stack_kib: 0,
         };
         let (report, _, after, log) = apply_in_thread(settings.clone(), || {});

@@ -127,6 +127,8 @@ pub struct DefaultPlacement {
     pub mlockall: bool,
     /// A stage's warm-up lead (µs, 0: none; `processes.NAME.warm_lead_us`).
     pub warm_lead_us: u32,
+    /// Keep its CPUs out of the idle halt (`processes.NAME.keep_awake`).
+    pub keep_awake: bool,
 }
 
 /// One process of the stack.
@@ -202,6 +204,19 @@ const fn chain(priority: u8) -> DefaultPlacement {
         cpus: &[1],
         mlockall: true,
         warm_lead_us: 0,
+        keep_awake: false,
+    }
+}
+
+/// [`chain`] for the clock (the hardware): it keeps the chain's CPU out of
+/// the idle halt ([`settings::ProcessSettings::keep_awake`]), on which a
+/// virtual CPU hands its core to the host between cycles and wakes to
+/// cold caches (`docs/BENCHMARKS.md`, "The chain's CPU kept out of the
+/// halt").
+const fn clock(priority: u8) -> DefaultPlacement {
+    DefaultPlacement {
+        keep_awake: true,
+        ..chain(priority)
     }
 }
 
@@ -229,6 +244,7 @@ const fn standby(priority: u8) -> DefaultPlacement {
         cpus: &[0],
         mlockall: true,
         warm_lead_us: 0,
+        keep_awake: false,
     }
 }
 
@@ -250,7 +266,7 @@ pub const PROCESSES: &[ProcessSpec] = &[
         inputs: &[HW_WINCH_CMD, B_HW_WINCH_CMD],
         outputs: &[HW_RAW, HW_HEADING, HW_TRUTH, HW_STATE, DIAG_STATS],
         start_order: 9,
-        placement: chain(90),
+        placement: clock(90),
     },
     ProcessSpec {
         name: SENSOR,
@@ -325,6 +341,7 @@ pub const PROCESSES: &[ProcessSpec] = &[
             cpus: &[0],
             mlockall: false,
             warm_lead_us: 0,
+            keep_awake: false,
         },
     },
     ProcessSpec {

@@ -27,6 +27,9 @@ fn raw_args(s: &ProcessSettings) -> Vec<String> {
     if s.mlockall {
         v.push("--mlockall".into());
     }
+    if s.keep_awake {
+        v.push("--keep-awake".into());
+    }
     v
 }
 

@@ -437,11 +437,16 @@ fn stages_and_memory(r: &BenchResult, s: &mut String) {
     for (name, e) in &r.rt {
         let _ = writeln!(
             s,
-            "    rt {name:<14} {} {:>2} cpus {:?} mlockall {}",
+            "    rt {name:<14} {} {:>2} cpus {:?} mlockall {}{}",
             e.policy,
             e.priority,
             e.cpus,
-            if e.mlockall { "yes" } else { "no" }
+            if e.mlockall { "yes" } else { "no" },
+            if e.keep_awake.is_empty() {
+                String::new()
+            } else {
+                format!(" keep-awake {:?}", e.keep_awake)
+            }
         );
     }
 }

@@ -43,6 +43,14 @@ pub struct ProcessSettings {
     /// dropped, nothing published); 0: no warm-up. Up to
     /// [`MAX_WARM_LEAD_US`] (`docs/BENCHMARKS.md`, "The levers").
     pub warm_lead_us: u32,
+    /// Keep every CPU of `cpus` from halting when it goes idle: a
+    /// SCHED_IDLE thread of this process spins on each whenever nothing
+    /// else runs there (`runtime::rt::keep_awake`). It costs the whole CPU
+    /// (busy all the time) and buys wake-ups without a halt's exit and the
+    /// chain's caches kept: on this kind of virtual host the stack's e2e
+    /// p50 fell from 67–97 to 56–57 µs (`docs/BENCHMARKS.md`, "The chain's
+    /// CPU kept out of the halt"). Needs `cpus`.
+    pub keep_awake: bool,
 }
 
 /// The largest `warm_lead_us`: half a period.
@@ -70,6 +78,7 @@ struct SettingsPatch {
     deadline_us: Option<u32>,
     binary: Option<String>,
     warm_lead_us: Option<u32>,
+    keep_awake: Option<bool>,
 }
 
 impl SettingsPatch {
@@ -82,6 +91,7 @@ impl SettingsPatch {
             deadline_us,
             binary,
             warm_lead_us,
+            keep_awake,
         } = self;
         s.realtime = realtime.unwrap_or(s.realtime);
         s.priority = priority.unwrap_or(s.priority);
@@ -90,6 +100,7 @@ impl SettingsPatch {
         s.deadline_us = deadline_us.unwrap_or(s.deadline_us);
         s.binary = binary.unwrap_or(std::mem::take(&mut s.binary));
         s.warm_lead_us = warm_lead_us.unwrap_or(s.warm_lead_us);
+        s.keep_awake = keep_awake.unwrap_or(s.keep_awake);
     }
 }
 
@@ -103,6 +114,7 @@ impl Default for ProcessSettings {
             deadline_us: 800,
             binary: String::new(),
             warm_lead_us: 0,
+            keep_awake: false,
         }
     }
 }
@@ -124,6 +136,7 @@ impl ProcessSettings {
             cpus: spec.placement.cpus.to_vec(),
             mlockall: spec.placement.mlockall,
             warm_lead_us: spec.placement.warm_lead_us,
+            keep_awake: spec.placement.keep_awake,
             ..Self::default()
         }
     }
@@ -167,6 +180,12 @@ impl ProcessSettings {
                      period), got {}",
                     self.warm_lead_us
                 ),
+            });
+        }
+        if self.keep_awake && self.cpus.is_empty() {
+            return Err(SettingError {
+                key: key("keep_awake"),
+                message: "keeps the process's own CPUs awake: set `cpus` too".to_string(),
             });
         }
         if !(1..=1000).contains(&self.deadline_us) {
@@ -472,5 +491,25 @@ mod tests {
             c.validate(2).unwrap_err().key,
             "processes.recorder.warm_lead_us"
         );
+    }
+
+    #[test]
+    fn the_clock_keeps_its_cpu_awake_and_keep_awake_needs_cpus() {
+        let c = ProcessesConfig::default();
+        assert!(c.get(SIM_HARDWARE).unwrap().keep_awake);
+        assert!(!c.get(SENSOR).unwrap().keep_awake);
+        #[derive(Deserialize)]
+        struct File {
+            processes: ProcessesConfig,
+        }
+        let f: File = toml::from_str("[processes.sim-hardware]\nkeep_awake = false\n").unwrap();
+        assert!(!f.processes.get(SIM_HARDWARE).unwrap().keep_awake);
+        let mut c = ProcessesConfig::default();
+        c.get_mut(SENSOR).unwrap().keep_awake = true;
+        assert!(c.validate(2).is_ok());
+        c.get_mut(SENSOR).unwrap().cpus.clear();
+        let e = c.validate(2).unwrap_err();
+        assert_eq!(e.key, "processes.sensor.keep_awake");
+        assert!(e.message.contains("cpus"), "{e}");
     }
 }

@@ -109,6 +109,10 @@ struct Args {
     /// mlockall(MCL_CURRENT|MCL_FUTURE).
     #[arg(long)]
     mlockall: bool,
+    /// Keep the CPUs of --cpus out of the idle halt (a SCHED_IDLE thread
+    /// spinning on each), as the launch file's process of this role does.
+    #[arg(long)]
+    keep_awake: bool,
     /// End-to-end deadline (µs) for the clock's deadline misses.
     #[arg(long, default_value_t = 800)]
     deadline_us: u64,
@@ -153,6 +157,7 @@ fn run(a: &Args) -> anyhow::Result<()> {
         cpus: a.cpus.clone(),
         mlockall: a.mlockall,
         prefault_stack_kib: 256,
+        keep_awake: a.keep_awake,
     });
     write_json(&a.run_dir, a.role, "rt.json", &serde_json::to_value(&rt)?)?;
     runtime::shutdown::install();

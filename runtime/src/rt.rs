@@ -70,18 +70,9 @@ impl RtReport {
             Some(p) => self.policy == "SCHED_FIFO" && self.priority == i32::from(p),
             None => true,
         };
-        let cpus_ok = settings.cpus.is_empty() || {
-            let mut want = settings.cpus.clone();
-            want.sort_unstable();
-            want.dedup();
-            want == self.cpus
-        };
-        let awake_ok = !settings.keep_awake || {
-            let mut want = settings.cpus.clone();
-            want.sort_unstable();
-            want.dedup();
-            !want.is_empty() && want == self.keep_awake
-        };
+        let cpus_ok = settings.cpus.is_empty() || cpu_set(&settings.cpus) == self.cpus;
+        let awake_ok = !settings.keep_awake
+            || (!settings.cpus.is_empty() && cpu_set(&settings.cpus) == self.keep_awake);
         prio_ok && cpus_ok && (!settings.mlockall || self.mlockall) && awake_ok
     }
 }
@@ -150,9 +141,7 @@ pub fn apply(settings: &RtSettings) -> RtReport {
 
     let mut awake = Vec::new();
     if settings.keep_awake {
-        let mut on = settings.cpus.clone();
-        on.sort_unstable();
-        on.dedup();
+        let on = cpu_set(&settings.cpus);
         if on.is_empty() {
             warn(
                 &mut warnings,
@@ -187,6 +176,14 @@ pub fn apply(settings: &RtSettings) -> RtReport {
         "real-time settings in effect"
     );
     report
+}
+
+/// `cpus` sorted, each once.
+fn cpu_set(cpus: &[usize]) -> Vec<usize> {
+    let mut v = cpus.to_vec();
+    v.sort_unstable();
+    v.dedup();
+    v
 }
 
 fn warn(warnings: &mut Vec<String>, msg: String) {

@@ -179,7 +179,7 @@ impl SimHardware {
     /// Readings taken ahead are not to be used: undo them.
     fn drop_ahead(&mut self) {
         if let Some(a) = self.ahead.take() {
-            self.imus.undo_read(&a.before);
+            self.imus.undo_read(a.before);
         }
     }
 
@@ -194,7 +194,6 @@ impl SimHardware {
     /// then keep their previous set-points, and a braked drive starts
     /// counting good commands again.
     pub fn apply_from(&mut self, cmd: &WinchCmd, now_ns: u64, chain: Chain) -> Result<(), Refusal> {
-        self.drop_ahead();
         let checked = self.check_command(cmd, now_ns, chain);
         match checked {
             Ok(()) => self.apply_checked(cmd),

@@ -198,8 +198,8 @@ impl SensorModel {
 
     /// Back to `s`, as if the reads since [`Self::read_state`] had not
     /// happened.
-    pub fn undo_read(&mut self, s: &ReadState) {
-        self.rng = s.rng.clone();
+    pub fn undo_read(&mut self, s: ReadState) {
+        self.rng = s.rng;
         [
             self.gyro_p.bias,
             self.accel_p.bias,

@@ -11,7 +11,8 @@
 //! after) holds one slot per hop: slot `i` is the input of stage `i`
 //! (1 sensor ... 4 allocator), slot 5 the clock's return, each with its
 //! futex word (the cycle, +1), the cycle's origin and the hop's own send
-//! time. The clock wakes on absolute 1 kHz deadlines like the stack's.
+//! time. The clock wakes on absolute 1 kHz deadlines like the stack's, at
+//! the same phase (`runtime::clock::first_tick_after`).
 
 use std::fs::OpenOptions;
 use std::os::fd::AsRawFd;

@@ -7,7 +7,9 @@
 //! the chain is connected: `hw/raw` has a subscriber and a listener (the
 //! sensor) and `hw/winch-cmd` a publisher and a notifier (the allocator).
 //! It then ticks on absolute CLOCK_MONOTONIC deadlines
-//! `t_k = start + k·1 ms`. At each tick:
+//! `t_k = start + k·1 ms`, `start` half a millisecond past a whole one
+//! ([`crate::clock::first_tick_after`]: the kernel's own tick then falls
+//! in the slack of a cycle). At each tick:
 //!
 //! 1. wake at `t_k` (`clock_nanosleep(TIMER_ABSTIME)`), record the tick
 //!    jitter `now − t_k`; a wake at or after `t_{k+1}` is an overrun (the
@@ -192,8 +194,10 @@ impl<H: Hardware> TickLoop<'_, H> {
     /// Ticks cycles `from..cycles` (fewer on shutdown); returns why it
     /// stopped. Never allocates.
     pub fn run(&mut self, from: u64, cycles: u64) -> &'static str {
-        // The first tick one period from now: a clean phase for cycle `from`.
-        let start = monotonic_ns() + PERIOD_NS;
+        // The first tick a period or more from now (a clean phase for
+        // cycle `from`), at the phase that keeps the kernel's own tick out
+        // of the chain's cycle.
+        let start = crate::clock::first_tick_after(monotonic_ns());
         let mut k = from;
         while k < cycles {
             if shutdown_requested() {

@@ -7,7 +7,8 @@
 //!   ports, [`runtime::run_loop`] in the relays), doing no work: a relay
 //!   copies its input's header into a default output sample and publishes.
 //!   The clock is the stack's own tick loop (`runtime::tick`) over a
-//!   hardware that does nothing: it ticks on absolute 1 kHz deadlines,
+//!   hardware that does nothing: it ticks on absolute 1 kHz deadlines
+//!   (at the stack's phase, `runtime::clock::first_tick_after`),
 //!   publishes `RawHw` (`origin_ns` = its wake-up) and records
 //!   `e2e_latency` on the arrival of the `WinchCmd` of that cycle, and its
 //!   `tick_jitter`.
@@ -16,8 +17,8 @@
 //!   cycle on by a shared futex, nothing else; the clock records
 //!   `e2e_latency` and every process `hop` (send to wake-up of its input).
 //! - `--role floor`: the scheduling floor, an absolute-deadline 1 kHz
-//!   sleeper (what cyclictest measures): `wakeup` = actual minus ideal
-//!   wake-up.
+//!   sleeper (what cyclictest measures) at the stack's phase: `wakeup` =
+//!   actual minus ideal wake-up.
 //!
 //! Each role applies its RT settings (`--priority`, `--cpus`,
 //! `--mlockall`; `RUN_DIR/raw-ROLE.rt.json`), writes `RUN_DIR/raw-ROLE.ready`
@@ -203,7 +204,7 @@ fn floor(a: &Args, name: &str) -> anyhow::Result<()> {
     let mut timers = StageTimers::new()?;
     let wakeup = timers.add("wakeup")?;
     ready(a)?;
-    let start = monotonic_ns() + PERIOD_NS;
+    let start = runtime::clock::first_tick_after(monotonic_ns());
     let mut k = 0u64;
     let mut overruns = 0u64;
     while k < a.cycles && !shutdown_requested() {
@@ -457,7 +458,7 @@ fn futex_clock(a: &Args, name: &str) -> anyhow::Result<()> {
     ready(a)?;
     let deadline = a.deadline_us * 1_000;
     let (mut misses, mut missing) = (0u64, 0u64);
-    let start = monotonic_ns() + PERIOD_NS;
+    let start = runtime::clock::first_tick_after(monotonic_ns());
     let mut k = 0u64;
     let mut last = back.word.load(Ordering::Acquire);
     while k < a.cycles && !shutdown_requested() {

@@ -430,6 +430,49 @@ fn standby_commands_wake_the_primary_command_listener_while_the_standby_serves()
     common::clean_up(&prefix);
 }
 
+#[test]
+fn a_served_wait_leaves_the_alarm_where_the_next_wait_ends() {
+    // The clock served early leaves its alarm at the next cycle's
+    // deadline: the wait after its next publish then sets no timer (a
+    // system call on the sensor's path). Told nothing, it disarms.
+    use runtime::ipc::{alarm, serve_on_until, Served, Waited};
+    let prefix = unique_prefix();
+    let p = prefix.clone();
+    let (left_at, next, sets_in_wait, disarmed) =
+        with_timeout(Duration::from_secs(20), move || {
+            let node = IpcNode::new("test_clock", Some(&p)).expect("node");
+            let cmd = node.input::<WinchCmd>(HW_WINCH_CMD).expect("cmd");
+            let now = monotonic_ns();
+            let next = now + 30_000_000;
+            let served = serve_on_until(cmd.listener(), now + 10_000_000, Some(next), || true);
+            assert_eq!(served, Served::Done);
+            let (left_at, sets) = alarm::state();
+            // the next wait, to that deadline: nothing notifies it
+            let mut w = Waited::Interrupted;
+            while w == Waited::Interrupted {
+                w = cmd.wait_until(next);
+            }
+            assert_eq!(w, Waited::Deadline);
+            assert!(monotonic_ns() >= next);
+            // one set only: the disarm once the alarm fired
+            let sets_in_wait = alarm::state().1 - sets;
+            let now = monotonic_ns();
+            let served = serve_on_until(cmd.listener(), now + 10_000_000, None, || true);
+            assert_eq!(served, Served::Done);
+            (left_at, next, sets_in_wait, alarm::state().0)
+        });
+    assert_eq!(
+        left_at, next,
+        "served early, the alarm is not at the next deadline"
+    );
+    assert_eq!(
+        sets_in_wait, 1,
+        "the wait to the deadline the alarm was left at set it again"
+    );
+    assert_eq!(disarmed, 0, "told no next deadline, the alarm stays armed");
+    common::clean_up(&prefix);
+}
+
 /// `n` samples on `hw/raw` of `prefix` at 1 kHz, each carrying its tick
 /// as `origin_ns` (as the hardware's do), then `quiet_ms` of silence; the
 /// listeners the output had when it opened.

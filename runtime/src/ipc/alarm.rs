@@ -14,7 +14,9 @@
 //!   never ends. The alarm is disarmed as soon as the wait it bounds is
 //!   over (by [`crate::ipc::wait_on_until`] at its deadline, by
 //!   [`crate::ipc::serve_on_until`] when served), so it does not land in
-//!   other system calls.
+//!   other system calls; a served clock instead leaves it at its next
+//!   wait's deadline, beyond its sleep to the next tick, so that the wait
+//!   after its next publish sets nothing.
 //! - A signal that fires between the caller's last look at the clock and
 //!   its entry into `sem_wait` would be lost; the timer therefore repeats
 //!   every [`BACKSTOP_NS`] after the deadline until it is armed again or
@@ -67,6 +69,8 @@ struct Timer {
     id: Cell<Option<libc::timer_t>>,
     /// CLOCK_MONOTONIC ns of the armed expiry, 0 when disarmed.
     armed_at: Cell<u64>,
+    /// `timer_settime` calls made so far.
+    sets: Cell<u64>,
 }
 
 impl Drop for Timer {
@@ -84,6 +88,7 @@ thread_local! {
         Timer {
             id: Cell::new(None),
             armed_at: Cell::new(0),
+            sets: Cell::new(0),
         }
     };
 }
@@ -132,6 +137,7 @@ fn set(t: &Timer, at_ns: u64) -> Result<(), i32> {
     };
     // SAFETY: the thread's own live timer and a valid itimerspec.
     let r = unsafe { libc::timer_settime(id, libc::TIMER_ABSTIME, &spec, std::ptr::null_mut()) };
+    t.sets.set(t.sets.get() + 1);
     if r != 0 {
         return Err(errno());
     }
@@ -166,6 +172,13 @@ pub fn disarm() -> Result<(), i32> {
         }
         set(t, 0)
     })
+}
+
+/// Where this thread's alarm is armed (CLOCK_MONOTONIC ns; 0: disarmed),
+/// and how many times it has been set so far (each one `timer_settime`
+/// system call).
+pub fn state() -> (u64, u64) {
+    TIMER.with(|t| (t.armed_at.get(), t.sets.get()))
 }
 
 /// Disarms this thread's alarm when dropped: a loop that ends keeps no

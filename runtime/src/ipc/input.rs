@@ -283,18 +283,29 @@ where
 /// it returns true (it drains the inputs that notify this listener and says
 /// whether it got what it waits for), CLOCK_MONOTONIC reaches
 /// `deadline_ns`, or shutdown is requested; waits with [`wait_on_until`] in
-/// between, and disarms the thread's alarm when done early. The clock's
-/// wait for its commands: never busy, never late by a jiffy.
+/// between. The clock's wait for its commands: never busy, never late by a
+/// jiffy.
+///
+/// Served early, it leaves the thread's alarm at `next_ns` (the deadline
+/// of the caller's next wait, which then finds the alarm set and makes no
+/// system call on its way: for the clock, between its publish and the
+/// sensor's wake), or disarms it (`None`). `next_ns` must lie beyond
+/// whatever the thread sleeps to meanwhile (the clock's next tick), or the
+/// alarm interrupts that sleep.
 pub fn serve_on_until(
     listener: Option<&Listener<Transport>>,
     deadline_ns: u64,
+    next_ns: Option<u64>,
     mut drain: impl FnMut() -> bool,
 ) -> Served {
     loop {
         if drain() {
-            // The alarm would otherwise interrupt whatever the thread does
-            // at `deadline_ns` (the clock's own sleep to the next tick).
-            let _ = alarm::disarm();
+            // Not left at `deadline_ns`: it would interrupt whatever the
+            // thread does then (the clock's own sleep to the next tick).
+            let _ = match next_ns {
+                Some(next) => alarm::arm_by(next, crate::clock::monotonic_ns()),
+                None => alarm::disarm(),
+            };
             return Served::Done;
         }
         if crate::shutdown::shutdown_requested() {

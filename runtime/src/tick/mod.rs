@@ -194,6 +194,8 @@ impl<H: Hardware> TickLoop<'_, H> {
     /// Ticks cycles `from..cycles` (fewer on shutdown); returns why it
     /// stopped. Never allocates.
     pub fn run(&mut self, from: u64, cycles: u64) -> &'static str {
+        // A served cycle leaves the alarm armed for the next one's wait.
+        let _disarm = crate::ipc::alarm::DisarmOnDrop;
         // The first tick a period or more from now (a clean phase for
         // cycle `from`), at the phase that keeps the kernel's own tick out
         // of the chain's cycle.
@@ -294,12 +296,17 @@ impl<H: Hardware> TickLoop<'_, H> {
         } else {
             t_next
         };
-        let end = self.serve_phase(k, t_k, failover_at, false);
+        // Where the next cycle's first wait will end: the alarm is left
+        // there once this cycle is served, so that the wait right after
+        // the next publish of `hw/raw` sets no timer on the sensor's path
+        // (and never at or before the next tick, whose sleep it would cut).
+        let next = Some(failover_at + PERIOD_NS).filter(|&n| n > t_next);
+        let end = self.serve_phase(k, t_k, failover_at, false, next);
         if !self.vote.is_done() && end != Served::Shutdown {
             // The failover time: the other chain's held command serves.
             self.drives(k, t_k).0.apply_due(true);
             if !self.vote.is_done() && failover_at < t_next {
-                self.serve_phase(k, t_k, t_next, true);
+                self.serve_phase(k, t_k, t_next, true, next);
             }
         }
         if self.vote.is_done() && self.vote.standby() {
@@ -338,8 +345,16 @@ impl<H: Hardware> TickLoop<'_, H> {
     }
 
     /// Drains both chains' commands as they come until `until` or the
-    /// cycle is done.
-    fn serve_phase(&mut self, k: u64, t_k: u64, until: u64, past_failover: bool) -> Served {
+    /// cycle is done; done early, the thread's alarm is left at `next`
+    /// ([`serve_on_until`]).
+    fn serve_phase(
+        &mut self,
+        k: u64,
+        t_k: u64,
+        until: u64,
+        past_failover: bool,
+        next: Option<u64>,
+    ) -> Served {
         let (mut d, ports, io_warn) = self.drives(k, t_k);
         // One listener for both chains (`shared_types::services::wake_service`).
         let listener = ports.cmd.listener();
@@ -348,7 +363,7 @@ impl<H: Hardware> TickLoop<'_, H> {
         // cycle before (compared after this one is served, off the
         // sensor's path). Past the failover time, and after any wake, both.
         let mut leader_only = !past_failover && d.vote.standby();
-        let end = serve_on_until(listener, until, || {
+        let end = serve_on_until(listener, until, next, || {
             // Every queued command in order, the primary's first: each is
             // checked against its chain's stream (broken and foreign ones
             // refused), and the vote says which one serves the cycle.

@@ -42,7 +42,8 @@ pub fn fixture(warmup: u64) -> Fixture {
 
 /// The estimator of a chain of the embedded default run for `warmup`
 /// cycles, and the sensor samples of the `n` cycles after (with the heading
-/// sample each cycle brought, fused after its step as the process does): a
+/// sample each cycle brought, fused after its step and before the next, as
+/// the process does): a
 /// stretch of the running scenario to replay through copies of it, where a
 /// sample repeated would take forward kinematics and the checks the same
 /// short way every time.

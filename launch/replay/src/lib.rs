@@ -22,9 +22,9 @@
 //!   for `c` (a stage that skipped a cycle after a stall skips it here too),
 //!   with `now` the stamp of that output (the stages put `now` in the
 //!   header only);
-//! - a heading sample is fused after the first estimator step published at
-//!   or after the heading's own stamp (the estimator polls it after each
-//!   cycle);
+//! - a heading sample is fused before the first estimator step whose stamp
+//!   comes after the heading's own (the estimator polls it once between two
+//!   steps, at its warm-up's wake or right before the next step);
 //! - an operator's command, and each status the controller published, is
 //!   judged between the two steps of the controller it was published
 //!   between (by stamps), at the answer's stamp;
@@ -438,7 +438,7 @@ pub fn replay(
             }
         };
 
-        // estimator (and the headings it fuses after its step)
+        // estimator (and the headings it fused before its step)
         out.est = if r_est {
             est_rec.get(c).copied()
         } else {
@@ -447,13 +447,13 @@ pub fn replay(
                     let p = estimator.stage_for(recorded.header.epoch, c, &mut restarts, |e| {
                         build::estimator(cfg, e)
                     })?;
-                    let mine = p.stage.step(&input, recorded.header.stamp_ns);
                     while next_heading < headings.len()
-                        && headings[next_heading].header.stamp_ns <= recorded.header.stamp_ns
+                        && headings[next_heading].header.stamp_ns < recorded.header.stamp_ns
                     {
                         p.stage.heading(&headings[next_heading]);
                         next_heading += 1;
                     }
+                    let mine = p.stage.step(&input, recorded.header.stamp_ns);
                     judge.compare(p.service, p.fields, recorded, &mine, p.last_restart);
                     Some(mine)
                 }

@@ -3,10 +3,11 @@
 //! `docs/process-contract.md`; `--help` for the arguments.
 //!
 //! Beside the control path, the operator's channel (`docs/operating.md`):
-//! after each cycle's output the controller takes the queued `op/command`
-//! samples (a polled port: no listener, so no issuer can wake or slow the
-//! control path), judges each and answers on `op/status`; it publishes its
-//! status there at 10 Hz too.
+//! once between two steps (at the warm-up's wake, off the control path)
+//! the controller takes the queued `op/command` samples (a polled port: no
+//! listener, so no issuer can wake or slow the control path), judges each
+//! and answers on `op/status`, in force from the next step; it publishes
+//! its status there at 10 Hz too.
 
 use std::process::ExitCode;
 
@@ -88,7 +89,7 @@ impl Sidecar<ControllerStage> for Operator {
         }
     }
 
-    fn after_cycle(&mut self, stage: &mut ControllerStage, now_ns: u64) {
+    fn between_steps(&mut self, stage: &mut ControllerStage, now_ns: u64) {
         let mut answers: [Option<OpStatus>; OP_COMMAND_BUFFER] = [None; OP_COMMAND_BUFFER];
         let mut n = 0;
         let taken = self.commands.drain_each(|cmd| {

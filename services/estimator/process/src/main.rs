@@ -52,8 +52,9 @@ struct Calibration {
     accel_o_offset: [f64; 3],
 }
 
-/// The heading source's samples, polled after each cycle (they come at the
-/// source's rate, a few per second, and wake nobody).
+/// The heading source's samples, polled once between two steps (at the
+/// warm-up's wake: off the chain's path; they come at the source's rate, a
+/// few per second, and wake nobody), fused for the next step.
 struct Heading {
     input: Input<HeadingSample>,
     ranges: Ranges,
@@ -62,7 +63,7 @@ struct Heading {
 }
 
 impl Sidecar<EstimatorStage> for Heading {
-    fn after_cycle(&mut self, stage: &mut EstimatorStage, now_ns: u64) {
+    fn between_steps(&mut self, stage: &mut EstimatorStage, now_ns: u64) {
         let ranges = &self.ranges;
         let mut rejected = 0;
         match self.input.drain_valid(|h| {

@@ -16,6 +16,9 @@ use crate::process::{Process, RateLimited, RejectCounts};
 use crate::stats::{Counters, StatsPublisher};
 use crate::timing::{HistId, StageTimers};
 
+mod sidecar;
+pub use sidecar::{BetweenSteps, Sidecar};
+
 /// A downstream stage counts its input as silent after this many periods
 /// without a sample.
 pub const SILENCE_PERIODS: u64 = 5;
@@ -111,63 +114,6 @@ where
     run_stage_with(proc, stage, step, |_| Ok(()), own_counters)
 }
 
-/// What a stage process serves beside its one input and output, on ports
-/// it polls (no listener: the service's publishers never notify it): the
-/// controller's operator channel, the estimator's heading.
-///
-/// The chain's priorities fall along it, so the next stage runs only once
-/// this one blocks: whatever the stage does between its publish and its
-/// wait is on the cycle's path. [`Self::between_steps`] therefore runs at
-/// the warm-up's wake when there is one, and `before_step` should do its
-/// work only when the sample it is given needs it.
-pub trait Sidecar<S> {
-    /// Before each step, with the header of the sample it steps on (after
-    /// its input age is recorded: the time counts as the stage's compute).
-    fn before_step(&mut self, _stage: &mut S, _input: &Header, _now_ns: u64) {}
-    /// Once between two steps: at the warm-up's wake before the next
-    /// sample (off the chain's path), or, where no warm-up wake came since
-    /// the last step (no `warm_lead_us`, or a sample too late for one),
-    /// right before the next step (on it, counted as compute). What it
-    /// takes in is in force from the next step on either way.
-    fn between_steps(&mut self, _stage: &mut S, _now_ns: u64) {}
-    /// On the 10 Hz housekeeping tick (also while the input is silent).
-    fn on_tick(&mut self, _stage: &mut S, _now_ns: u64) {}
-}
-
-impl<S> Sidecar<S> for () {}
-
-/// When a [`Sidecar`]'s `between_steps` runs: once between two steps, at
-/// the warm-up's wake if one comes, else right before the next step (and
-/// before the first).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct BetweenSteps {
-    due: bool,
-}
-
-impl Default for BetweenSteps {
-    fn default() -> Self {
-        BetweenSteps { due: true }
-    }
-}
-
-impl BetweenSteps {
-    /// At a warm-up's wake: whether `between_steps` runs now.
-    pub fn at_warm_up(&mut self) -> bool {
-        std::mem::take(&mut self.due)
-    }
-
-    /// Right before a step: whether `between_steps` runs first (no
-    /// warm-up's wake took it since the last step).
-    pub fn before_step(&mut self) -> bool {
-        std::mem::take(&mut self.due)
-    }
-
-    /// A step ran.
-    pub fn stepped(&mut self) {
-        self.due = true;
-    }
-}
-
 /// [`run_stage`] with a [`Sidecar`], made by `sidecar` on the process's
 /// node once the input exists (before `NAME.ready`).
 pub fn run_stage_with<S, In, Out, F, K, M, C>(
@@ -230,7 +176,7 @@ where
             WakeReason::Input => {
                 let b = &mut between;
                 stage_loop.on_input(|stage, h, now| {
-                    if b.before_step() {
+                    if b.take() {
                         side.between_steps(stage, now);
                     }
                     side.before_step(stage, h, now);
@@ -246,7 +192,7 @@ where
             }
             WakeReason::Warm => {
                 // off the chain's path: the next sample is not due yet
-                if between.at_warm_up() {
+                if between.take() {
                     side.between_steps(stage_loop.stage, monotonic_ns());
                 }
                 if let Some(scratch) = scratch.as_mut() {
@@ -613,32 +559,5 @@ where
         drop(stats);
         drop(output);
         Ok(())
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::BetweenSteps;
-
-    #[test]
-    fn the_sidecar_runs_once_between_steps_at_the_warm_up_if_one_comes() {
-        let mut b = BetweenSteps::default();
-        // before the first step
-        assert!(b.before_step());
-        b.stepped();
-        // a warm-up's wake takes it, off the path; the step after it
-        // does not run it again, nor a second wake
-        assert!(b.at_warm_up());
-        assert!(!b.at_warm_up());
-        assert!(!b.before_step());
-        b.stepped();
-        // no warm-up's wake came (none configured, or a late sample):
-        // right before the next step, once
-        assert!(b.before_step());
-        assert!(!b.before_step());
-        // no step since: a warm-up's wake has nothing to take
-        assert!(!b.at_warm_up());
-        b.stepped();
-        assert!(b.at_warm_up());
     }
 }

@@ -32,6 +32,7 @@ use launch_supervisor as supervisor;
 
 pub mod ab;
 pub mod baselines;
+pub mod build;
 pub mod futex;
 pub mod machine;
 pub mod placement;
@@ -102,6 +103,14 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
     let (floor_dir, raw_dir, stack_dir) = (out.join("floor"), out.join("raw"), out.join("stack"));
     let chain_floor_dir = out.join("chain-floor");
     let mut warnings = Vec::new();
+    let build = build::Build::current();
+    if build.instrumented {
+        warnings.push(
+            "built instrumented (-Cprofile-generate): these are the instrumentation's figures, \
+             not the stack's"
+                .to_string(),
+        );
+    }
 
     eprintln!("bench 1/4: scheduling floor, {} cycles", opts.cycles);
     if let Err(e) = run_floor(&raw_bin, &floor_dir, &cfg, opts.cycles) {
@@ -236,6 +245,7 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
         rt,
         rt_baselines,
         machine: machine(),
+        build,
         memory,
         allocations,
         stages,

@@ -96,6 +96,8 @@ pub struct BenchResult {
     pub rt_baselines: BTreeMap<String, RtReport>,
     /// This machine.
     pub machine: Machine,
+    /// How the binaries were built (release, profile-guided).
+    pub build: crate::build::Build,
     /// Memory of the stack run.
     pub memory: Memory,
     /// `allocations_after_warmup` (and the iceoryx2-loan share) per process.
@@ -204,7 +206,7 @@ pub fn table(r: &BenchResult) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "stillwater bench: {} cycles, placement {}, {} ({} / {} on {} × {})",
+        "stillwater bench: {} cycles, placement {}, {}, {} ({} / {} on {} × {})",
         r.cycles,
         r.placement.name(),
         if r.realtime_requested {
@@ -212,6 +214,7 @@ pub fn table(r: &BenchResult) -> String {
         } else {
             "SCHED_OTHER (--no-rt)"
         },
+        r.build.name(),
         r.machine.kernel,
         r.machine.preemption,
         r.machine.cores,

@@ -1,5 +1,6 @@
 //! The `stillwater sim` command line: outputs, refused launch files and
-//! overrides (exit code 2, the key named, nothing run).
+//! overrides (exit code 2, the key named, nothing run); the PGO build
+//! script's arguments.
 
 use std::process::Command;
 use std::time::Duration;
@@ -202,4 +203,33 @@ fn bad_launch_files_are_refused() {
         1001
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `scripts/pgo-build` (the profile-guided build, docs/BENCHMARKS.md)
+/// explains itself and refuses what it does not take before it builds
+/// anything.
+#[test]
+fn the_pgo_build_script_explains_itself_and_refuses_bad_arguments() {
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/pgo-build");
+    let run = |args: &[&str]| {
+        run_with_timeout(
+            Command::new("bash").arg(&script).args(args),
+            Duration::from_secs(30),
+        )
+    };
+    let help = run(&["--help"]);
+    assert_eq!(help.status.code(), Some(0));
+    let text = String::from_utf8_lossy(&help.stdout);
+    assert!(text.contains("Usage: scripts/pgo-build"), "{text}");
+    assert!(text.contains("target/pgo/release"), "{text}");
+    for (args, says) in [
+        (&["--cycles", "many"][..], "whole number"),
+        (&["--cycles"][..], "needs a number"),
+        (&["--fast"][..], "unknown argument '--fast'"),
+    ] {
+        let o = run(args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
 }

@@ -13,21 +13,32 @@ pub struct Build {
     pub instrumented: bool,
     /// RUSTFLAGS (`CARGO_ENCODED_RUSTFLAGS`), one flag an entry.
     pub rustflags: Vec<String>,
+    /// The release profile's settings overridden from the environment
+    /// (`CARGO_PROFILE_RELEASE_LTO=fat` is `lto=fat`); the rest are
+    /// Cargo.toml's `[profile.release]`.
+    pub profile_overrides: Vec<String>,
 }
 
 impl Build {
     /// This binary's build.
     pub fn current() -> Self {
-        Build::from_encoded(env!("STILLWATER_BUILD_RUSTFLAGS"))
+        Build::from_encoded(
+            env!("STILLWATER_BUILD_RUSTFLAGS"),
+            env!("STILLWATER_BUILD_PROFILE_OVERRIDES"),
+        )
     }
 
-    /// From cargo's encoded flags (separated by 0x1f).
-    pub fn from_encoded(encoded: &str) -> Self {
-        let rustflags: Vec<String> = encoded
-            .split('\u{1f}')
-            .filter(|f| !f.is_empty())
-            .map(str::to_string)
-            .collect();
+    /// From cargo's encoded flags and the profile's overrides (each
+    /// separated by 0x1f).
+    pub fn from_encoded(rustflags: &str, profile_overrides: &str) -> Self {
+        let split = |encoded: &str| -> Vec<String> {
+            encoded
+                .split('\u{1f}')
+                .filter(|f| !f.is_empty())
+                .map(str::to_string)
+                .collect()
+        };
+        let rustflags = split(rustflags);
         let has = |flag: &str| {
             rustflags
                 .iter()
@@ -37,15 +48,25 @@ impl Build {
             profile_guided: has("profile-use"),
             instrumented: has("profile-generate"),
             rustflags,
+            profile_overrides: split(profile_overrides),
         }
     }
 
-    /// One word for the printed table.
+    /// Whole-program LTO (`lto=fat` or `lto=true` in the overrides).
+    pub fn fat_lto(&self) -> bool {
+        self.profile_overrides
+            .iter()
+            .any(|o| matches!(o.as_str(), "lto=fat" | "lto=true"))
+    }
+
+    /// A few words for the printed table.
     pub fn name(&self) -> &'static str {
-        match (self.instrumented, self.profile_guided) {
-            (true, _) => "instrumented build",
-            (false, true) => "profile-guided build",
-            (false, false) => "release build",
+        match (self.instrumented, self.profile_guided, self.fat_lto()) {
+            (true, _, _) => "instrumented build",
+            (false, true, true) => "profile-guided build, fat LTO",
+            (false, true, false) => "profile-guided build",
+            (false, false, true) => "release build, fat LTO",
+            (false, false, false) => "release build",
         }
     }
 }
@@ -56,14 +77,25 @@ mod tests {
 
     #[test]
     fn the_flags_say_how_it_was_built() {
-        let plain = Build::from_encoded("");
+        let plain = Build::from_encoded("", "");
         assert_eq!(plain.name(), "release build");
-        assert!(plain.rustflags.is_empty());
-        let pgo = Build::from_encoded("-Ctarget-cpu=native\u{1f}-Cprofile-use=/x/merged.profdata");
-        assert!(pgo.profile_guided && !pgo.instrumented);
+        assert!(plain.rustflags.is_empty() && plain.profile_overrides.is_empty());
+        let pgo = Build::from_encoded(
+            "-Ctarget-cpu=native\u{1f}-Cprofile-use=/x/merged.profdata",
+            "",
+        );
+        assert!(pgo.profile_guided && !pgo.instrumented && !pgo.fat_lto());
         assert_eq!(pgo.rustflags.len(), 2);
         assert_eq!(pgo.name(), "profile-guided build");
-        let gen = Build::from_encoded("-C\u{1f}profile_generate=/x/profiles");
+        let deploy = Build::from_encoded(
+            "-Cprofile-use=/x/merged.profdata",
+            "lto=fat\u{1f}codegen_units=1",
+        );
+        assert_eq!(deploy.profile_overrides, ["lto=fat", "codegen_units=1"]);
+        assert_eq!(deploy.name(), "profile-guided build, fat LTO");
+        let thin = Build::from_encoded("", "lto=thin");
+        assert_eq!(thin.name(), "release build");
+        let gen = Build::from_encoded("-C\u{1f}profile_generate=/x/profiles", "lto=fat");
         assert!(gen.instrumented);
         assert_eq!(gen.name(), "instrumented build");
     }

@@ -32,7 +32,7 @@ use launch_supervisor as supervisor;
 
 pub mod ab;
 pub mod baselines;
-pub mod build;
+pub use launch_report::build;
 pub mod futex;
 pub mod machine;
 pub mod placement;
@@ -105,11 +105,7 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
     let mut warnings = Vec::new();
     let build = build::Build::current();
     if build.instrumented {
-        warnings.push(
-            "built instrumented (-Cprofile-generate): these are the instrumentation's figures, \
-             not the stack's"
-                .to_string(),
-        );
+        warnings.push(build::INSTRUMENTED_WARNING.to_string());
     }
 
     eprintln!("bench 1/4: scheduling floor, {} cycles", opts.cycles);

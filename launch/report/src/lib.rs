@@ -2,8 +2,10 @@
 //! tracking metrics of a trace ([`metrics`]), the figures of each fault
 //! ([`faults`]), `report.json` merged from a run directory with its table
 //! ([`report`]), and the SVG plots ([`plots`]); the rows they are made
-//! of come from the run's recording ([`rows`]).
+//! of come from the run's recording ([`rows`]); how the binaries were
+//! built ([`build`]).
 
+pub mod build;
 pub mod faults;
 pub mod metrics;
 pub mod plots;

@@ -124,6 +124,9 @@ pub struct Report {
     /// issuer pid, command, answer), from `operator.jsonl`.
     #[serde(default)]
     pub operator: Vec<serde_json::Value>,
+    /// How the binaries were built (release, profile-guided, LTO).
+    #[serde(default)]
+    pub build: crate::build::Build,
 }
 
 impl Report {
@@ -193,10 +196,21 @@ mod tests {
         assert!(r.warnings.iter().any(|w| w.contains("sensor.hist.json")));
         let t = table(&r);
         assert!(t.contains("!!! process sensor"), "{t}");
+        // the report says how it was built, in the table's first line too
+        assert_eq!(r.build, crate::build::Build::current());
+        assert!(t.lines().next().unwrap().ends_with(r.build.name()), "{t}");
         // Round trip through report.json.
         write(&dir, &r).unwrap();
         let back = read(&dir).unwrap();
         assert_eq!(back.processes, r.processes);
+        assert_eq!(back.build, r.build);
+        // a report.json written before `build` existed still reads
+        let mut old: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap())
+                .unwrap();
+        old.as_object_mut().unwrap().remove("build");
+        std::fs::write(dir.join("report.json"), old.to_string()).unwrap();
+        assert_eq!(read(&dir).unwrap().build, crate::build::Build::default());
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

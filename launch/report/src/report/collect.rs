@@ -182,6 +182,10 @@ pub fn collect(
     let cycles = u64_at(hw_counters, "cycles").unwrap_or(0);
     let until_stopped = cfg.run.until_stopped;
     let operator = operator_log(dir, &mut warnings);
+    let build = crate::build::Build::current();
+    if build.instrumented {
+        warnings.push(crate::build::INSTRUMENTED_WARNING.to_string());
+    }
     Report {
         prefix: prefix.to_string(),
         until_stopped,
@@ -218,6 +222,7 @@ pub fn collect(
         faults: Vec::new(),
         fault_steady_bound_deg: None,
         operator,
+        build,
     }
 }
 

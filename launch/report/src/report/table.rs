@@ -40,8 +40,12 @@ pub fn table(r: &Report) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "stillwater run: {} of {} cycles, {:.1} s, prefix {}",
-        r.cycles, r.cycles_planned, r.duration_s, r.prefix
+        "stillwater run: {} of {} cycles, {:.1} s, prefix {}, {}",
+        r.cycles,
+        r.cycles_planned,
+        r.duration_s,
+        r.prefix,
+        r.build.name()
     );
     latency_rows(&mut s, r);
     compute_rows(&mut s, r);

@@ -1,10 +1,12 @@
-//! How the measured binaries were built: bench.json's `build`.
+//! How the binaries were built: `build` of report.json and bench.json.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// The compiler flags of this build (the workspace's binaries are built in
-/// one invocation: the stack's, the baselines' and this one's).
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+/// one invocation: the stack's processes', the baselines' and the
+/// launcher's that writes the report).
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct Build {
     /// Built with a profile (`-Cprofile-use`, `scripts/pgo-build`).
     pub profile_guided: bool,
@@ -18,6 +20,10 @@ pub struct Build {
     /// Cargo.toml's `[profile.release]`.
     pub profile_overrides: Vec<String>,
 }
+
+/// The warning of a report measured with an instrumented build.
+pub const INSTRUMENTED_WARNING: &str = "built instrumented (-Cprofile-generate): these are the \
+     instrumentation's figures, not the stack's";
 
 impl Build {
     /// This binary's build.

@@ -1,6 +1,7 @@
 //! Hands this build's compiler flags and release-profile overrides to the
-//! crate (`build::Build` in bench.json): the workspace's binaries are built
-//! in one invocation, so they are the stack's and the baselines' as well.
+//! crate (`build::Build` in report.json and bench.json): the workspace's
+//! binaries are built in one invocation, so they are the stack's and the
+//! baselines' as well.
 
 /// The release profile's settings that `CARGO_PROFILE_RELEASE_*` can
 /// override from the environment and that change the code (what

@@ -42,6 +42,11 @@ pub enum Command {
     /// Benchmark the stack's end-to-end latency against a raw iceoryx2
     /// chain of the same hops and the scheduling floor, one after the
     /// other with the same placement and priorities; write DIR/bench.json.
+    ///
+    /// Every binary it measures is of its own build, found beside it
+    /// (bench.json's `build`, named in the table's first line):
+    /// `scripts/pgo-build` makes the profile-guided one, run as
+    /// `target/pgo/release/stillwater bench`.
     Bench(BenchArgs),
     /// Print the embedded default launch file (every key, with its default).
     DefaultLaunch,

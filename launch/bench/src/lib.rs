@@ -104,9 +104,7 @@ pub fn run(cfg: &LaunchConfig, opts: &BenchOpts) -> anyhow::Result<BenchResult> 
     let chain_floor_dir = out.join("chain-floor");
     let mut warnings = Vec::new();
     let build = build::Build::current();
-    if build.instrumented {
-        warnings.push(build::INSTRUMENTED_WARNING.to_string());
-    }
+    warnings.extend(build.warning());
 
     eprintln!("bench 1/4: scheduling floor, {} cycles", opts.cycles);
     if let Err(e) = run_floor(&raw_bin, &floor_dir, &cfg, opts.cycles) {

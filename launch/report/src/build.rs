@@ -21,10 +21,6 @@ pub struct Build {
     pub profile_overrides: Vec<String>,
 }
 
-/// The warning of a report measured with an instrumented build.
-pub const INSTRUMENTED_WARNING: &str = "built instrumented (-Cprofile-generate): these are the \
-     instrumentation's figures, not the stack's";
-
 impl Build {
     /// This binary's build.
     pub fn current() -> Self {
@@ -63,6 +59,16 @@ impl Build {
         self.profile_overrides
             .iter()
             .any(|o| matches!(o.as_str(), "lto=fat" | "lto=true"))
+    }
+
+    /// The warning a report of this build carries: an instrumented
+    /// build's figures are not the stack's.
+    pub fn warning(&self) -> Option<String> {
+        self.instrumented.then(|| {
+            "built instrumented (-Cprofile-generate): these are the instrumentation's \
+             figures, not the stack's"
+                .to_string()
+        })
     }
 
     /// A few words for the printed table.
@@ -104,5 +110,7 @@ mod tests {
         let gen = Build::from_encoded("-C\u{1f}profile_generate=/x/profiles", "lto=fat");
         assert!(gen.instrumented);
         assert_eq!(gen.name(), "instrumented build");
+        assert!(gen.warning().unwrap().contains("instrumented"));
+        assert_eq!(deploy.warning(), None);
     }
 }

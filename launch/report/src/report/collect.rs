@@ -183,9 +183,7 @@ pub fn collect(
     let until_stopped = cfg.run.until_stopped;
     let operator = operator_log(dir, &mut warnings);
     let build = crate::build::Build::current();
-    if build.instrumented {
-        warnings.push(crate::build::INSTRUMENTED_WARNING.to_string());
-    }
+    warnings.extend(build.warning());
     Report {
         prefix: prefix.to_string(),
         until_stopped,

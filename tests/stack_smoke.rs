@@ -401,8 +401,55 @@ fn the_bench_repeats_its_three_chains_in_turns() {
     assert_eq!(x.rounds_overhead_p50_within_1_2x, within);
     let json = stillwater_tests::json(&out.join("bench.json"));
     assert_eq!(json["repeats"]["runs"].as_array().map(Vec::len), Some(3));
+    assert_loans_ahead(&out);
     assert_no_stack_files_left();
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The default launch file's stages warm up before each sample, and in
+/// the warm-up's wake loan their next output: in the stack and in the raw
+/// chain alike, most publishes went out in a sample loaned ahead, and so
+/// did the clocks' `hw/raw` after the first cycle (never more than were
+/// published).
+fn assert_loans_ahead(out: &std::path::Path) {
+    let count = |file: std::path::PathBuf, key: &str| {
+        let c = stillwater_tests::json(&file);
+        let n = c[key]
+            .as_u64()
+            .unwrap_or_else(|| panic!("{file:?}: no {key}: {c}"));
+        (n, c["cycles"].as_u64().unwrap_or(0), c)
+    };
+    for stage in ["sensor", "estimator", "controller", "allocator"] {
+        for (file, key) in [
+            (
+                out.join("stack").join(format!("{stage}.counters.json")),
+                "preloaned_publishes",
+            ),
+            (
+                out.join("raw").join(format!("raw-{stage}.counters.json")),
+                "preloaned_publishes",
+            ),
+        ] {
+            let (n, cycles, c) = count(file, key);
+            assert!(
+                n > cycles / 2 && n <= cycles,
+                "{stage}: {n} of {cycles}: {c}"
+            );
+        }
+    }
+    for (file, key) in [
+        (
+            out.join("stack").join("sim-hardware.counters.json"),
+            "raw_preloaned",
+        ),
+        (
+            out.join("raw").join("raw-clock.counters.json"),
+            "raw_preloaned",
+        ),
+    ] {
+        let (n, cycles, c) = count(file, key);
+        assert!(n + 1 >= cycles && n < cycles, "{n} of {cycles}: {c}");
+    }
 }
 
 /// Nothing of this test process's stacks (prefix `sw{pid}_`) is left in

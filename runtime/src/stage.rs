@@ -64,6 +64,10 @@ pub struct StageCounters {
     pub stats_published: u64,
     /// Warm-ups stepped ([`crate::cycle::LoopSettings::warm_lead`]).
     pub warm_ups: u64,
+    /// Outputs published in a sample loaned in the slack before
+    /// ([`crate::ipc::Output::preloan`], at each warm-up's wake, stepped or
+    /// left out): their loan was off the path.
+    pub preloaned_publishes: u64,
     /// Warm-ups left out because they would not have ended
     /// [`crate::cycle::WARM_GUARD_NS`] before the next tick.
     pub warm_ups_skipped: u64,
@@ -91,7 +95,10 @@ pub struct StageCounters {
 ///    of the stage (made once; copied over, which allocates nothing for a
 ///    stage without heap memory) steps on the last sample made the next
 ///    cycle's, its output dropped, after the drain's checks ran on it
-///    (a copy of the tracker): nothing published, counted or timed;
+///    (a copy of the tracker): nothing published, counted or timed; and at
+///    that wake, stepped or left out, the next output's sample loaned
+///    ([`crate::ipc::Output::preloan`]): the publish after the step then
+///    takes it, with no loan on the path from the input to the publish;
 /// 5. on SIGTERM/SIGINT: the histograms and `NAME.counters.json` (with
 ///    `own_counters(stage)` under `"stage"`).
 ///
@@ -244,6 +251,7 @@ impl StageCounters {
             receive_errors: 0,
             stats_published: 0,
             warm_ups: 0,
+            preloaned_publishes: 0,
             warm_ups_skipped: 0,
             stage: serde_json::Value::Null,
         }
@@ -446,6 +454,7 @@ where
         let tick = next.header().origin_ns.saturating_add(PERIOD_NS);
         if !self.warm.fits(t0, tick) {
             self.c.warm_ups_skipped += 1;
+            self.output.preloan();
             return;
         }
         scratch.clone_from(self.stage);
@@ -462,6 +471,9 @@ where
                 .and_then(|()| tracker.check(next.header(), now, STALE_AFTER_NS)),
         );
         let _ = std::hint::black_box((self.step)(scratch, &next, now));
+        // the next publish's loan, last: off the path, and its code and
+        // data the freshest in the caches when the sample comes
+        self.output.preloan();
         self.warm.took(monotonic_ns().saturating_sub(t0));
         self.c.warm_ups += 1;
     }
@@ -542,6 +554,7 @@ where
         c.input = input.counters();
         c.lost = c.input.lost();
         c.notify_failures = output.notify_failures();
+        c.preloaned_publishes = output.sent_preloaned();
         c.stage = own_counters(stage);
         let written = proc
             .write_histograms(&timers)

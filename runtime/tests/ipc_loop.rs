@@ -493,3 +493,56 @@ fn publish_at_1khz(prefix: &str, n: u64, quiet_ms: u64) -> usize {
     std::thread::sleep(Duration::from_millis(quiet_ms));
     listeners
 }
+
+#[test]
+fn a_sample_loaned_ahead_is_unseen_until_published_and_each_publish_takes_one() {
+    // `Output::preloan` loans the next publish's sample early: nothing
+    // reaches a subscriber until the publish, a second preloan keeps the
+    // one loaned, the publish sends the value it is given (stamped as any),
+    // and a thousand rounds of loan-ahead and publish exhaust nothing.
+    let prefix = unique_prefix();
+    let p = prefix.clone();
+    with_timeout(Duration::from_secs(20), move || {
+        let node = IpcNode::new("test_preloan", Some(&p)).expect("node");
+        let input = node.input::<RawHw>(HW_RAW).expect("input");
+        let mut out = node.output::<RawHw>(HW_RAW).expect("output");
+        out.connect();
+        input.connect();
+        assert!(!out.has_preloaned());
+        out.preloan();
+        out.preloan();
+        assert!(out.has_preloaned());
+        assert_eq!(
+            input.drain_latest().expect("drain"),
+            None,
+            "seen before it was sent"
+        );
+        assert_eq!(out.sent(), 0);
+        for cycle in 0..1000u64 {
+            let mut s = RawHw::default();
+            s.header.cycle = cycle;
+            s.header.origin_ns = monotonic_ns();
+            out.publish_stamped(s, monotonic_ns()).expect("publish");
+            assert!(
+                !out.has_preloaned(),
+                "cycle {cycle}: the loan was not taken"
+            );
+            let got = input.drain_latest().expect("drain").expect("the sample");
+            assert_eq!(got.header.cycle, cycle);
+            assert_eq!(got.header.seq, cycle);
+            assert_eq!(got.header.epoch, out.epoch());
+            // the next one ahead, but every tenth publish loans its own
+            if cycle % 10 != 9 {
+                out.preloan();
+            }
+        }
+        assert_eq!(out.sent(), 1000);
+        // cycles 10, 20, …, 990 loaned at their publish
+        assert_eq!(out.sent_preloaned(), 1000 - 99);
+        // an output dropped with a sample still loaned gives it back
+        out.preloan();
+        drop(out);
+        assert_eq!(input.drain_latest().expect("drain"), None);
+    });
+    common::clean_up(&prefix);
+}

@@ -164,6 +164,11 @@ fn run_chain(
         let s = cfg.processes.get(name).cloned().unwrap_or_default();
         let r = role(i);
         let mut args = raw_args(&s);
+        if s.warm_lead_us > 0 {
+            // An iceoryx2 relay loans its next sample in the slack as the
+            // stage does in its warm-up (a futex relay has nothing to loan).
+            args.push(format!("--loan-lead-us={}", s.warm_lead_us));
+        }
         args.extend_from_slice(extra);
         match spawn_raw(bin, dir, r, prefix, &args) {
             Ok(mut c) => {

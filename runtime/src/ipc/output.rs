@@ -2,11 +2,13 @@
 //! which stamps the header's sequence number and epoch.
 
 use std::fmt::Debug;
+use std::mem::MaybeUninit;
 
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::{PortFactory, ZeroCopySend};
+use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use shared_types::services::wake_only_flagged;
@@ -20,6 +22,9 @@ where
     T: Debug + Copy + ZeroCopySend + HasHeader + 'static,
 {
     service: &'static str,
+    /// A sample loaned ahead of its publish ([`Self::preloan`]); declared
+    /// before the publisher, so that it is returned first when dropped.
+    loaned: Option<SampleMutUninit<Transport, MaybeUninit<T>, ()>>,
     publisher: Publisher<Transport, T, ()>,
     notifier: Notifier<Transport>,
     pubsub: PubSubFactory<Transport, T, ()>,
@@ -27,6 +32,8 @@ where
     epoch: u32,
     next_seq: u64,
     sent: u64,
+    /// Of `sent`, the samples loaned ahead ([`Self::preloan`]).
+    sent_preloaned: u64,
     notify_failures: u64,
     /// A publish notifies only samples with one of these header flags
     /// ([`wake_only_flagged`]); `None`: every publish notifies.
@@ -64,6 +71,7 @@ where
     ) -> Self {
         Output {
             service,
+            loaned: None,
             publisher,
             notifier,
             pubsub,
@@ -71,6 +79,7 @@ where
             epoch: new_epoch(),
             next_seq: 0,
             sent: 0,
+            sent_preloaned: 0,
             notify_failures: 0,
             wake_only: wake_only_flagged(service),
             unnotified: 0,
@@ -80,21 +89,24 @@ where
     /// Publishes `value` as it is (loan, write, send), then notifies the
     /// listeners, unless the service wakes them only for flagged samples
     /// ([`wake_only_flagged`]) and `value` carries none of those flags.
-    /// Never blocks (safe overflow), never allocates.
+    /// The sample is the one [`Self::preloan`] loaned, if it did, or is
+    /// loaned now. Never blocks (safe overflow), never allocates.
     ///
     /// On [`IpcError::Notify`] the sample *was* delivered; subscribers
     /// waiting on it wake at the next notification or deadline.
     pub fn publish(&mut self, value: T) -> Result<(), IpcError> {
         let service = self.service;
         self.connect();
-        // iceoryx2 0.10 allocates one small `Rc` per loan: counted apart.
-        let sample = crate::alloc_count::in_iceoryx2_loan(|| self.publisher.loan_uninit())
-            .map_err(|source| IpcError::Loan { service, source })?;
+        let (sample, preloaned) = match self.loaned.take() {
+            Some(s) => (s, true),
+            None => (self.loan()?, false),
+        };
         sample
             .write_payload(value)
             .send()
             .map_err(|source| IpcError::Send { service, source })?;
         self.sent += 1;
+        self.sent_preloaned += u64::from(preloaned);
         self.next_seq = value.header().seq.wrapping_add(1).max(self.next_seq);
         if self
             .wake_only
@@ -110,6 +122,34 @@ where
                 Err(IpcError::Notify { service, source })
             }
         }
+    }
+
+    /// Loans the sample the next [`Self::publish`] will send, unless one is
+    /// loaned already: the loan's work (taking back the samples every
+    /// subscriber has released, a chunk of the data segment, iceoryx2's
+    /// bookkeeping of the sample) then happens here, off the path from the
+    /// input to the publish. A stage calls it in the slack before its next
+    /// input is due. A failure is left to the publish, which loans again.
+    pub fn preloan(&mut self) {
+        if self.loaned.is_none() {
+            self.connect();
+            self.loaned = self.loan().ok();
+        }
+    }
+
+    /// A sample loaned ahead is held ([`Self::preloan`]).
+    pub fn has_preloaned(&self) -> bool {
+        self.loaned.is_some()
+    }
+
+    fn loan(&self) -> Result<SampleMutUninit<Transport, MaybeUninit<T>, ()>, IpcError> {
+        // iceoryx2 0.10 allocates one small `Rc` per loan: counted apart.
+        crate::alloc_count::in_iceoryx2_loan(|| self.publisher.loan_uninit()).map_err(|source| {
+            IpcError::Loan {
+                service: self.service,
+                source,
+            }
+        })
     }
 
     /// Connects the publisher and the notifier to the subscribers and
@@ -167,6 +207,11 @@ where
     /// Samples sent so far.
     pub fn sent(&self) -> u64 {
         self.sent
+    }
+
+    /// Of [`Self::sent`], the samples [`Self::preloan`] loaned ahead.
+    pub fn sent_preloaned(&self) -> u64 {
+        self.sent_preloaned
     }
 
     /// Samples sent without a notification so far ([`wake_only_flagged`]).

@@ -112,6 +112,10 @@ pub struct TickCounters {
     pub publish_errors: u64,
     /// Notifications that failed (their samples were delivered).
     pub notify_failures: u64,
+    /// `hw/raw` samples published in a sample loaned in the previous
+    /// cycle's slack ([`crate::ipc::Output::preloan`]): every one but the
+    /// first.
+    pub raw_preloaned: u64,
     /// Receive errors on the command input.
     pub receive_errors: u64,
     /// Waits for the command that failed.
@@ -283,6 +287,9 @@ impl<H: Hardware> TickLoop<'_, H> {
             self.published(result, published);
         }
         self.housekeeping(k);
+        // The next read's sample loaned now, in the slack: at the tick the
+        // read goes out with no loan on its way.
+        self.ports.raw.preloan();
     }
 
     /// Offers every command that arrives until `t_next` to the drives, and
@@ -561,6 +568,7 @@ pub fn run_hardware<H: Hardware>(proc: &Process, hw: &mut H, cycles: u64) -> any
     c.input_standby = ports.cmd_b.as_ref().map(Input::counters);
     c.lost = c.input.lost() + c.input_standby.map_or(0, |i| i.lost());
     c.notify_failures = ports.notify_failures();
+    c.raw_preloaned = ports.raw.sent_preloaned();
     proc.write_histograms(&timers)?;
     proc.write_counters(&c)?;
     let e2e = timers.summary(hists.e2e);

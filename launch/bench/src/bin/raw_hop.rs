@@ -6,6 +6,9 @@
 //!   back to the clock), event-driven the same way ([`runtime::ipc`]
 //!   ports, [`runtime::run_loop`] in the relays), doing no work: a relay
 //!   copies its input's header into a default output sample and publishes.
+//!   With `--loan-lead-us` (the bench passes the stage's
+//!   `warm_lead_us`) it loans that sample in the slack before its input
+//!   is due, as the stage does in its warm-up.
 //!   The clock is the stack's own tick loop (`runtime::tick`) over a
 //!   hardware that does nothing: it ticks on absolute 1 kHz deadlines
 //!   (at the stack's phase, `runtime::clock::first_tick_after`),
@@ -120,6 +123,11 @@ struct Args {
     /// The chain floor's shared file (futex roles).
     #[arg(long)]
     futex_file: Option<PathBuf>,
+    /// A relay loans its next output sample this long (µs) before its next
+    /// input is due, as the stage of its role does in its warm-up
+    /// (`processes.NAME.warm_lead_us`); 0: it loans at the publish.
+    #[arg(long, default_value_t = 0)]
+    loan_lead_us: u64,
 }
 
 fn main() -> ExitCode {
@@ -316,6 +324,7 @@ fn clock(a: &Args, name: &str) -> anyhow::Result<()> {
     }
     c.input = ports.cmd.counters();
     c.lost = c.input.lost();
+    c.raw_preloaned = ports.raw.sent_preloaned();
     let counters = serde_json::to_value(&c)?;
     finish(a, name, &timers, counters)
 }
@@ -340,8 +349,15 @@ where
     let wake_age = timers.add("wake_age")?;
     ready(a)?;
     let (mut cycles, mut errors) = (0u64, 0u64);
-    let settings = LoopSettings::new(Duration::from_nanos(5 * PERIOD_NS));
+    let settings = LoopSettings {
+        warm_lead: (a.loan_lead_us > 0).then(|| Duration::from_micros(a.loan_lead_us)),
+        ..LoopSettings::new(Duration::from_nanos(5 * PERIOD_NS))
+    };
     let exit = run_loop(&input, settings, |why| {
+        if let WakeReason::Warm = why {
+            // the next publish's loan, in the slack (as a stage's warm-up)
+            out.preloan();
+        }
         if let WakeReason::Tick = why {
             // The chain is idle: the noted values into the histograms, as
             // a stage's 10 Hz tick does.
@@ -377,6 +393,7 @@ where
     let counters = serde_json::json!({
         "cycles": cycles,
         "errors": errors,
+        "preloaned_publishes": out.sent_preloaned(),
         "lost": input.counters().lost(),
         "input": input.counters(),
     });

@@ -10,6 +10,12 @@ use super::Pointing;
 use crate::reference::{world_hold_ref, CarrierAttitude, Ref};
 
 impl Pointing {
+    /// The platform can hold attitude `th` (relative to {O}) against every
+    /// corner of the expected disturbance ([`platform::workspace`]).
+    fn holdable(&self, th: &Vector3<f64>) -> Result<(), Refusal> {
+        self.workspace.check(th).map_err(|_| Refusal::Unreachable)
+    }
+
     /// The slew of a command: 0 means the limit; above the limit or below
     /// the minimum is out of range.
     pub(super) fn slew_of(&self, asked: f64) -> Result<f64, Refusal> {
@@ -31,9 +37,7 @@ impl Pointing {
     ) -> Result<(), Refusal> {
         for k in 1..=8 {
             let th = from + (to - from) * (k as f64 / 8.0);
-            self.workspace
-                .check(&th)
-                .map_err(|_| Refusal::Unreachable)?;
+            self.holdable(&th)?;
         }
         Ok(())
     }
@@ -56,9 +60,7 @@ impl Pointing {
                 alpha_o: Vector3::zeros(),
             };
             let th = world_hold_ref(target, &tilted).theta_d;
-            self.workspace
-                .check(&th)
-                .map_err(|_| Refusal::Unreachable)?;
+            self.holdable(&th)?;
         }
         Ok(())
     }
@@ -69,9 +71,7 @@ impl Pointing {
         for corner in 0..8 {
             let pm = |bit: u32| if corner & (1 << bit) != 0 { a } else { -a };
             let th = Vector3::new(pm(0), pm(1), pm(2));
-            self.workspace
-                .check(&th)
-                .map_err(|_| Refusal::Unreachable)?;
+            self.holdable(&th)?;
         }
         Ok(())
     }

@@ -5,6 +5,7 @@
 //! `cargo bench -p stillwater-benches` (figures in docs/BENCHMARKS.md).
 
 use std::hint::black_box;
+use std::time::{Duration, Instant};
 
 use allocator::{AllocatorConfig, AllocatorStage, Method};
 use controller::{ControllerConfig, ControllerStage, Kind};
@@ -52,13 +53,14 @@ fn stages(c: &mut Criterion) {
         })
     });
 
+    let st = sense_stream(3000, 1000);
     c.bench_function("estimator: 1000 steps of the running scenario", |b| {
-        let st = sense_stream(3000, 1000);
         b.iter_batched_ref(
             || st.estimator.clone(),
             |e| {
                 for (s, h) in &st.samples {
                     black_box(e.step(s, s.header.origin_ns));
+                    e.settle();
                     if let Some(h) = h {
                         e.heading(h);
                     }
@@ -67,6 +69,30 @@ fn stages(c: &mut Criterion) {
             BatchSize::SmallInput,
         )
     });
+    // What the chain waits for: the steps alone, each one's corrections
+    // (`settle`, which the process runs in the slack) and the heading
+    // samples untimed. Each step's clock reading adds about 20 ns.
+    c.bench_function(
+        "estimator: the same 1000 steps, the outputs alone (corrections untimed)",
+        |b| {
+            b.iter_custom(|iters| {
+                let mut took = Duration::ZERO;
+                for _ in 0..iters {
+                    let mut e = st.estimator.clone();
+                    for (s, h) in &st.samples {
+                        let t0 = Instant::now();
+                        black_box(e.step(s, s.header.origin_ns));
+                        took += t0.elapsed();
+                        e.settle();
+                        if let Some(h) = h {
+                            e.heading(h);
+                        }
+                    }
+                }
+                took
+            })
+        },
+    );
 
     for kind in Kind::ALL {
         c.bench_function(&format!("controller: {} step", kind.name()), |b| {

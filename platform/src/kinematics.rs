@@ -51,6 +51,38 @@ pub fn length_jacobian(geom: &Geometry, theta: &Vector3<f64>) -> (Vector4<f64>, 
     (c.lengths(), a)
 }
 
+/// The cable lengths at θ alone ([`length_jacobian`]'s first half, the
+/// same numbers).
+fn lengths_at(geom: &Geometry, theta: &Vector3<f64>) -> Vector4<f64> {
+    geom.cables(&rotation(theta)).lengths()
+}
+
+/// The cable lengths and ∂l/∂θ at one attitude ([`length_jacobian`]),
+/// kept: a check against the predicted lengths and the forward kinematics
+/// started from the same attitude ([`forward_kinematics_from`]) evaluate
+/// them once.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LengthJacobian {
+    /// The attitude (rad).
+    pub theta: Vector3<f64>,
+    /// The cable lengths there (m).
+    pub len: Vector4<f64>,
+    /// ∂l/∂θ there (m/rad).
+    pub a: Matrix4x3<f64>,
+}
+
+impl LengthJacobian {
+    /// [`length_jacobian`] at `theta`.
+    pub fn at(geom: &Geometry, theta: &Vector3<f64>) -> Self {
+        let (len, a) = length_jacobian(geom, theta);
+        LengthJacobian {
+            theta: *theta,
+            len,
+            a,
+        }
+    }
+}
+
 /// Solve for θ with `|l_i(θ)| = lengths_i`, starting from `theta0`.
 /// Never panics; a non-finite input yields `converged == false`.
 pub fn forward_kinematics(
@@ -73,23 +105,45 @@ pub fn forward_kinematics_of(
     theta0: &Vector3<f64>,
     opts: &FkOptions,
 ) -> FkResult {
-    let n_used = used.iter().filter(|u| **u).count();
-    let mask = Vector4::from(used.map(|u| if u { 1.0 } else { 0.0 }));
-    let target = Vector4::from(*lengths).component_mul(&mask);
-    let mut theta = if theta0.iter().all(|x| x.is_finite()) {
+    let theta0 = if theta0.iter().all(|x| x.is_finite()) {
         *theta0
     } else {
         Vector3::zeros()
     };
+    forward_kinematics_from(
+        geom,
+        lengths,
+        used,
+        &LengthJacobian::at(geom, &theta0),
+        opts,
+    )
+}
+
+/// [`forward_kinematics_of`] started from `start.theta`, with the lengths
+/// and ∂l/∂θ there already evaluated (`start`, from
+/// [`LengthJacobian::at`]): the same iterations, one evaluation fewer.
+pub fn forward_kinematics_from(
+    geom: &Geometry,
+    lengths: &[f64; 4],
+    used: [bool; 4],
+    start: &LengthJacobian,
+    opts: &FkOptions,
+) -> FkResult {
+    if !start.theta.iter().all(|x| x.is_finite()) {
+        return forward_kinematics_of(geom, lengths, used, &Vector3::zeros(), opts);
+    }
+    let n_used = used.iter().filter(|u| **u).count();
+    let mask = Vector4::from(used.map(|u| if u { 1.0 } else { 0.0 }));
+    let target = Vector4::from(*lengths).component_mul(&mask);
+    let mut theta = start.theta;
+    let (mut len, mut a) = (start.len, start.a);
     let mut iterations = 0;
     let mut step_ok = false;
     let mut sensitivity = Matrix3::zeros();
     let mut residual = Vector4::repeat(f64::NAN);
     while iterations < opts.max_iterations {
         iterations += 1;
-        let (len, a) = length_jacobian(geom, &theta);
         residual = len.component_mul(&mask) - target;
-        let mut a = a;
         for (i, u) in used.iter().enumerate() {
             if !u {
                 a.row_mut(i).fill(0.0);
@@ -114,11 +168,11 @@ pub fn forward_kinematics_of(
         // Quadratic convergence: once the step is this small the next one is
         // below rounding, so take the residual at the new point and stop.
         if n < 1e-9 {
-            let (len, _) = length_jacobian(geom, &theta);
-            residual = len.component_mul(&mask) - target;
+            residual = lengths_at(geom, &theta).component_mul(&mask) - target;
             step_ok = true;
             break;
         }
+        (len, a) = length_jacobian(geom, &theta);
     }
     let residual_rms = (residual.norm_squared() / n_used.max(1) as f64).sqrt();
     let converged = n_used >= 3
@@ -197,6 +251,28 @@ mod tests {
             let fk = forward_kinematics(&g, &len, &Vector3::zeros(), &FkOptions::default());
             prop_assert!(fk.converged, "{fk:?}");
             assert_relative_eq!(fk.theta, truth, epsilon = 1e-10);
+        }
+
+        /// Started from lengths already evaluated at the start, the solver
+        /// gives exactly what it gives from the start alone, with any
+        /// cable left out (and with all four).
+        #[test]
+        fn from_an_evaluated_start_is_the_same_solution(
+            a in -0.3f64..0.3, b in -0.3f64..0.3, c in -0.3f64..0.3,
+            da in -0.05f64..0.05, db in -0.05f64..0.05, dc in -0.05f64..0.05,
+            noise in -1e-4f64..1e-4, out in 0usize..5, max_iterations in 0u32..6,
+        ) {
+            let g = Geometry::new(&PlatformParams::default());
+            let mut len = g.cables(&rotation(&Vector3::new(a, b, c))).len;
+            len[0] += noise;
+            let start = Vector3::new(a + da, b + db, c + dc);
+            let used = [0, 1, 2, 3].map(|i| i != out);
+            let opts = FkOptions { max_iterations, ..FkOptions::default() };
+            let plain = forward_kinematics_of(&g, &len, used, &start, &opts);
+            let from = forward_kinematics_from(&g, &len, used, &LengthJacobian::at(&g, &start), &opts);
+            // (as printed: the same numbers to the bit, NaN the residual
+            // of no iteration in both)
+            prop_assert_eq!(format!("{plain:?}"), format!("{from:?}"));
         }
     }
 

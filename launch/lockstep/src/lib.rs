@@ -185,6 +185,9 @@ impl Chain {
         let heading = self.hw.heading();
         let sense = self.sensor.step(&raw, t);
         let est = self.estimator.step(&sense, t);
+        // between two steps, as its process does: the step's corrections,
+        // then the heading sample
+        self.estimator.settle();
         if let Some(h) = heading {
             self.estimator.heading(&h);
         }

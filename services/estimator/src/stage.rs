@@ -2,7 +2,10 @@
 
 use nalgebra::{Matrix3, Vector3};
 use platform::geometry::Geometry;
-use platform::kinematics::{forward_kinematics, forward_kinematics_of, FkOptions, FkResult};
+use platform::kinematics::{
+    forward_kinematics, forward_kinematics_from, forward_kinematics_of, FkOptions, FkResult,
+    LengthJacobian,
+};
 use platform::params::{ParamError, PlatformParams};
 use platform::rotation::{jp_inv, rotation};
 use platform::sensors::{ImuAxisSpec, SensorSpecs};
@@ -123,6 +126,23 @@ pub struct EstimatorStage {
     /// The platform gyro and carrier rate of the last cycle, if the
     /// platform gyro was valid (the start of the next integration step).
     prev_gyros: Option<(Vector3<f64>, Vector3<f64>)>,
+    /// The last step's corrections, not yet made ([`Self::settle`]).
+    pending: Option<Pending>,
+}
+
+/// What a step leaves to [`EstimatorStage::settle`]: the readings of the
+/// carrier filter's corrections.
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    cycle: u64,
+    /// The carrier filter takes the accelerometers this cycle (it did not
+    /// start from the carrier accelerometer's tilt in it, and the angular
+    /// acceleration is known).
+    accels: bool,
+    accel_o: Option<Vector3<f64>>,
+    accel_p: Option<Vector3<f64>>,
+    omega_o: Vector3<f64>,
+    alpha_o: Vector3<f64>,
 }
 
 impl EstimatorStage {
@@ -264,6 +284,7 @@ impl EstimatorStage {
             no_rate_cycles: 0,
             reinits: 0,
             prev_gyros: None,
+            pending: None,
         })
     }
 
@@ -282,10 +303,13 @@ impl EstimatorStage {
         self
     }
 
-    /// A heading sample (`hw/heading`): fused at the next step, if it is
-    /// no older than `estimator.heading_timeout_s` then. An invalid one is
-    /// dropped.
+    /// A heading sample (`hw/heading`): fused in the corrections of the
+    /// next step ([`Self::settle`]), if it is no older than
+    /// `estimator.heading_timeout_s` then. An invalid one is dropped. The
+    /// last step's corrections are made first, so a sample counts from the
+    /// step after it whenever it is given.
     pub fn heading(&mut self, h: &HeadingSample) {
+        self.settle();
         if h.validate(&self.ranges).is_ok() {
             self.heading_watch.seen(h.header.cycle, h.heading_rad);
             self.heading = Some(*h);
@@ -331,7 +355,17 @@ impl EstimatorStage {
 
     /// One cycle. Never panics, never allocates, never outputs a
     /// non-finite number.
+    ///
+    /// The output is the platform filter's update and the carrier filter's
+    /// prediction with this cycle's gyro: what the controller acts on. The
+    /// carrier filter's corrections by this cycle's accelerometers and
+    /// heading, and the verdicts on the sensors' checks, are left to
+    /// [`Self::settle`], which the process runs in the slack before the
+    /// next sample; whatever is left then is made first here. Their effect
+    /// is in the next cycle's output: the same filters, the same
+    /// operations in the same order, one publish earlier.
     pub fn step(&mut self, s: &SenseSample, now_ns: u64) -> EstState {
+        self.settle();
         let gap = self
             .last_cycle
             .is_some_and(|c| s.header.cycle > c.saturating_add(5) || s.header.cycle <= c);
@@ -417,15 +451,18 @@ impl EstimatorStage {
         // torque limit is where the prediction is least exact)
         let one_step = dt <= 1.5 * self.cfg.dt_s && self.since_init >= START_CYCLES;
         self.one_step = one_step;
-        let used = if self.initialised && enc_usable.count_ones() >= 3 && one_step {
-            enc_usable & !self.check_cables(&s.cable_len, enc_usable)
-        } else {
-            enc_usable
+        // the lengths at the predicted attitude: the cables' check, and
+        // the first iteration of forward kinematics started there
+        let prior = (self.initialised && enc_usable.count_ones() >= 3 && one_step)
+            .then(|| LengthJacobian::at(&self.geom, &self.ekf.theta()));
+        let used = match &prior {
+            Some(p) => enc_usable & !self.check_cables(&s.cable_len, enc_usable, p),
+            None => enc_usable,
         };
         let (mut updated, mut fk_residual, mut fk_iterations) = (false, 0.0, 0);
         let (mut fk_theta, mut innovation) = (None, None);
         if used.count_ones() >= 3 && (self.initialised || used == 0xF) {
-            let m = self.measure(&s.cable_len, used);
+            let m = self.measure(&s.cable_len, used, prior.as_ref());
             (updated, fk_residual, fk_iterations) = (m.updated, m.residual, m.iterations);
             (fk_theta, innovation) = (m.theta, m.innovation);
             if !updated {
@@ -455,13 +492,16 @@ impl EstimatorStage {
             self.omega_p = w;
         }
         self.prev_gyros = gyro_p.map(|g| (g, omega_o));
-        if !carrier_started && self.carrier.alpha_ready() {
-            self.update_carrier(accel_o.as_ref(), accel_p.as_ref(), &omega_o, &car.alpha_o);
-        }
-        let heading_aided = self.fuse_heading(s.header.cycle);
-        self.judge_gyros();
-        self.judge_accels();
-        self.note_faults(s, s.header.cycle);
+        self.pending = Some(Pending {
+            cycle: s.header.cycle,
+            accels: !carrier_started && self.carrier.alpha_ready(),
+            accel_o,
+            accel_p,
+            omega_o,
+            alpha_o: car.alpha_o,
+        });
+        let heading_aided = self.heading_held(s.header.cycle);
+        self.note_faults(s.valid, s.header.cycle);
         if self.sensor_faults != 0 {
             flags |= FLAG_SENSOR_FAULT;
         }
@@ -516,17 +556,45 @@ impl EstimatorStage {
             self.reset_filter();
             self.carrier_ekf.reset();
             self.omega_p = Vector3::zeros();
+            self.pending = None;
         }
         out.header = Header::derived(&s.header, self.seq, self.epoch, now_ns, flags);
         self.seq = self.seq.wrapping_add(1);
         out
     }
 
+    /// The last step's corrections, if not made yet: the carrier filter's
+    /// accelerometer and heading updates, then the verdicts on the gyros
+    /// and the accelerometers. Left out of the step so that its output
+    /// does not wait for them; made at the latest by the next step (or
+    /// heading sample) before anything else. Never panics, never
+    /// allocates.
+    pub fn settle(&mut self) {
+        let Some(p) = self.pending.take() else { return };
+        if p.accels {
+            self.update_carrier(
+                p.accel_o.as_ref(),
+                p.accel_p.as_ref(),
+                &p.omega_o,
+                &p.alpha_o,
+            );
+        }
+        self.fuse_heading(p.cycle);
+        self.judge_gyros();
+        self.judge_accels();
+    }
+
     /// The encoder measurement: forward kinematics of the cables `used`
     /// (`1 << i`) from the estimate (again from home if the estimate led it
     /// astray), then the EKF update, or a (re)initialisation after a cold
-    /// start or an innovation no motion within one step explains.
-    fn measure(&mut self, cable_len: &[f64; 4], used: u32) -> Measured {
+    /// start or an innovation no motion within one step explains. `prior`:
+    /// the lengths at the estimate, if the cables' check evaluated them.
+    fn measure(
+        &mut self,
+        cable_len: &[f64; 4],
+        used: u32,
+        prior: Option<&LengthJacobian>,
+    ) -> Measured {
         let r = self.ranges;
         let mask = [0, 1, 2, 3].map(|i| used & (1 << i) != 0);
         let fk_of = |theta0: &Vector3<f64>, opts: &FkOptions| {
@@ -544,7 +612,10 @@ impl EstimatorStage {
         };
         let in_workspace =
             |fk: &FkResult| fk.converged && fk.theta.iter().all(|a| a.abs() <= r.angle_max);
-        let mut fk = fk_of(&start, opts);
+        let mut fk = match prior.filter(|p| p.theta == start) {
+            Some(p) => forward_kinematics_from(&self.geom, cable_len, mask, p, opts),
+            None => fk_of(&start, opts),
+        };
         let mut iterations = fk.iterations;
         if !in_workspace(&fk) && self.initialised {
             // the estimate may have been led astray (e.g. by a bad gyro

@@ -52,9 +52,11 @@ struct Calibration {
     accel_o_offset: [f64; 3],
 }
 
-/// The heading source's samples, polled once between two steps (at the
-/// warm-up's wake: off the chain's path; they come at the source's rate, a
-/// few per second, and wake nobody), fused for the next step.
+/// What the estimator does between two steps (at the warm-up's wake: off
+/// the chain's path): the last step's corrections
+/// ([`EstimatorStage::settle`]), then the heading source's samples, polled
+/// (they come at the source's rate, a few per second, and wake nobody),
+/// fused in the next step's corrections.
 struct Heading {
     input: Input<HeadingSample>,
     ranges: Ranges,
@@ -64,6 +66,7 @@ struct Heading {
 
 impl Sidecar<EstimatorStage> for Heading {
     fn between_steps(&mut self, stage: &mut EstimatorStage, now_ns: u64) {
+        stage.settle();
         let ranges = &self.ranges;
         let mut rejected = 0;
         match self.input.drain_valid(|h| {

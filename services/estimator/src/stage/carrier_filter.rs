@@ -43,12 +43,12 @@ impl EstimatorStage {
         started
     }
 
-    /// The pending heading sample into the carrier filter; whether the yaw
-    /// is held to a heading source (one fused within the timeout). A
-    /// heading gated out `HEADING_STUCK_SAMPLES` times in a row (half a
-    /// second at a compass's rate) marks the source faulty.
-    pub(super) fn fuse_heading(&mut self, cycle: u64) -> bool {
-        let timeout = (self.cfg.heading_timeout_s / self.cfg.dt_s).ceil() as u64;
+    /// The pending heading sample into the carrier filter, in the
+    /// corrections of cycle `cycle`. A heading gated out
+    /// `HEADING_STUCK_SAMPLES` times in a row (half a second at a
+    /// compass's rate) marks the source faulty.
+    pub(super) fn fuse_heading(&mut self, cycle: u64) {
+        let timeout = self.heading_timeout_cycles();
         if let Some(h) = self.heading.take() {
             if cycle.saturating_sub(h.header.cycle) <= timeout {
                 let var = h.sigma_rad * h.sigma_rad;
@@ -76,8 +76,19 @@ impl EstimatorStage {
                 }
             }
         }
+    }
+
+    /// Whether the yaw is held to a heading source at cycle `cycle`: one
+    /// was fused within the timeout.
+    pub(super) fn heading_held(&self, cycle: u64) -> bool {
+        let timeout = self.heading_timeout_cycles();
         self.heading_fused_cycle
             .is_some_and(|c| cycle.saturating_sub(c) <= timeout)
+    }
+
+    /// `estimator.heading_timeout_s` in cycles.
+    pub(super) fn heading_timeout_cycles(&self) -> u64 {
+        (self.cfg.heading_timeout_s / self.cfg.dt_s).ceil() as u64
     }
 
     /// The accelerometers' updates of the carrier filter; a reading gated

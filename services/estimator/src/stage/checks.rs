@@ -4,10 +4,10 @@
 //! (`docs/model.md`, "Sensor faults").
 
 use nalgebra::{Matrix3, Vector3};
-use platform::kinematics::length_jacobian;
+use platform::kinematics::LengthJacobian;
 use shared_types::{
-    SenseSample, CH_ACCEL_O, CH_ACCEL_P, CH_ALL, CH_GYRO_O, CH_GYRO_P, CH_HEADING,
-    FAULT_ACCELS_DISAGREE, FAULT_GYROS_DISAGREE,
+    CH_ACCEL_O, CH_ACCEL_P, CH_ALL, CH_GYRO_O, CH_GYRO_P, CH_HEADING, FAULT_ACCELS_DISAGREE,
+    FAULT_GYROS_DISAGREE,
 };
 
 use super::EstimatorStage;
@@ -15,11 +15,16 @@ use crate::attribution::{AccelAttribution, Attribution, Verdict};
 
 impl EstimatorStage {
     /// The cables (`1 << i` of `usable`) whose length is far from the one
-    /// the predicted attitude gives, while the others agree with it: an
-    /// encoder that jumped, or stuck while the platform moves.
-    pub(super) fn check_cables(&mut self, cable_len: &[f64; 4], usable: u32) -> u32 {
-        let theta = self.ekf.theta();
-        let (len, a) = length_jacobian(&self.geom, &theta);
+    /// the predicted attitude gives (`prior`: the lengths and ∂l/∂θ there),
+    /// while the others agree with it: an encoder that jumped, or stuck
+    /// while the platform moves.
+    pub(super) fn check_cables(
+        &mut self,
+        cable_len: &[f64; 4],
+        usable: u32,
+        prior: &LengthJacobian,
+    ) -> u32 {
+        let (len, a) = (prior.len, prior.a);
         let nu = nalgebra::Vector4::from(*cable_len) - len;
         let p_tt: Matrix3<f64> = self.ekf.covariance().fixed_view::<3, 3>(0, 0).into_owned();
         let apa = a * p_tt * a.transpose();
@@ -155,13 +160,14 @@ impl EstimatorStage {
     }
 
     /// The sensors left out this cycle (`EstState::sensor_faults`), and
-    /// the count of their onsets.
-    pub(super) fn note_faults(&mut self, s: &SenseSample, cycle: u64) {
-        let timeout = (self.cfg.heading_timeout_s / self.cfg.dt_s).ceil() as u64;
+    /// the count of their onsets: the channels the sample marks invalid
+    /// (`valid`), and those the checks and verdicts have found by now.
+    pub(super) fn note_faults(&mut self, valid: u32, cycle: u64) {
+        let timeout = self.heading_timeout_cycles();
         let (has_heading, noisy) = self.heading_source;
         let heading_fault = has_heading
             && (self.heading_gated_fault || self.heading_watch.faulty(cycle, timeout, noisy));
-        let mut faults = (!s.valid & CH_ALL)
+        let mut faults = (!valid & CH_ALL)
             | self.gyro_out
             | self.accel_out
             | self.accel_faults

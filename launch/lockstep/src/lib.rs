@@ -92,7 +92,8 @@ pub struct Chain {
 #[derive(Debug, Clone, Copy)]
 pub struct Samples {
     pub raw: RawHw,
-    /// A heading sample that came in this cycle (fused at the next).
+    /// A heading sample that came in this cycle (fused in the next
+    /// cycle's corrections).
     pub heading: Option<HeadingSample>,
     pub truth: Truth,
     pub sense: SenseSample,
@@ -181,7 +182,7 @@ impl Chain {
         // The ground truth, which only a simulation has, for the trace.
         let truth = self.hw.truth(raw.header);
         // a heading sample goes to the estimator as its process polls it:
-        // after the cycle it came in, fused at the next
+        // after the cycle it came in, fused in the next one's corrections
         let heading = self.hw.heading();
         let sense = self.sensor.step(&raw, t);
         let est = self.estimator.step(&sense, t);

@@ -3,7 +3,7 @@
 //!
 //! Three laws behind one trait ([`laws::ControlLaw`]): the paper's DIGFTSMC
 //! (default), GFTSMC and SMC, with the gains of the launch file (Table 2 as
-//! defaults) and the reference of [`reference`].
+//! defaults) and the reference of [`mod@reference`].
 
 pub mod config;
 pub mod heading;

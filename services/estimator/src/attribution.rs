@@ -2,7 +2,7 @@
 //! hypothesis side by side.
 //!
 //! Gyros ([`Attribution`]):
-//! When the gyros disagree ([`crate::health::GyroMonitor`]) by `d` (the
+//! When the gyros disagree ([`crate::health::PairMonitor`]) by `d` (the
 //! platform's rate error `e_p − Rᵀ e_o`, in {P}), either the platform gyro
 //! is off by `d` or the carrier gyro by `e_o = −R d`. The carrier filter
 //! goes on as it is (the first hypothesis: its gyro is sound) and a copy

@@ -42,12 +42,24 @@
 //! until then. The platform accelerometer is not used: FK already gives an
 //! absolute attitude relative to {O}, which is what the cables control.
 //!
-//! **Carrier.** See [`carrier`]: `omega_o` is the carrier gyro as measured
-//! (*there is no carrier-gyro bias estimate*; a carrier bias b_o appears in
-//! the platform bias estimate as b_p − Rᵀ b_o), `alpha_o` its 3-point
-//! backward difference (then a low-pass), `specific_force_o` the
-//! accelerometer (low-passed), `theta_o` roll/pitch from a complementary
-//! filter with the accelerometer tilt and yaw from the gyro only.
+//! **Carrier.** A second EKF ([`carrier_ekf`]) of the catamaran's attitude
+//! `theta_o` and the carrier gyro's bias, predicted with the carrier gyro
+//! and corrected by both accelerometers and, when there is one, the heading
+//! source; `omega_o` is the carrier gyro less that bias, `alpha_o` the
+//! angular acceleration of a steady-state α-β tracker ([`carrier`]),
+//! `specific_force_o` the carrier accelerometer low-passed
+//! (`docs/model.md`, "The catamaran and the IMU biases").
+//!
+//! **A cycle's order.** `step` returns what the controller acts on as
+//! soon as it has it: the platform filter's update, the carrier filter's
+//! prediction with this cycle's gyro, the sensors found faulty so far. The
+//! carrier filter's corrections by this cycle's accelerometers and heading,
+//! and the verdicts of the sensors' checks, come after it
+//! ([`EstimatorStage::settle`]): the process runs them between two steps,
+//! at the warm-up's wake (off the chain's path), the lockstep right after
+//! the step, and a step makes any still left before anything else. The
+//! filters see the same operations in the same order wherever they run;
+//! each correction shows in the next cycle's estimate.
 //!
 //! **Invalid input.** A channel is used only if its `valid` bit is set and
 //! all its numbers are finite and within [`shared_types::Ranges`]. Without

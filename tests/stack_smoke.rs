@@ -420,34 +420,22 @@ fn assert_loans_ahead(out: &std::path::Path) {
         (n, c["cycles"].as_u64().unwrap_or(0), c)
     };
     for stage in ["sensor", "estimator", "controller", "allocator"] {
-        for (file, key) in [
-            (
-                out.join("stack").join(format!("{stage}.counters.json")),
-                "preloaned_publishes",
-            ),
-            (
-                out.join("raw").join(format!("raw-{stage}.counters.json")),
-                "preloaned_publishes",
-            ),
+        for file in [
+            out.join("stack").join(format!("{stage}.counters.json")),
+            out.join("raw").join(format!("raw-{stage}.counters.json")),
         ] {
-            let (n, cycles, c) = count(file, key);
+            let (n, cycles, c) = count(file, "preloaned_publishes");
             assert!(
                 n > cycles / 2 && n <= cycles,
                 "{stage}: {n} of {cycles}: {c}"
             );
         }
     }
-    for (file, key) in [
-        (
-            out.join("stack").join("sim-hardware.counters.json"),
-            "raw_preloaned",
-        ),
-        (
-            out.join("raw").join("raw-clock.counters.json"),
-            "raw_preloaned",
-        ),
+    for file in [
+        out.join("stack").join("sim-hardware.counters.json"),
+        out.join("raw").join("raw-clock.counters.json"),
     ] {
-        let (n, cycles, c) = count(file, key);
+        let (n, cycles, c) = count(file, "raw_preloaned");
         assert!(n + 1 >= cycles && n < cycles, "{n} of {cycles}: {c}");
     }
 }

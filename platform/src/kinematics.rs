@@ -4,7 +4,7 @@
 use nalgebra::{Matrix3, Matrix4x3, Vector3, Vector4};
 
 use crate::geometry::Geometry;
-use crate::rotation::{jp_inv, rotation};
+use crate::rotation::{rotation, EulerTrig};
 
 /// Options of the forward-kinematics solver.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -45,9 +45,14 @@ pub struct FkResult {
 
 /// ∂l/∂θ at θ: −J R J_p⁻¹ (from l̇ = −J ω_o, ω_o = R ω_p, ω_p = J_p⁻¹ θ̇).
 pub fn length_jacobian(geom: &Geometry, theta: &Vector3<f64>) -> (Vector4<f64>, Matrix4x3<f64>) {
-    let r = rotation(theta);
+    length_jacobian_of(geom, &EulerTrig::of(theta))
+}
+
+/// [`length_jacobian`] at the attitude whose sines and cosines are `t`.
+fn length_jacobian_of(geom: &Geometry, t: &EulerTrig) -> (Vector4<f64>, Matrix4x3<f64>) {
+    let r = t.rotation();
     let c = geom.cables(&r);
-    let a = -(c.jacobian() * r * jp_inv(theta));
+    let a = -(c.jacobian() * r * t.jp_inv());
     (c.lengths(), a)
 }
 
@@ -74,7 +79,14 @@ pub struct LengthJacobian {
 impl LengthJacobian {
     /// [`length_jacobian`] at `theta`.
     pub fn at(geom: &Geometry, theta: &Vector3<f64>) -> Self {
-        let (len, a) = length_jacobian(geom, theta);
+        Self::at_trig(geom, theta, &EulerTrig::of(theta))
+    }
+
+    /// [`Self::at`] with the sines and cosines of `theta` already taken
+    /// (`trig`, [`EulerTrig::of`]`(theta)`: a filter keeps them with its
+    /// estimate).
+    pub fn at_trig(geom: &Geometry, theta: &Vector3<f64>, trig: &EulerTrig) -> Self {
+        let (len, a) = length_jacobian_of(geom, trig);
         LengthJacobian {
             theta: *theta,
             len,

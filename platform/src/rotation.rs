@@ -2,22 +2,105 @@
 
 use nalgebra::{Matrix3, Vector3};
 
+/// The sines and cosines of θ = [α, β, γ], taken once for every matrix of
+/// one attitude: each `sin_cos` is a call into the C library that the
+/// compiler does not share between functions, and a filter's step builds
+/// R, J_p, J_p⁻¹ and their derivatives at the same attitude. The matrices
+/// are the same numbers as the free functions' ([`rotation`], [`jp`], ...).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EulerTrig {
+    /// sin α.
+    pub sa: f64,
+    /// cos α.
+    pub ca: f64,
+    /// sin β.
+    pub sb: f64,
+    /// cos β.
+    pub cb: f64,
+    /// sin γ.
+    pub sg: f64,
+    /// cos γ.
+    pub cg: f64,
+}
+
+impl EulerTrig {
+    /// The sines and cosines of `theta`.
+    #[inline]
+    pub fn of(theta: &Vector3<f64>) -> Self {
+        let (sa, ca) = theta.x.sin_cos();
+        let (sb, cb) = theta.y.sin_cos();
+        let (sg, cg) = theta.z.sin_cos();
+        EulerTrig {
+            sa,
+            ca,
+            sb,
+            cb,
+            sg,
+            cg,
+        }
+    }
+
+    /// `R = Rz(γ) Ry(β) Rx(α)` (Eq. 1, `docs/model.md` R1).
+    #[inline]
+    pub fn rotation(&self) -> Matrix3<f64> {
+        let EulerTrig {
+            sa,
+            ca,
+            sb,
+            cb,
+            sg,
+            cg,
+        } = *self;
+        Matrix3::new(
+            cg * cb,
+            cg * sb * sa - sg * ca,
+            cg * sb * ca + sg * sa,
+            sg * cb,
+            sg * sb * sa + cg * ca,
+            sg * sb * ca - cg * sa,
+            -sb,
+            cb * sa,
+            cb * ca,
+        )
+    }
+
+    /// J_p: θ̇ = J_p(θ) ω_p, with ω_p the body rate in {P} (Eq. 6).
+    #[inline]
+    pub fn jp(&self) -> Matrix3<f64> {
+        let (sa, ca, sb, cb) = (self.sa, self.ca, self.sb, self.cb);
+        let tb = sb / cb;
+        Matrix3::new(1.0, sa * tb, ca * tb, 0.0, ca, -sa, 0.0, sa / cb, ca / cb)
+    }
+
+    /// J_p⁻¹: ω_p = J_p⁻¹(θ) θ̇ (closed form, valid for all θ).
+    #[inline]
+    pub fn jp_inv(&self) -> Matrix3<f64> {
+        let (sa, ca, sb, cb) = (self.sa, self.ca, self.sb, self.cb);
+        Matrix3::new(1.0, 0.0, -sb, 0.0, ca, sa * cb, 0.0, -sa, ca * cb)
+    }
+
+    /// d/dt J_p⁻¹(θ) along θ̇.
+    #[inline]
+    pub fn jp_inv_dot(&self, theta_dot: &Vector3<f64>) -> Matrix3<f64> {
+        let (sa, ca, sb, cb) = (self.sa, self.ca, self.sb, self.cb);
+        let (ad, bd) = (theta_dot.x, theta_dot.y);
+        Matrix3::new(
+            0.0,
+            0.0,
+            -cb * bd,
+            0.0,
+            -sa * ad,
+            ca * cb * ad - sa * sb * bd,
+            0.0,
+            -ca * ad,
+            -sa * cb * ad - ca * sb * bd,
+        )
+    }
+}
+
 /// `R = Rz(γ) Ry(β) Rx(α)` for θ = [α, β, γ] (Eq. 1, `docs/model.md` R1).
 pub fn rotation(theta: &Vector3<f64>) -> Matrix3<f64> {
-    let (sa, ca) = theta.x.sin_cos();
-    let (sb, cb) = theta.y.sin_cos();
-    let (sg, cg) = theta.z.sin_cos();
-    Matrix3::new(
-        cg * cb,
-        cg * sb * sa - sg * ca,
-        cg * sb * ca + sg * sa,
-        sg * cb,
-        sg * sb * sa + cg * ca,
-        sg * sb * ca - cg * sa,
-        -sb,
-        cb * sa,
-        cb * ca,
-    )
+    EulerTrig::of(theta).rotation()
 }
 
 /// The Z-Y-X Euler angles of a rotation matrix (β in [-π/2, π/2]).
@@ -31,35 +114,17 @@ pub fn euler_from_rotation(r: &Matrix3<f64>) -> Vector3<f64> {
 
 /// J_p: θ̇ = J_p(θ) ω_p, with ω_p the body rate in {P} (Eq. 6).
 pub fn jp(theta: &Vector3<f64>) -> Matrix3<f64> {
-    let (sa, ca) = theta.x.sin_cos();
-    let (sb, cb) = theta.y.sin_cos();
-    let tb = sb / cb;
-    Matrix3::new(1.0, sa * tb, ca * tb, 0.0, ca, -sa, 0.0, sa / cb, ca / cb)
+    EulerTrig::of(theta).jp()
 }
 
 /// J_p⁻¹: ω_p = J_p⁻¹(θ) θ̇ (closed form, valid for all θ).
 pub fn jp_inv(theta: &Vector3<f64>) -> Matrix3<f64> {
-    let (sa, ca) = theta.x.sin_cos();
-    let (sb, cb) = theta.y.sin_cos();
-    Matrix3::new(1.0, 0.0, -sb, 0.0, ca, sa * cb, 0.0, -sa, ca * cb)
+    EulerTrig::of(theta).jp_inv()
 }
 
 /// d/dt J_p⁻¹(θ) along θ̇.
 pub fn jp_inv_dot(theta: &Vector3<f64>, theta_dot: &Vector3<f64>) -> Matrix3<f64> {
-    let (sa, ca) = theta.x.sin_cos();
-    let (sb, cb) = theta.y.sin_cos();
-    let (ad, bd) = (theta_dot.x, theta_dot.y);
-    Matrix3::new(
-        0.0,
-        0.0,
-        -cb * bd,
-        0.0,
-        -sa * ad,
-        ca * cb * ad - sa * sb * bd,
-        0.0,
-        -ca * ad,
-        -sa * cb * ad - ca * sb * bd,
-    )
+    EulerTrig::of(theta).jp_inv_dot(theta_dot)
 }
 
 /// Body rate and body angular acceleration from Euler rates:
@@ -69,9 +134,10 @@ pub fn body_rate_and_accel(
     theta_dot: &Vector3<f64>,
     theta_ddot: &Vector3<f64>,
 ) -> (Vector3<f64>, Vector3<f64>) {
-    let ji = jp_inv(theta);
+    let t = EulerTrig::of(theta);
+    let ji = t.jp_inv();
     let omega = ji * theta_dot;
-    let omega_dot = jp_inv_dot(theta, theta_dot) * theta_dot + ji * theta_ddot;
+    let omega_dot = t.jp_inv_dot(theta_dot) * theta_dot + ji * theta_ddot;
     (omega, omega_dot)
 }
 
@@ -82,9 +148,10 @@ pub fn euler_rate_and_accel(
     omega: &Vector3<f64>,
     omega_dot: &Vector3<f64>,
 ) -> (Vector3<f64>, Vector3<f64>) {
-    let j = jp(theta);
+    let t = EulerTrig::of(theta);
+    let j = t.jp();
     let theta_dot = j * omega;
-    let theta_ddot = j * (omega_dot - jp_inv_dot(theta, &theta_dot) * theta_dot);
+    let theta_ddot = j * (omega_dot - t.jp_inv_dot(&theta_dot) * theta_dot);
     (theta_dot, theta_ddot)
 }
 

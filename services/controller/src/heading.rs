@@ -20,7 +20,7 @@
 //! changes (carrier-hold, park).
 
 use nalgebra::Vector3;
-use platform::rotation::{jp, rotation, wrap_pi};
+use platform::rotation::{wrap_pi, EulerTrig};
 use serde::{Deserialize, Serialize};
 
 use crate::reference::CarrierAttitude;
@@ -132,7 +132,8 @@ impl HeadingFrame {
             out.theta_o.z = wrap_pi(ca.theta_o.z - self.psi);
             return out;
         }
-        let yaw_rate = (jp(&ca.theta_o) * ca.omega_o).z;
+        let trig = EulerTrig::of(&ca.theta_o);
+        let yaw_rate = (trig.jp() * ca.omega_o).z;
         let tau = self.tau_s;
         if !(self.started && self.psi.is_finite() && self.psi_dot.is_finite()) {
             self.psi = wrap_pi(ca.theta_o.z);
@@ -150,7 +151,7 @@ impl HeadingFrame {
         };
         self.psi_dot = psi_dot;
         // u: the vertical of {S} in {O}
-        let u = rotation(&ca.theta_o).transpose() * Vector3::z();
+        let u = trig.rotation().transpose() * Vector3::z();
         CarrierAttitude {
             theta_o: Vector3::new(ca.theta_o.x, ca.theta_o.y, e),
             omega_o: ca.omega_o - u * psi_dot,

@@ -7,7 +7,7 @@
 //! [`Plant`].
 
 use nalgebra::Vector3;
-use platform::rotation::{body_rate_and_accel, jp, jp_inv, jp_inv_dot};
+use platform::rotation::{body_rate_and_accel, EulerTrig};
 
 use crate::config::{DigftsmcGains, GftsmcGains, SmcGains, Switching};
 use crate::reference::Ref;
@@ -17,6 +17,8 @@ use crate::reference::Ref;
 pub struct Plant {
     /// Estimated attitude θ of {P} relative to {O} (rad).
     pub theta: Vector3<f64>,
+    /// The sines and cosines of `theta` ([`EulerTrig::of`]).
+    pub trig: EulerTrig,
     /// Estimated body rate ω_p (rad/s).
     pub omega_p: Vector3<f64>,
     /// Diagonal of I_p (kg·m²).
@@ -198,14 +200,14 @@ impl ControlLaw for Digftsmc {
         }
         self.s1 = e + self.int1; // Eq. 31
         let v = thd_d + reach1 + self.s1 * g.h1 + self.sw1.apply(&self.s1) * g.h2;
-        let ji = jp_inv(&p.theta);
+        let ji = p.trig.jp_inv();
         let omega_d = ji * v / DEG; // Eq. 36, rad/s
                                     // ω̇_d: d/dt of Eq. 36 along the present motion
-        let theta_dot = jp(&p.theta) * p.omega_p;
+        let theta_dot = p.trig.jp() * p.omega_p;
         let e_dot = thd_d - theta_dot * DEG;
         let s1_dot = e_dot + reach1;
         let v_dot = thdd_d + (dsig1 * g.k1 + dsig2 * g.k2).component_mul(&e_dot) + s1_dot * g.h1;
-        let omega_d_dot = (jp_inv_dot(&p.theta, &theta_dot) * v + ji * v_dot) / DEG;
+        let omega_d_dot = (p.trig.jp_inv_dot(&theta_dot) * v + ji * v_dot) / DEG;
         // rate loop, SI
         let we = omega_d - p.omega_p;
         let reach2 = sig(&we, g.a3) * g.k3 + sig(&we, g.a4) * g.k4;
@@ -259,7 +261,7 @@ fn errors(p: &Plant, r: &Ref) -> Errors {
         omega_d,
         omega_d_dot,
         e: r.theta_d - p.theta,
-        e_dot: r.theta_d_dot - jp(&p.theta) * p.omega_p,
+        e_dot: r.theta_d_dot - p.trig.jp() * p.omega_p,
     }
 }
 

@@ -19,7 +19,7 @@ use laws::{ControlLaw, Digftsmc, Gftsmc, Law, Plant, Smc};
 use nalgebra::Vector3;
 use platform::dynamics::{Body, CarrierState};
 use platform::params::{ParamError, PlatformParams};
-use platform::rotation::rotation;
+use platform::rotation::EulerTrig;
 use platform::workspace::Disturbance;
 use platform::{a3, v3};
 use shared_types::*;
@@ -305,9 +305,11 @@ impl ControllerStage {
         }
         self.braked = braked;
         let r = cyc.reference;
-        let rot = rotation(&theta);
+        let trig = EulerTrig::of(&theta);
+        let rot = trig.rotation();
         let plant = Plant {
             theta,
+            trig,
             omega_p,
             inertia: self.inertia,
             gyroscopic: self.body.gyroscopic(&omega_p),

@@ -45,15 +45,18 @@
 //! part is the launch file's calibration (`stillwater calibrate`).
 //!
 //! The covariance is propagated in blocks (only the attitude rows and
-//! columns change) and each update is `P ← P − K H P`, symmetrised. A
+//! columns change), after the attitude if the caller wants the attitude
+//! first ([`CarrierEkf::predict_attitude`], then
+//! [`CarrierEkf::propagate_covariance`]), and each update is
+//! `P ← P − K H P`, symmetrised. A
 //! measurement whose normalised innovation exceeds a χ² gate is left out
 //! and counted (a jump, a knock, a stuck sensor).
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
-use platform::rotation::{jp, wrap_pi};
+use platform::rotation::{wrap_pi, EulerTrig};
 
 use crate::chol3::Chol3;
-use crate::ekf::d_jp_omega_d_theta;
+use crate::ekf::d_jp_omega_d_theta_at;
 
 /// Number of states.
 pub const N: usize = 6;
@@ -128,6 +131,27 @@ pub struct CarrierEkf {
     /// The normalised innovation squared of the last update (fused or
     /// gated; 0 before any).
     nis: f64,
+    /// The last prediction's covariance propagation, not made yet
+    /// ([`Self::predict`], [`Self::propagate_covariance`]).
+    pending: Option<Propagation>,
+}
+
+/// What a prediction leaves to [`CarrierEkf::propagate_covariance`]: F's
+/// attitude rows, Q, and the attitude variances the propagation gives,
+/// taken alone for the step's output.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Propagation {
+    /// A = I + dt ∂(J_p ω)/∂θ.
+    a: Matrix3<f64>,
+    /// B = −dt J_p (0 with the rate held).
+    b: Matrix3<f64>,
+    /// Q's attitude block.
+    q_theta: Matrix3<f64>,
+    /// Q's bias variance per axis.
+    q_bias: f64,
+    /// diag of the propagated attitude block, bounded as [`CarrierEkf::tidy`]
+    /// bounds it: the same numbers the propagation puts into P.
+    theta_var: Vector3<f64>,
 }
 
 /// v = R(θ)ᵀ e_z, the up direction of {S} in {O}, and ∂v/∂θ.
@@ -155,7 +179,42 @@ pub fn lever(omega: &Vector3<f64>, alpha: &Vector3<f64>, c: &Vector3<f64>) -> Ve
 }
 
 fn finite<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> bool {
-    m.iter().all(|x| x.is_finite())
+    // every element looked at, no early exit: the compiler vectorises it
+    m.as_slice().iter().fold(true, |ok, x| ok & x.is_finite())
+}
+
+/// The factor on a row and a column of P that brings their variance `v`
+/// (above [`P_MAX`]) down to it.
+fn bound_factor(v: f64) -> f64 {
+    (P_MAX / v).sqrt()
+}
+
+impl Propagation {
+    /// diag of (F P Fᵀ + Q)'s attitude block from P, each element by the
+    /// same operations in the same order as
+    /// [`CarrierEkf::propagate_covariance`] (nalgebra's products sum
+    /// along the inner index, first to last, for a row as for a whole
+    /// matrix), bounded as [`CarrierEkf::tidy_covariance`] bounds it.
+    fn theta_var_of(&self, p: &Mat) -> Vector3<f64> {
+        let pt = p.fixed_rows::<3>(TH);
+        let pb = p.fixed_rows::<3>(BG);
+        let mut var = Vector3::zeros();
+        for i in 0..3 {
+            let (ar, br) = (self.a.row(i), self.b.row(i));
+            // row i of F P, then its product with row i of F
+            let mt = ar * pt + br * pb;
+            let n = mt.fixed_columns::<3>(TH) * ar.transpose()
+                + mt.fixed_columns::<3>(BG) * br.transpose();
+            let mut v = n[0] + self.q_theta[(i, i)];
+            if v > P_MAX {
+                let k = bound_factor(v);
+                v *= k;
+                v *= k;
+            }
+            var[i] = v;
+        }
+        var
+    }
 }
 
 impl CarrierEkf {
@@ -167,6 +226,7 @@ impl CarrierEkf {
             p: Mat::zeros(),
             initialised: false,
             nis: 0.0,
+            pending: None,
         }
     }
 
@@ -181,12 +241,17 @@ impl CarrierEkf {
     pub fn gyro_bias(&self) -> Vector3<f64> {
         self.x.fixed_rows::<3>(BG).into_owned()
     }
-    /// diag of the attitude block (rad²).
+    /// diag of the attitude block (rad²), the last prediction's included
+    /// (made or not yet: [`Self::propagate_covariance`]).
     pub fn theta_var(&self) -> Vector3<f64> {
-        Vector3::new(self.p[(0, 0)], self.p[(1, 1)], self.p[(2, 2)])
+        match &self.pending {
+            Some(pr) => pr.theta_var,
+            None => Vector3::new(self.p[(0, 0)], self.p[(1, 1)], self.p[(2, 2)]),
+        }
     }
-    /// The covariance.
-    pub fn covariance(&self) -> &Mat {
+    /// The covariance, the last prediction's propagation made first.
+    pub fn covariance(&mut self) -> &Mat {
+        self.propagate_covariance();
         &self.p
     }
     pub fn noise(&self) -> &CarrierNoise {
@@ -196,6 +261,7 @@ impl CarrierEkf {
     /// Start at roll and pitch `tilt`, yaw 0, biases at 0 (the calibration
     /// has removed what was known of them).
     pub fn init(&mut self, roll: f64, pitch: f64) {
+        self.pending = None;
         let n = self.noise;
         self.x = VecN::zeros();
         self.x[0] = roll;
@@ -217,6 +283,7 @@ impl CarrierEkf {
     /// `sigma`, rad/s): its variance at least the initial one and σ², its
     /// correlations with the attitude dropped.
     pub fn relearn_gyro_bias(&mut self, sigma: f64) {
+        self.propagate_covariance();
         let var = if sigma.is_finite() {
             sigma * sigma
         } else {
@@ -241,6 +308,7 @@ impl CarrierEkf {
     /// Set the gyro bias estimate to `b` (rad/s, clamped to the limit).
     pub fn set_gyro_bias(&mut self, b: &Vector3<f64>) {
         if b.iter().all(|x| x.is_finite()) {
+            self.propagate_covariance();
             self.x.fixed_rows_mut::<3>(BG).copy_from(b);
             self.tidy();
         }
@@ -261,47 +329,83 @@ impl CarrierEkf {
     /// `rate_var` ((rad/s)²) is the held rate's uncertainty instead of the
     /// gyro's noise).
     pub fn predict(&mut self, w0: &Vector3<f64>, w1: &Vector3<f64>, dt: f64, held: bool) {
+        self.predict_attitude(w0, w1, dt, held);
+        self.propagate_covariance();
+    }
+
+    /// [`Self::predict`]'s attitude, with the attitude variances
+    /// ([`Self::theta_var`]) computed alone; the covariance's propagation,
+    /// F P Fᵀ + Q, is left to [`Self::propagate_covariance`], which every
+    /// other method that reads or changes the state makes first. The same
+    /// operations on the same numbers in the same order, only later: what
+    /// a step waits for is the attitude.
+    pub fn predict_attitude(&mut self, w0: &Vector3<f64>, w1: &Vector3<f64>, dt: f64, held: bool) {
+        self.propagate_covariance();
         if !(self.initialised && dt.is_finite() && dt > 0.0) {
             return;
         }
         let th = self.theta();
         let w = (w0 + w1) * 0.5;
-        let j = jp(&th);
+        let trig = EulerTrig::of(&th);
+        let j = trig.jp();
         let th1 = th + j * w * dt;
+        if !th1.iter().all(|x| x.is_finite()) {
+            self.reset();
+            return;
+        }
         // F's attitude rows: A = I + dt ∂(J_p ω)/∂θ, B = −dt J_p
-        let a = Matrix3::identity() + d_jp_omega_d_theta(&th, &w) * dt;
+        let a = Matrix3::identity() + d_jp_omega_d_theta_at(&trig, &w) * dt;
         let b = if held { Matrix3::zeros() } else { -j * dt };
-        // P ← F P Fᵀ, in blocks: only the attitude rows and columns change
-        let pt = self.p.fixed_rows::<3>(TH).into_owned(); // 3×12
-        let pb = self.p.fixed_rows::<3>(BG).into_owned();
-        let mt = a * pt + b * pb; // the attitude rows of F P
-        let mut m = self.p;
-        m.fixed_rows_mut::<3>(TH).copy_from(&mt);
-        let ct = m.fixed_columns::<3>(TH).into_owned(); // 12×3
-        let cb = m.fixed_columns::<3>(BG).into_owned();
-        let nt = ct * a.transpose() + cb * b.transpose();
-        m.fixed_columns_mut::<3>(TH).copy_from(&nt);
-        // Q
         let n = self.noise;
         let q_rate = if held {
             n.gyro_psd.max(1e-6) * 1e3
         } else {
             n.gyro_psd
         };
-        let qt = j * j.transpose() * (q_rate * dt) + Matrix3::identity() * Q_FLOOR;
+        let q_theta = j * j.transpose() * (q_rate * dt) + Matrix3::identity() * Q_FLOOR;
+        let mut pr = Propagation {
+            a,
+            b,
+            q_theta,
+            q_bias: n.gyro_bias_walk_psd * dt,
+            theta_var: Vector3::zeros(),
+        };
+        pr.theta_var = pr.theta_var_of(&self.p);
+        self.pending = Some(pr);
+        self.x.fixed_rows_mut::<3>(TH).copy_from(&th1);
+        self.tidy_state();
+    }
+
+    /// The last prediction's F P Fᵀ + Q, if not made yet (else nothing):
+    /// in blocks, only the attitude rows and columns change. A covariance
+    /// that is not finite (finite readings and the bounds on P do not make
+    /// one) starts the filter afresh, as in the prediction before.
+    pub fn propagate_covariance(&mut self) {
+        let Some(pr) = self.pending.take() else {
+            return;
+        };
+        let (a, b) = (pr.a, pr.b);
+        let pt = self.p.fixed_rows::<3>(TH).into_owned(); // 3×6
+        let pb = self.p.fixed_rows::<3>(BG).into_owned();
+        let mt = a * pt + b * pb; // the attitude rows of F P
+        let mut m = self.p;
+        m.fixed_rows_mut::<3>(TH).copy_from(&mt);
+        let ct = m.fixed_columns::<3>(TH).into_owned(); // 6×3
+        let cb = m.fixed_columns::<3>(BG).into_owned();
+        let nt = ct * a.transpose() + cb * b.transpose();
+        m.fixed_columns_mut::<3>(TH).copy_from(&nt);
         let mut blk = m.fixed_view::<3, 3>(TH, TH).into_owned();
-        blk += qt;
+        blk += pr.q_theta;
         m.fixed_view_mut::<3, 3>(TH, TH).copy_from(&blk);
         for i in 0..3 {
-            m[(BG + i, BG + i)] += n.gyro_bias_walk_psd * dt;
+            m[(BG + i, BG + i)] += pr.q_bias;
         }
-        if !(finite(&m) && th1.iter().all(|x| x.is_finite())) {
+        if !finite(&m) {
             self.reset();
             return;
         }
         self.p = m;
-        self.x.fixed_rows_mut::<3>(TH).copy_from(&th1);
-        self.tidy();
+        self.tidy_covariance();
     }
 
     /// The carrier accelerometer `f` (in {O}, mounted at `c`), with the
@@ -348,6 +452,7 @@ impl CarrierEkf {
         l: &Vector3<f64>,
         var: f64,
     ) -> Update {
+        self.propagate_covariance();
         if !self.initialised {
             return Update::Invalid;
         }
@@ -363,6 +468,7 @@ impl CarrierEkf {
     /// variance `var` (rad²) its source states (the data sheet's when
     /// that is larger).
     pub fn update_heading(&mut self, psi: f64, var: f64) -> Update {
+        self.propagate_covariance();
         if !self.initialised || !psi.is_finite() || !var.is_finite() {
             return Update::Invalid;
         }
@@ -425,6 +531,12 @@ impl CarrierEkf {
 
     /// Angles wrapped and clamped, the bias clamped, variances bounded.
     fn tidy(&mut self) {
+        self.tidy_state();
+        self.tidy_covariance();
+    }
+
+    /// Angles wrapped and clamped, the bias clamped.
+    fn tidy_state(&mut self) {
         self.x[0] = wrap_pi(self.x[0]);
         self.x[1] = self.x[1].clamp(-PITCH_LIMIT, PITCH_LIMIT);
         self.x[2] = wrap_pi(self.x[2]);
@@ -432,9 +544,14 @@ impl CarrierEkf {
         for i in 0..3 {
             self.x[BG + i] = self.x[BG + i].clamp(-gl, gl);
         }
+    }
+
+    /// Each variance above [`P_MAX`] brought down to it, its row and
+    /// column scaled with it.
+    fn tidy_covariance(&mut self) {
         for i in 0..N {
             if self.p[(i, i)] > P_MAX {
-                let k = (P_MAX / self.p[(i, i)]).sqrt();
+                let k = bound_factor(self.p[(i, i)]);
                 for j in 0..N {
                     self.p[(i, j)] *= k;
                     self.p[(j, i)] *= k;
@@ -608,4 +725,63 @@ mod tests {
         assert_eq!(f.update_heading(1.0, 0.0), Update::Gated);
         assert_eq!(f.update_heading(f64::NAN, 0.0), Update::Invalid);
     }
+
+    proptest::proptest! {
+        /// The prediction with its covariance propagated at once, and the
+        /// attitude first with the propagation left for later: the same
+        /// filter to the bit, and the attitude variances published in
+        /// between are the ones the propagation then makes (variances
+        /// above the bound included).
+        #[test]
+        fn the_propagation_left_for_later_is_the_same(
+            th in proptest::array::uniform3(-1.2f64..1.2),
+            bias in proptest::array::uniform3(-0.05f64..0.05),
+            l in proptest::array::uniform32(-3.0f64..3.0),
+            big in proptest::bool::ANY,
+            w0 in proptest::array::uniform3(-1.0f64..1.0),
+            w1 in proptest::array::uniform3(-1.0f64..1.0),
+            dt in 1e-4f64..0.05,
+            held in proptest::bool::ANY,
+        ) {
+            let mut f = CarrierEkf::new(noise());
+            f.init(th[0], th[1]);
+            f.x.fixed_rows_mut::<3>(TH).copy_from(&Vector3::from(th));
+            f.x.fixed_rows_mut::<3>(BG).copy_from(&Vector3::from(bias));
+            // a covariance L Lᵀ, some of it beyond the bound
+            let mut lo = Mat::zeros();
+            for (k, v) in l.iter().take(21).enumerate() {
+                let (i, j) = TRIANGLE[k];
+                lo[(i, j)] = if big && i == j { v * 20.0 } else { *v * 0.1 };
+            }
+            f.p = lo * lo.transpose();
+            let (w0, w1) = (Vector3::from(w0), Vector3::from(w1));
+            let mut at_once = f;
+            at_once.predict(&w0, &w1, dt, held);
+            let mut later = f;
+            later.predict_attitude(&w0, &w1, dt, held);
+            let var = later.theta_var();
+            proptest::prop_assert_eq!(later.theta(), at_once.theta());
+            later.propagate_covariance();
+            proptest::prop_assert_eq!(later, at_once);
+            let bits = |v: Vector3<f64>| v.map(f64::to_bits);
+            proptest::prop_assert_eq!(bits(var), bits(at_once.theta_var()));
+        }
+    }
+
+    /// (row, column) of the 21 elements of a 6×6 lower triangle.
+    const TRIANGLE: [(usize, usize); 21] = {
+        let mut t = [(0, 0); 21];
+        let mut k = 0;
+        let mut i = 0;
+        while i < 6 {
+            let mut j = 0;
+            while j <= i {
+                t[k] = (i, j);
+                k += 1;
+                j += 1;
+            }
+            i += 1;
+        }
+        t
+    };
 }

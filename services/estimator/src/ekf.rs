@@ -15,7 +15,7 @@
 //! the update returns θ_FK itself and b stays exactly 0.
 
 use nalgebra::{Matrix3, Matrix3x6, Matrix6, Matrix6x3, Vector3};
-use platform::rotation::{jp, jp_inv, rotation, skew};
+use platform::rotation::{skew, EulerTrig};
 
 use crate::chol3::Chol3;
 
@@ -55,14 +55,20 @@ pub struct EkfNoise {
 pub struct AttitudeEkf {
     noise: EkfNoise,
     theta: Vector3<f64>,
+    /// The sines and cosines of `theta`, kept with it ([`Self::set_theta`]).
+    trig: EulerTrig,
     bias: Vector3<f64>,
     p: Matrix6<f64>,
 }
 
 /// ∂(J_p(θ) ω)/∂θ at fixed ω (the γ column is 0).
 pub fn d_jp_omega_d_theta(theta: &Vector3<f64>, w: &Vector3<f64>) -> Matrix3<f64> {
-    let (sa, ca) = theta.x.sin_cos();
-    let (sb, cb) = theta.y.sin_cos();
+    d_jp_omega_d_theta_at(&EulerTrig::of(theta), w)
+}
+
+/// [`d_jp_omega_d_theta`] from the attitude's sines and cosines.
+pub fn d_jp_omega_d_theta_at(t: &EulerTrig, w: &Vector3<f64>) -> Matrix3<f64> {
+    let (sa, ca, sb, cb) = (t.sa, t.ca, t.sb, t.cb);
     let tb = sb / cb;
     let s = sa * w.y + ca * w.z; // sα ω₂ + cα ω₃
     let d = ca * w.y - sa * w.z; // ∂s/∂α
@@ -82,7 +88,8 @@ pub fn d_jp_omega_d_theta(theta: &Vector3<f64>, w: &Vector3<f64>) -> Matrix3<f64
 
 /// Does the 6×6 matrix hold only finite numbers?
 fn finite6(m: &Matrix6<f64>) -> bool {
-    m.iter().all(|x| x.is_finite())
+    // every element looked at, no early exit: the compiler vectorises it
+    m.as_slice().iter().fold(true, |ok, x| ok & x.is_finite())
 }
 
 fn finite3(v: &Vector3<f64>) -> bool {
@@ -95,6 +102,7 @@ impl AttitudeEkf {
         let mut f = AttitudeEkf {
             noise,
             theta: Vector3::zeros(),
+            trig: EulerTrig::of(&Vector3::zeros()),
             bias: Vector3::zeros(),
             p: Matrix6::zeros(),
         };
@@ -105,6 +113,17 @@ impl AttitudeEkf {
     /// The attitude estimate (rad).
     pub fn theta(&self) -> Vector3<f64> {
         self.theta
+    }
+
+    /// The sines and cosines of [`Self::theta`], for the matrices of the
+    /// estimate's attitude (R, J_p, J_p⁻¹): taken once per estimate.
+    pub fn trig(&self) -> &EulerTrig {
+        &self.trig
+    }
+
+    fn set_theta(&mut self, theta: Vector3<f64>) {
+        self.theta = theta;
+        self.trig = EulerTrig::of(&theta);
     }
 
     /// The gyro-bias estimate (rad/s).
@@ -157,7 +176,7 @@ impl AttitudeEkf {
         if !finite3(theta_fk) || !sensitivity.iter().all(|x| x.is_finite()) {
             return false;
         }
-        self.theta = self.clamp_theta(theta_fk);
+        self.set_theta(self.clamp_theta(theta_fk));
         self.bias = Vector3::zeros();
         self.reset_covariance(sensitivity);
         true
@@ -170,22 +189,33 @@ impl AttitudeEkf {
 
     /// ω_p = g_p − b − R(θ)ᵀ g_o at the current estimate.
     pub fn body_rate(&self, gyro_p: &Vector3<f64>, omega_o: &Vector3<f64>) -> Vector3<f64> {
-        gyro_p - self.bias - rotation(&self.theta).transpose() * omega_o
+        self.body_rate_in(&self.trig.rotation(), gyro_p, omega_o)
+    }
+
+    /// [`Self::body_rate`] with R(θ) of the current estimate given (`r`).
+    pub fn body_rate_in(
+        &self,
+        r: &Matrix3<f64>,
+        gyro_p: &Vector3<f64>,
+        omega_o: &Vector3<f64>,
+    ) -> Vector3<f64> {
+        gyro_p - self.bias - r.transpose() * omega_o
     }
 
     /// θ̇ = J_p(θ) (g_p − b − R(θ)ᵀ g_o) with its Jacobians ∂θ̇/∂θ and
     /// ∂θ̇/∂b = −J_p.
+    /// (At the attitude whose sines and cosines are `t`.)
     fn rate_fn(
         &self,
-        th: &Vector3<f64>,
+        t: &EulerTrig,
         g_p: &Vector3<f64>,
         g_o: &Vector3<f64>,
     ) -> (Vector3<f64>, Matrix3<f64>, Matrix3<f64>) {
-        let j = jp(th);
-        let rtg = rotation(th).transpose() * g_o;
+        let j = t.jp();
+        let rtg = t.rotation().transpose() * g_o;
         let w = g_p - self.bias - rtg;
         // δ(Rᵀ g) = [Rᵀ g]× J_p⁻¹ δθ
-        let a = d_jp_omega_d_theta(th, &w) - j * skew(&rtg) * jp_inv(th);
+        let a = d_jp_omega_d_theta_at(t, &w) - j * skew(&rtg) * t.jp_inv();
         (j * w, a, -j)
     }
 
@@ -204,13 +234,14 @@ impl AttitudeEkf {
         held: &Vector3<f64>,
         dt: f64,
     ) -> (Vector3<f64>, Matrix6<f64>) {
+        let t0 = &self.trig;
         let th = &self.theta;
         let i3 = Matrix3::identity();
         let (theta, f_tt, f_tb) = match (gyros, prev) {
             (Some((g_p, g_o)), Some((p_p, p_o))) => {
-                let (k1, a1, b1) = self.rate_fn(th, p_p, p_o);
+                let (k1, a1, b1) = self.rate_fn(t0, p_p, p_o);
                 let th1 = th + k1 * dt;
-                let (k2, a2, b2) = self.rate_fn(&th1, g_p, g_o);
+                let (k2, a2, b2) = self.rate_fn(&EulerTrig::of(&th1), g_p, g_o);
                 let h = 0.5 * dt;
                 (
                     th + (k1 + k2) * h,
@@ -219,12 +250,12 @@ impl AttitudeEkf {
                 )
             }
             (Some((g_p, g_o)), None) => {
-                let (k, a, b) = self.rate_fn(th, g_p, g_o);
+                let (k, a, b) = self.rate_fn(t0, g_p, g_o);
                 (th + k * dt, i3 + a * dt, b * dt)
             }
             (None, _) => (
-                th + jp(th) * held * dt,
-                i3 + d_jp_omega_d_theta(th, held) * dt,
+                th + t0.jp() * held * dt,
+                i3 + d_jp_omega_d_theta_at(t0, held) * dt,
                 Matrix3::zeros(),
             ),
         };
@@ -246,7 +277,7 @@ impl AttitudeEkf {
     ) -> bool {
         let (theta, f) = self.propagate(gyros, prev, held, dt);
         let theta = self.clamp_theta(&theta);
-        let j = jp(&self.theta);
+        let j = self.trig.jp();
         let n = &self.noise;
         let rate_var = match gyros {
             // white rate noise: Var(dt·n) = psd·dt; quantisation per sample
@@ -268,7 +299,7 @@ impl AttitudeEkf {
         if !finite3(&theta) || !finite6(&p) {
             return false;
         }
-        self.theta = theta;
+        self.set_theta(theta);
         self.p = p;
         true
     }
@@ -325,7 +356,7 @@ impl AttitudeEkf {
             return false;
         }
         let bl = self.noise.bias_limit;
-        self.theta = self.clamp_theta(&theta);
+        self.set_theta(self.clamp_theta(&theta));
         self.bias = bias.map(|b| b.clamp(-bl, bl));
         self.p = p;
         true
@@ -371,7 +402,7 @@ mod tests {
         for (gyros, prev) in cases {
             let step = |th: Vector3<f64>, b: Vector3<f64>| {
                 let mut f = f0;
-                f.theta = th;
+                f.set_theta(th);
                 f.bias = b;
                 let (t, _) = f.propagate(gyros, prev, &held, dt);
                 let mut x = [0.0; 6];

@@ -24,7 +24,7 @@
 //! All of them are fixed-size, allocate nothing and never panic.
 
 use nalgebra::{Vector3, Vector4};
-use platform::rotation::jp_inv;
+use platform::rotation::EulerTrig;
 
 use crate::carrier::Tracker;
 
@@ -93,7 +93,12 @@ impl EncoderRate {
 
     /// The relative body rate ω_p (rad/s, in {P}) at the attitude `theta`.
     pub fn omega_p(&self, theta: &Vector3<f64>) -> Vector3<f64> {
-        let w = jp_inv(theta) * self.theta_dot;
+        self.omega_p_at(&EulerTrig::of(theta))
+    }
+
+    /// [`Self::omega_p`] at the attitude whose sines and cosines are `t`.
+    pub fn omega_p_at(&self, t: &EulerTrig) -> Vector3<f64> {
+        let w = t.jp_inv() * self.theta_dot;
         if w.iter().all(|x| x.is_finite()) {
             w
         } else {

@@ -52,9 +52,10 @@
 //!
 //! **A cycle's order.** `step` returns what the controller acts on as
 //! soon as it has it: the platform filter's update, the carrier filter's
-//! prediction with this cycle's gyro, the sensors found faulty so far. The
-//! carrier filter's corrections by this cycle's accelerometers and heading,
-//! and the verdicts of the sensors' checks, come after it
+//! predicted attitude with this cycle's gyro (and its variances, computed
+//! alone), the sensors found faulty so far. The carrier filter's covariance
+//! propagation and its corrections by this cycle's accelerometers and
+//! heading, and the verdicts of the sensors' checks, come after it
 //! ([`EstimatorStage::settle`]): the process runs them between two steps,
 //! at the warm-up's wake (off the chain's path), the lockstep right after
 //! the step, and a step makes any still left before anything else. The

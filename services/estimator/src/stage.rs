@@ -7,7 +7,6 @@ use platform::kinematics::{
     LengthJacobian,
 };
 use platform::params::{ParamError, PlatformParams};
-use platform::rotation::{jp_inv, rotation};
 use platform::sensors::{ImuAxisSpec, SensorSpecs};
 use platform::{a3, v3};
 use shared_types::{
@@ -357,8 +356,9 @@ impl EstimatorStage {
     /// non-finite number.
     ///
     /// The output is the platform filter's update and the carrier filter's
-    /// prediction with this cycle's gyro: what the controller acts on. The
-    /// carrier filter's corrections by this cycle's accelerometers and
+    /// predicted attitude with this cycle's gyro (its variances computed
+    /// alone): what the controller acts on. The carrier filter's covariance
+    /// propagation, its corrections by this cycle's accelerometers and
     /// heading, and the verdicts on the sensors' checks, are left to
     /// [`Self::settle`], which the process runs in the slack before the
     /// next sample; whatever is left then is made first here. Their effect
@@ -393,11 +393,12 @@ impl EstimatorStage {
         // the carrier's rate: its gyro, or, while that is out, the platform
         // gyro less the encoders' relative rate, rotated into {O} (as a
         // reading: the carrier filter takes its bias off again)
-        let theta_prev = self.ekf.theta();
+        // (the estimate's sines and cosines, taken once for R, J_p⁻¹, ...)
+        let trig_prev = *self.ekf.trig();
         let stand_in = match (&gyro_o, &gyro_p) {
             (None, Some(g)) if self.initialised && self.enc_rate.ready() => {
-                let w_rel = self.enc_rate.omega_p(&theta_prev);
-                let w = rotation(&theta_prev) * (g - self.ekf.bias() - w_rel)
+                let w_rel = self.enc_rate.omega_p_at(&trig_prev);
+                let w = trig_prev.rotation() * (g - self.ekf.bias() - w_rel)
                     + self.carrier_ekf.gyro_bias();
                 finite3(&w).then_some(w)
             }
@@ -413,8 +414,8 @@ impl EstimatorStage {
         let car = self.carrier.out();
         let omega_o = self.carrier_ekf.rate(&car.omega_o);
         if let Some(att) = self.attribution.as_mut() {
-            let d = jp_inv(&theta_prev) * self.gyro_mon.residual();
-            att.predict(&d, &rotation(&theta_prev), &car.omega_o, dt);
+            let d = trig_prev.jp_inv() * self.gyro_mon.residual();
+            att.predict(&d, &trig_prev.rotation(), &car.omega_o, dt);
         }
         let carrier_started = self.predict_carrier(
             &omega_o,
@@ -428,7 +429,7 @@ impl EstimatorStage {
         // prediction (without the platform gyro, at the encoders' rate)
         if self.initialised {
             if gyro_p.is_none() && self.enc_rate.ready() {
-                self.omega_p = self.enc_rate.omega_p(&theta_prev);
+                self.omega_p = self.enc_rate.omega_p_at(&trig_prev);
             }
             let gyros = gyro_p.as_ref().map(|g| (g, &omega_o));
             let prev = self.prev_gyros.as_ref().map(|(a, b)| (a, b));
@@ -454,7 +455,7 @@ impl EstimatorStage {
         // the lengths at the predicted attitude: the cables' check, and
         // the first iteration of forward kinematics started there
         let prior = (self.initialised && enc_usable.count_ones() >= 3 && one_step)
-            .then(|| LengthJacobian::at(&self.geom, &self.ekf.theta()));
+            .then(|| LengthJacobian::at_trig(&self.geom, &self.ekf.theta(), self.ekf.trig()));
         let used = match &prior {
             Some(p) => enc_usable & !self.check_cables(&s.cable_len, enc_usable, p),
             None => enc_usable,
@@ -478,9 +479,15 @@ impl EstimatorStage {
         self.enc_rate.step(fk_theta.as_ref(), dt, gap);
         // the body rate, at the updated attitude: the platform gyro's, or
         // the encoders' while it is out or the gyros disagree
-        let theta = self.ekf.theta();
-        let gyro_rate = gyro_p.as_ref().map(|g| self.ekf.body_rate(g, &omega_o));
-        let enc_rate = self.enc_rate.ready().then(|| self.enc_rate.omega_p(&theta));
+        let trig = *self.ekf.trig();
+        let r_po = trig.rotation();
+        let gyro_rate = gyro_p
+            .as_ref()
+            .map(|g| self.ekf.body_rate_in(&r_po, g, &omega_o));
+        let enc_rate = self
+            .enc_rate
+            .ready()
+            .then(|| self.enc_rate.omega_p_at(&trig));
         let checkable = gyro_p.is_some() && gyro_o.is_some();
         self.check_gyros(innovation.filter(|_| checkable && one_step).as_ref(), dt);
         let w = match (gyro_rate, enc_rate) {
@@ -533,7 +540,7 @@ impl EstimatorStage {
             theta_var: a3(&theta_var),
             gyro_bias_o: a3(&(self.carrier_ekf.gyro_bias() + self.calibration[2])),
             accel_bias_diff_p: a3(&(self.accel_diff.value() + self.calibration[1]
-                - self.rotation_po().transpose() * self.calibration[3])),
+                - r_po.transpose() * self.calibration[3])),
             theta_o_var: a3(&self.carrier_ekf.theta_var()),
             theta_o: a3(&self.carrier_ekf.theta()),
             omega_o: a3(&omega_o),
@@ -564,12 +571,14 @@ impl EstimatorStage {
     }
 
     /// The last step's corrections, if not made yet: the carrier filter's
+    /// covariance propagation ([`CarrierEkf::propagate_covariance`]), its
     /// accelerometer and heading updates, then the verdicts on the gyros
     /// and the accelerometers. Left out of the step so that its output
     /// does not wait for them; made at the latest by the next step (or
     /// heading sample) before anything else. Never panics, never
     /// allocates.
     pub fn settle(&mut self) {
+        self.carrier_ekf.propagate_covariance();
         let Some(p) = self.pending.take() else { return };
         if p.accels {
             self.update_carrier(
@@ -661,7 +670,7 @@ impl EstimatorStage {
 
     /// The attitude of {P} in {O} as a rotation matrix, from the estimate.
     pub fn rotation_po(&self) -> Matrix3<f64> {
-        rotation(&self.ekf.theta())
+        self.ekf.trig().rotation()
     }
 }
 

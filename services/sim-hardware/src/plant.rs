@@ -6,7 +6,7 @@ use nalgebra::{Matrix3, Vector3, Vector4};
 use platform::catamaran::{Catamaran, CatamaranState};
 use platform::dynamics::Body;
 use platform::geometry::Geometry;
-use platform::rotation::{euler_from_rotation, jp, rotation};
+use platform::rotation::{euler_from_rotation, rotation, EulerTrig};
 use platform::waves::{hermite, Waves};
 use platform::{a3, v3};
 use shared_types::{Header, Truth, PERIOD_NS};
@@ -146,7 +146,8 @@ impl Plant {
         m_e: &Vector3<f64>,
         cat: &CatamaranState,
     ) -> (Vector3<f64>, Vector3<f64>) {
-        let r = rotation(theta);
+        let trig = EulerTrig::of(theta);
+        let r = trig.rotation();
         let c = self.geom.cables(&r);
         let j = c.jacobian();
         let tension = if winches.holds_lengths() {
@@ -158,7 +159,7 @@ impl Plant {
         let m_cable_p = r.transpose() * (j.transpose() * tension);
         let torque = m_cable_p + m_e;
         (
-            jp(theta) * omega,
+            trig.jp() * omega,
             self.body.omega_p_dot(&r, omega, &torque, &cat.carrier),
         )
     }

@@ -3,7 +3,6 @@
 //! noise figures from the data sheets.
 
 use nalgebra::Vector3;
-use platform::rotation::rotation;
 use platform::sensors::{ImuAxisSpec, SensorSpecs};
 use shared_types::{CH_ACCEL_O, CH_ACCEL_P};
 
@@ -28,7 +27,8 @@ impl EstimatorStage {
         let mut started = false;
         if self.carrier_ekf.is_initialised() {
             let w0 = self.prev_omega_o.unwrap_or(*omega_o);
-            self.carrier_ekf.predict(&w0, omega_o, dt, held);
+            // the attitude: its covariance is propagated in `settle`
+            self.carrier_ekf.predict_attitude(&w0, omega_o, dt, held);
             if let Some(att) = self.accel_att.as_mut() {
                 att.predict(&w0, omega_o, dt, held, &self.accel_mon.residual());
             }
@@ -118,7 +118,7 @@ impl EstimatorStage {
             }
             u
         });
-        let r = rotation(&self.ekf.theta());
+        let r = self.rotation_po();
         // without the carrier accelerometer, the specific force's magnitude
         // from the platform's: R f_p less its lever arm, plus the carrier's
         let f_o_or_stand_in = accel_o.copied().or_else(|| {

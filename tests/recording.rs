@@ -458,6 +458,34 @@ fn a_real_time_recording_equals_its_trace_and_replays_bit_identical() {
     assert!(String::from_utf8_lossy(&o.stdout).contains("tracking"));
 }
 
+/// A stall of the primary chain's allocator (3 ms: short of the lag
+/// watch's hang) fails the drives over to the standby chain; until the
+/// handback the primary's controller tracks the standby's, from the
+/// standby's surfaces (`/b/ctrl/torque`). The replay takes the surfaces
+/// its process read and stays identical.
+#[test]
+fn a_failover_to_the_standby_replays_bit_identical() {
+    let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let out = run_stack("rec-failover", 4, &["stop allocator @2s for 3ms"]);
+    let r = json(&out.join("report.json"));
+    let red = &r["redundancy"];
+    assert!(red["failovers"].as_u64() >= Some(1), "{red}");
+    let c = json(&out.join("controller.counters.json"));
+    assert!(
+        c["stage"]["tracked_peer_cycles"].as_u64() > Some(0),
+        "{}",
+        c["stage"]
+    );
+    let replayed = out.with_file_name("replay");
+    let o = stillwater(&["replay", path(&out), "--out", path(&replayed)], 120);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success() && text.contains("identical for 4000 cycles"),
+        "{}",
+        describe(&o)
+    );
+}
+
 #[test]
 fn a_killed_recorder_leaves_complete_files_and_a_restart_is_named_by_replay() {
     let _g = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());

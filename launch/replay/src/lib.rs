@@ -28,6 +28,12 @@
 //! - an operator's command, and each status the controller published, is
 //!   judged between the two steps of the controller it was published
 //!   between (by stamps), at the answer's stamp;
+//! - while the standby chain's command serves (after a failover), the
+//!   primary's controller tracks it: before such a step it takes the
+//!   newest of the standby controller's torques (`/b/ctrl/torque`)
+//!   stamped before its own output and after the last one it took, as its
+//!   process drains the polled port before the step (the two stamps
+//!   cannot tell apart a torque published within the step's own µs);
 //! - a publisher whose epoch changes restarted: its stage is built again
 //!   with the new epoch, as the supervisor started it again. What a
 //!   restarted process takes over from its predecessor (the controller's
@@ -382,6 +388,11 @@ pub fn replay(
     let mut statuses: Vec<OpStatus> = rec.op_status.iter().map(|r| r.sample).collect();
     statuses.sort_by_key(|s| s.header.stamp_ns);
     let mut next_status = 0usize;
+    // the standby controller's torques in stamp order: what the primary's
+    // reads while it tracks
+    let mut peers: Vec<TorqueCmd> = rec.torque_b.iter().map(|r| r.sample).collect();
+    peers.sort_by_key(|t| t.header.stamp_ns);
+    let mut next_peer = 0usize;
     let commands: BTreeMap<(u32, u64), OpCommand> = rec
         .op_command
         .iter()
@@ -496,6 +507,17 @@ pub fn replay(
                         };
                         judge.compare("op/status", &status_fields, status, &answer, p.last_restart);
                         out.status.push(answer);
+                    }
+                    if p.stage.tracks_after(&input.header) {
+                        let stamp = recorded.header.stamp_ns;
+                        let mut newest = None;
+                        while next_peer < peers.len() && peers[next_peer].header.stamp_ns < stamp {
+                            newest = Some(&peers[next_peer]);
+                            next_peer += 1;
+                        }
+                        if let Some(peer) = newest {
+                            p.stage.observe_peer(peer);
+                        }
                     }
                     let mine = p.stage.step(&input, recorded.header.stamp_ns);
                     judge.compare(p.service, p.fields, recorded, &mine, p.last_restart);

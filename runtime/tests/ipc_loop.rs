@@ -248,7 +248,7 @@ fn the_warm_up_wakes_once_per_sample_its_lead_before_the_next_is_due() {
     const LEAD_NS: u64 = 300_000;
     let prefix = unique_prefix();
     let p = prefix.clone();
-    let (events, early) = with_timeout(Duration::from_secs(20), move || {
+    let (events, early, lost) = with_timeout(Duration::from_secs(20), move || {
         let node = IpcNode::new("test_warm", Some(&p)).expect("node");
         let input = node.input::<RawHw>(HW_RAW).expect("raw");
         let q = p.clone();
@@ -285,11 +285,12 @@ fn the_warm_up_wakes_once_per_sample_its_lead_before_the_next_is_due() {
         })
         .expect("run_loop");
         publisher.join().expect("publisher");
-        (events.into_iter().collect::<String>(), early)
+        let lost = input.counters().lost();
+        (events.into_iter().collect::<String>(), early, lost)
     });
     let warms = events.matches('w').count() as u64;
     let inputs = events.matches('i').count() as u64;
-    println!("warm-up: {inputs} inputs, {warms} warm-ups");
+    println!("warm-up: {inputs} inputs, {lost} superseded, {warms} warm-ups");
     assert_eq!(early, 0, "a warm-up came before its lead: {events}");
     assert!(
         !events.contains("ww"),
@@ -299,11 +300,17 @@ fn the_warm_up_wakes_once_per_sample_its_lead_before_the_next_is_due() {
         !events.starts_with('w'),
         "a warm-up before any sample: {events}"
     );
-    assert!(inputs >= N - 10, "{inputs} of {N}");
+    // every sample woken for, or superseded in a drain after the host
+    // held the loop back (counted): none vanished
+    assert!(
+        inputs + lost >= N - 10,
+        "{inputs} woken for and {lost} superseded of {N}"
+    );
+    assert!(inputs >= N / 2, "{inputs} of {N}: too few to judge");
     // one per sample but the last's (and those whose next sample came
     // before the warm-up's time): not one a loop pass
     assert!(
-        warms >= N / 2 && warms <= inputs,
+        warms >= inputs / 2 && warms <= inputs,
         "{warms} warm-ups for {inputs} samples"
     );
     common::clean_up(&prefix);

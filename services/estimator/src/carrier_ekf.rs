@@ -179,7 +179,7 @@ pub fn lever(omega: &Vector3<f64>, alpha: &Vector3<f64>, c: &Vector3<f64>) -> Ve
 }
 
 fn finite<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> bool {
-    // every element looked at, no early exit: the compiler vectorises it
+    // every element looked at, no early exit: a fold the compiler may vectorise
     m.as_slice().iter().fold(true, |ok, x| ok & x.is_finite())
 }
 

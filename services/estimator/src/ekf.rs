@@ -88,7 +88,7 @@ pub fn d_jp_omega_d_theta_at(t: &EulerTrig, w: &Vector3<f64>) -> Matrix3<f64> {
 
 /// Does the 6×6 matrix hold only finite numbers?
 fn finite6(m: &Matrix6<f64>) -> bool {
-    // every element looked at, no early exit: the compiler vectorises it
+    // every element looked at, no early exit: a fold the compiler may vectorise
     m.as_slice().iter().fold(true, |ok, x| ok & x.is_finite())
 }
 

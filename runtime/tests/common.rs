@@ -15,6 +15,19 @@ pub fn unique_prefix() -> String {
     )
 }
 
+/// Removes what the run of its prefix left when the test panicked before
+/// its [`clean_up`] (which asserts that nothing is left): a failing test
+/// leaves nothing in /dev/shm either.
+pub struct Leftovers(pub String);
+
+impl Drop for Leftovers {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            let _ = runtime::ipc::remove_run_leftovers(&self.0);
+        }
+    }
+}
+
 /// Entries of /dev/shm and /tmp/iceoryx2 whose name contains `prefix`.
 ///
 /// Panics when /dev/shm cannot be read (a check of "nothing left" that

@@ -45,6 +45,7 @@ fn spawn_publisher(
 #[test]
 fn five_hundred_samples_at_1khz_through_run_loop() {
     let prefix = unique_prefix();
+    let _left = common::Leftovers(prefix.clone());
     let p = prefix.clone();
     let (received, cycles_seen, counters, ticks, deadlines, cpu, timers_summary) =
         with_timeout(Duration::from_secs(20), move || {
@@ -147,6 +148,7 @@ fn five_hundred_samples_at_1khz_through_run_loop() {
 #[test]
 fn slow_consumer_counts_losses() {
     let prefix = unique_prefix();
+    let _left = common::Leftovers(prefix.clone());
     let p = prefix.clone();
     let (got, counters) = with_timeout(Duration::from_secs(20), move || {
         let node = IpcNode::new("test_slow", Some(&p)).expect("node");
@@ -195,6 +197,7 @@ fn a_phase_polled_input_takes_every_sample_without_a_listener_and_without_spinni
     // samples carry their tick as `origin_ns`, as the hardware's do.
     const N: u64 = 200;
     let prefix = unique_prefix();
+    let _left = common::Leftovers(prefix.clone());
     let p = prefix.clone();
     let (received, overwritten, polls, listeners) =
         with_timeout(Duration::from_secs(20), move || {
@@ -247,6 +250,7 @@ fn the_warm_up_wakes_once_per_sample_its_lead_before_the_next_is_due() {
     const N: u64 = 200;
     const LEAD_NS: u64 = 300_000;
     let prefix = unique_prefix();
+    let _left = common::Leftovers(prefix.clone());
     let p = prefix.clone();
     let (events, early, lost) = with_timeout(Duration::from_secs(20), move || {
         let node = IpcNode::new("test_warm", Some(&p)).expect("node");
@@ -321,6 +325,7 @@ fn silent_input_wakes_at_every_deadline_without_spinning() {
     // No publisher at all: the loop lives on its alarm alone (the
     // listener's `sem_wait` is bounded by a per-thread POSIX timer).
     let prefix = unique_prefix();
+    let _left = common::Leftovers(prefix.clone());
     let p = prefix.clone();
     let (wakes, deadlines, ticks, elapsed) = with_timeout(Duration::from_secs(20), move || {
         let node = IpcNode::new("test_silent", Some(&p)).expect("node");
@@ -368,6 +373,7 @@ fn standby_commands_wake_the_primary_command_listener_while_the_standby_serves()
     // `hw/winch-cmd` long before its deadline, one without it must not
     // (it waits in its port), and the samples stay on their own service.
     let prefix = unique_prefix();
+    let _left = common::Leftovers(prefix.clone());
     let p = prefix.clone();
     let (quiet, got_quiet, waited, got, waited_for) =
         with_timeout(Duration::from_secs(20), move || {
@@ -444,6 +450,7 @@ fn a_served_wait_leaves_the_alarm_where_the_next_wait_ends() {
     // system call on the sensor's path). Told nothing, it disarms.
     use runtime::ipc::{alarm, serve_on_until, Served, Waited};
     let prefix = unique_prefix();
+    let _left = common::Leftovers(prefix.clone());
     let p = prefix.clone();
     let (left_at, next, sets_in_wait, disarmed) =
         with_timeout(Duration::from_secs(20), move || {
@@ -508,6 +515,7 @@ fn a_sample_loaned_ahead_is_unseen_until_published_and_each_publish_takes_one() 
     // one loaned, the publish sends the value it is given (stamped as any),
     // and a thousand rounds of loan-ahead and publish exhaust nothing.
     let prefix = unique_prefix();
+    let _left = common::Leftovers(prefix.clone());
     let p = prefix.clone();
     with_timeout(Duration::from_secs(20), move || {
         let node = IpcNode::new("test_preloan", Some(&p)).expect("node");

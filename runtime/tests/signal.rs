@@ -15,6 +15,7 @@ use shared_types::RawHw;
 #[test]
 fn sigterm_ends_the_loop() {
     let prefix = unique_prefix();
+    let _left = common::Leftovers(prefix.clone());
     let p = prefix.clone();
     let (exit, ticks, sigcont_survived) = with_timeout(Duration::from_secs(20), move || {
         let node = IpcNode::new("test_sig", Some(&p)).expect("node");

@@ -16,6 +16,7 @@ use shared_types::Stats;
 #[test]
 fn stats_sample_reaches_a_subscriber() {
     let prefix = unique_prefix();
+    let _left = common::Leftovers(prefix.clone());
     let p = prefix.clone();
     let got = with_timeout(Duration::from_secs(10), move || {
         let node = IpcNode::new("test_stats", Some(&p)).expect("node");

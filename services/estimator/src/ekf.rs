@@ -189,17 +189,7 @@ impl AttitudeEkf {
 
     /// ω_p = g_p − b − R(θ)ᵀ g_o at the current estimate.
     pub fn body_rate(&self, gyro_p: &Vector3<f64>, omega_o: &Vector3<f64>) -> Vector3<f64> {
-        self.body_rate_in(&self.trig.rotation(), gyro_p, omega_o)
-    }
-
-    /// [`Self::body_rate`] with R(θ) of the current estimate given (`r`).
-    pub fn body_rate_in(
-        &self,
-        r: &Matrix3<f64>,
-        gyro_p: &Vector3<f64>,
-        omega_o: &Vector3<f64>,
-    ) -> Vector3<f64> {
-        gyro_p - self.bias - r.transpose() * omega_o
+        gyro_p - self.bias - self.trig.rotation().transpose() * omega_o
     }
 
     /// θ̇ = J_p(θ) (g_p − b − R(θ)ᵀ g_o) with its Jacobians ∂θ̇/∂θ and

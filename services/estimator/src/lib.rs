@@ -47,7 +47,8 @@
 //! and corrected by both accelerometers and, when there is one, the heading
 //! source; `omega_o` is the carrier gyro less that bias, `alpha_o` the
 //! angular acceleration of a steady-state α-β tracker ([`carrier`]),
-//! `specific_force_o` the carrier accelerometer low-passed
+//! `specific_force_o` the carrier accelerometer low-passed, and the two
+//! accelerometers' bias difference low-passed ([`accel_difference`])
 //! (`docs/model.md`, "The catamaran and the IMU biases").
 //!
 //! **A cycle's order.** `step` returns what the controller acts on as
@@ -81,6 +82,7 @@
 //! `estimator.max_gap_cycles`, and a non-increasing cycle (an upstream
 //! restart) counts as one.
 
+pub mod accel_difference;
 pub mod attribution;
 pub mod carrier;
 pub mod carrier_ekf;

@@ -15,9 +15,10 @@ use shared_types::{
     FLAG_FK_POOR, FLAG_SENSOR_FAULT,
 };
 
+use crate::accel_difference::AccelDifference;
 use crate::attribution::{AccelAttribution, Attribution};
 use crate::carrier::{CarrierEstimator, CarrierSettings, Tracker};
-use crate::carrier_ekf::{AccelDifference, CarrierEkf};
+use crate::carrier_ekf::CarrierEkf;
 use crate::config::{ConfigError, EstimatorConfig};
 use crate::ekf::{AttitudeEkf, EkfNoise};
 
@@ -479,15 +480,11 @@ impl EstimatorStage {
         self.enc_rate.step(fk_theta.as_ref(), dt, gap);
         // the body rate, at the updated attitude: the platform gyro's, or
         // the encoders' while it is out or the gyros disagree
-        let trig = *self.ekf.trig();
-        let r_po = trig.rotation();
-        let gyro_rate = gyro_p
-            .as_ref()
-            .map(|g| self.ekf.body_rate_in(&r_po, g, &omega_o));
+        let gyro_rate = gyro_p.as_ref().map(|g| self.ekf.body_rate(g, &omega_o));
         let enc_rate = self
             .enc_rate
             .ready()
-            .then(|| self.enc_rate.omega_p_at(&trig));
+            .then(|| self.enc_rate.omega_p_at(self.ekf.trig()));
         let checkable = gyro_p.is_some() && gyro_o.is_some();
         self.check_gyros(innovation.filter(|_| checkable && one_step).as_ref(), dt);
         let w = match (gyro_rate, enc_rate) {
@@ -540,7 +537,7 @@ impl EstimatorStage {
             theta_var: a3(&theta_var),
             gyro_bias_o: a3(&(self.carrier_ekf.gyro_bias() + self.calibration[2])),
             accel_bias_diff_p: a3(&(self.accel_diff.value() + self.calibration[1]
-                - r_po.transpose() * self.calibration[3])),
+                - self.rotation_po().transpose() * self.calibration[3])),
             theta_o_var: a3(&self.carrier_ekf.theta_var()),
             theta_o: a3(&self.carrier_ekf.theta()),
             omega_o: a3(&omega_o),
